@@ -1,0 +1,215 @@
+"""The reaching environment, one gymnasium env for every stage.
+
+:class:`ArmReachEnv` composes a stage's :class:`~shared.world.World` (physics)
+with the stage-independent task: scenarios, the observation of section III-A,
+the reward of eq. (8) and the episode rules. It is registered as
+``ARL/PlanarArmReach-v0`` (2D, pymunk) and, with stage 2, ``ARL/KukaReach-v0``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from shared.observation import build_observation, observation_size
+from shared.reward import TOOLKIT, RewardConfig, VisitCounter, reward_terms, total_reward
+from shared.scenario import Scenario
+from shared.stages import get_stage
+from shared.suites import sample_scenario
+
+REWARD_TERMS = ("r_dist", "r_prog", "r_goal", "r_time", "r_coll", "r_move", "r_expl")
+
+
+@dataclass
+class EnvConfig:
+    """Task settings shared by both stages."""
+
+    speed_limit: float = 0.5
+    """End-effector speed (m/s) that an action of norm 1 commands."""
+    delta_goal: float = 0.05
+    """Success radius delta_goal (m) of the goal bonus and the episode end."""
+    terminate_on_collision: bool = True
+    """End the episode at the first collision (the paper's rule)."""
+    max_steps: int | None = None
+    """Override every scenario's ``max_steps`` (control steps); None keeps the scenario's."""
+    extended_obs: bool = False
+    """Append relative vectors, obstacle velocities and radii to the observation."""
+    difficulty: int = 2
+    """Level of the generated scenarios when no suite is given (see ``shared.suites.LEVELS``)."""
+    reward: RewardConfig = field(default_factory=lambda: TOOLKIT)
+    """Reward weights, eq. (8); ``shared.reward.PAPER`` holds the paper's."""
+    world: dict[str, Any] = field(default_factory=dict)
+    """Keyword arguments for the stage's world (physics settings)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
+        data = dict(data)
+        if isinstance(data.get("reward"), dict):
+            data["reward"] = RewardConfig(**data["reward"])
+        return cls(**data)
+
+
+class ArmReachEnv(gym.Env):
+    """Reach a goal with the end effector among up to three moving obstacles.
+
+    ## Observation Space
+
+    ``Box(shape=(6*dim + 3,))`` in the plain layout (15 values in 2D, 21 in 3D):
+
+    | index            | observation                            | min  | max | unit |
+    |------------------|----------------------------------------|------|-----|------|
+    | 0 .. d-1         | end-effector position                  | -5   | 5   | m    |
+    | d .. 4d-1        | obstacle 1..3 centre (0 if absent)     | -5   | 5   | m    |
+    | 4d .. 5d-1       | goal position                          | -5   | 5   | m    |
+    | 5d .. 6d-1       | end-effector velocity                  | -5   | 5   | m/s  |
+    | 6d .. 6d+2       | obstacle slot occupied (mask)          | 0    | 1   |      |
+
+    With ``extended_obs`` another ``d + 6d + 3`` values follow: ``goal - ee``,
+    ``obstacle_k - ee``, obstacle velocities and radii (see
+    :mod:`shared.observation`).
+
+    ## Action Space
+
+    | index    | action                                   | min | max | unit            |
+    |----------|------------------------------------------|-----|-----|-----------------|
+    | 0 .. d-1 | end-effector velocity command            | -1  | 1   | x speed_limit   |
+
+    The command is ``action * speed_limit`` with its norm capped at
+    ``speed_limit`` (default 0.5 m/s); the stage tracks it for one control
+    period (0.05 s) by damped least squares on the arm Jacobian.
+
+    ## Rewards
+
+    Eq. (8): ``r_dist + r_prog + r_goal + r_time + r_coll + r_move + r_expl``
+    (:mod:`shared.reward`). ``info`` holds every term under its name.
+
+    ## Starting State
+
+    From a scenario: ``reset(options={"scenario": s})``, or drawn from the
+    env's suite (``scenarios=[...]``), or generated at ``config.difficulty``
+    from the reset seed.
+
+    ## Episode End
+
+    * terminated: goal distance < ``delta_goal`` (success), or a collision when
+      ``terminate_on_collision``;
+    * truncated: after the scenario's ``max_steps`` (default 400) control steps.
+
+    ## Info
+
+    ``r_dist ... r_expl``, ``is_success``, ``collision``, ``clearance`` (m),
+    ``goal_distance`` (m), ``steps``.
+
+    ## Arguments
+
+    ``gym.make("ARL/PlanarArmReach-v0", config=EnvConfig(...), scenarios=[...],
+    render_mode="rgb_array")``; ``stage`` selects the world.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(self, stage: str = "2d", config: EnvConfig | None = None,
+                 scenarios: list[Scenario] | None = None, render_mode: str | None = None):
+        self.stage = get_stage(stage)
+        self.config = config or EnvConfig()
+        self.scenarios = list(scenarios) if scenarios else None
+        self.metadata = {**self.metadata, "render_modes": list(self.stage.render_modes)}
+        if render_mode is not None and render_mode not in self.stage.render_modes:
+            raise ValueError(f"render_mode {render_mode!r} not in {self.stage.render_modes}")
+        self.render_mode = render_mode
+        self.dim = self.stage.dim
+        self.world = self.stage.make_world(render_mode=render_mode, **self.config.world)
+        n = observation_size(self.dim, self.config.extended_obs)
+        low = np.full(n, -5.0, dtype=np.float32)
+        high = np.full(n, 5.0, dtype=np.float32)
+        mask = slice(6 * self.dim, 6 * self.dim + 3)
+        low[mask], high[mask] = 0.0, 1.0
+        if self.config.extended_obs:
+            low[-3:] = 0.0
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.dim,), dtype=np.float32)
+        self.visits = VisitCounter(self.config.reward.expl_cell)
+        self.scenario: Scenario | None = None
+        self.goal = np.zeros(self.dim)
+        self.max_steps = 400
+        self.steps = 0
+        self.prev_action = np.zeros(self.dim)
+        self.goal_distance = 0.0
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = options or {}
+        scenario = options.get("scenario")
+        if scenario is None:
+            if self.scenarios:
+                scenario = self.scenarios[int(self.np_random.integers(len(self.scenarios)))]
+            else:
+                scenario = sample_scenario(self.stage.name, options.get("difficulty", self.config.difficulty),
+                                           self.np_random)
+        self.scenario = scenario.resolved()
+        self.goal = np.asarray(self.scenario.goal, dtype=float)
+        self.max_steps = self.config.max_steps or self.scenario.max_steps
+        self.world.reset(self.scenario)
+        self.steps = 0
+        self.prev_action = np.zeros(self.dim)
+        self.visits.reset()
+        self.visits.visit(self.world.ee_position)
+        self.goal_distance = float(np.linalg.norm(self.world.ee_position - self.goal))
+        info = {"goal_distance": self.goal_distance, "clearance": self.world.clearance(),
+                "is_success": False, "collision": False, "steps": 0}
+        return self._observation(), info
+
+    def step(self, action):
+        action = np.clip(np.asarray(action, dtype=float).reshape(self.dim), -1.0, 1.0)
+        command = self.command_from_action(action)
+        self.world.step(command)
+        self.steps += 1
+        ee = self.world.ee_position
+        d_prev, d_curr = self.goal_distance, float(np.linalg.norm(ee - self.goal))
+        self.goal_distance = d_curr
+        collided = self.world.in_collision()
+        success = d_curr < self.config.delta_goal
+        terms = reward_terms(self.config.reward, d_prev=d_prev, d_curr=d_curr,
+                             delta_goal=self.config.delta_goal, collided=collided,
+                             action=action, prev_action=self.prev_action,
+                             visits=self.visits.visit(ee))
+        self.prev_action = action
+        terminated = success or (collided and self.config.terminate_on_collision)
+        truncated = (not terminated) and self.steps >= self.max_steps
+        info = {**terms, "is_success": success, "collision": collided,
+                "clearance": self.world.clearance(), "goal_distance": d_curr, "steps": self.steps}
+        return self._observation(), total_reward(terms), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        return self.world.render()
+
+    def close(self):
+        self.world.close()
+
+    # -- helpers ---------------------------------------------------------------------------
+    def command_from_action(self, action: np.ndarray) -> np.ndarray:
+        """Scale a normalised action to an EE velocity (m/s) with its norm capped at the speed limit."""
+        command = np.asarray(action, dtype=float) * self.config.speed_limit
+        speed = np.linalg.norm(command)
+        if speed > self.config.speed_limit:
+            command *= self.config.speed_limit / speed
+        return command
+
+    def action_from_command(self, command: np.ndarray) -> np.ndarray:
+        """The normalised action that commands EE velocity ``command`` (m/s)."""
+        return np.clip(np.asarray(command, dtype=float) / self.config.speed_limit, -1.0, 1.0)
+
+    def _observation(self) -> np.ndarray:
+        return build_observation(self.world.ee_position, self.world.ee_velocity, self.goal,
+                                 self.world.obstacles, self.config.extended_obs)

@@ -1,0 +1,26 @@
+"""Resolved-rate control shared by both stages.
+
+Both arms are commanded in end-effector velocity; the stage turns a Cartesian
+velocity ``v`` into joint rates with damped least squares (Nakamura & Hanafusa
+1986; Wampler 1986), which stays bounded near singularities where the plain
+pseudo-inverse blows up:
+
+    qdot = J^T (J J^T + lambda^2 I)^-1 v
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def damped_least_squares(jacobian: np.ndarray, velocity: np.ndarray, damping: float) -> np.ndarray:
+    """Joint rates ``J^T (J J^T + damping^2 I)^-1 v`` for a ``(m, n)`` Jacobian and ``(m,)`` velocity."""
+    jjt = jacobian @ jacobian.T
+    jjt[np.diag_indices_from(jjt)] += damping * damping
+    return jacobian.T @ np.linalg.solve(jjt, velocity)
+
+
+def scale_to_limits(joint_rates: np.ndarray, limits: np.ndarray) -> np.ndarray:
+    """Scale all joint rates by one factor so none exceeds its limit (keeps the Cartesian direction)."""
+    ratio = np.max(np.abs(joint_rates) / limits)
+    return joint_rates / ratio if ratio > 1.0 else joint_rates

@@ -1,0 +1,99 @@
+"""The observation vector: the paper's state (section III-A), in fixed slots.
+
+    S_t = {end-effector position, obstacle positions, goal position, velocity}
+
+Layout for dimension ``d`` (2 or 3), ``K = 3`` obstacle slots:
+
+=========================  ==========  ======================================
+slice                      size        meaning
+=========================  ==========  ======================================
+``ee``                     d           end-effector position (m)
+``obstacles``              K * d       obstacle centres (m), zeros if absent
+``goal``                   d           goal position (m)
+``ee_velocity``            d           end-effector velocity (m/s)
+``mask``                   K           1 if the slot holds an obstacle, else 0
+=========================  ==========  ======================================
+
+The first ``6 d`` values are the paper's state (12 in 2D, 18 in 3D); the mask
+lets the network tell an absent obstacle from one at the origin.
+
+The opt-in extended observation (``extended=True``) appends what the paper's
+state leaves the network to infer: ``goal - ee`` (d), ``obstacle - ee`` per
+slot (K d), obstacle velocities (K d) and radii (K).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.scenario import MAX_OBSTACLES
+from shared.world import ObstacleState
+
+K = MAX_OBSTACLES
+
+
+def observation_size(dim: int, extended: bool = False) -> int:
+    base = 6 * dim + K
+    return base + (dim + 2 * K * dim + K if extended else 0)
+
+
+def observation_slices(dim: int, extended: bool = False) -> dict[str, slice]:
+    """Name -> slice of each block in the observation vector."""
+    sizes = [("ee", dim), ("obstacles", K * dim), ("goal", dim), ("ee_velocity", dim), ("mask", K)]
+    if extended:
+        sizes += [("goal_rel", dim), ("obstacles_rel", K * dim), ("obstacle_velocities", K * dim),
+                  ("radii", K)]
+    out, start = {}, 0
+    for name, size in sizes:
+        out[name] = slice(start, start + size)
+        start += size
+    return out
+
+
+def observation_labels(dim: int, extended: bool = False) -> list[str]:
+    """A human-readable label for every index (used by docs and tutorial 01)."""
+    axes = "xyz"[:dim]
+    labels = [f"ee_{a}" for a in axes]
+    labels += [f"obstacle{k}_{a}" for k in range(K) for a in axes]
+    labels += [f"goal_{a}" for a in axes] + [f"ee_v{a}" for a in axes]
+    labels += [f"mask{k}" for k in range(K)]
+    if extended:
+        labels += [f"goal_rel_{a}" for a in axes]
+        labels += [f"obstacle{k}_rel_{a}" for k in range(K) for a in axes]
+        labels += [f"obstacle{k}_v{a}" for k in range(K) for a in axes]
+        labels += [f"obstacle{k}_radius" for k in range(K)]
+    return labels
+
+
+def build_observation(ee: np.ndarray, ee_velocity: np.ndarray, goal: np.ndarray,
+                      obstacles: ObstacleState, extended: bool = False) -> np.ndarray:
+    """Assemble the float32 observation from world quantities (see the module table)."""
+    dim = ee.shape[0]
+    n = min(obstacles.count, K)
+    slots = np.zeros((K, dim))
+    slots[:n] = obstacles.positions[:n]
+    mask = np.zeros(K)
+    mask[:n] = 1.0
+    parts = [ee, slots.ravel(), goal, ee_velocity, mask]
+    if extended:
+        rel = np.zeros((K, dim))
+        rel[:n] = obstacles.positions[:n] - ee
+        vel = np.zeros((K, dim))
+        vel[:n] = obstacles.velocities[:n]
+        radii = np.zeros(K)
+        radii[:n] = obstacles.radii[:n]
+        parts += [goal - ee, rel.ravel(), vel.ravel(), radii]
+    return np.concatenate(parts).astype(np.float32)
+
+
+def unpack_observation(obs: np.ndarray, dim: int) -> dict[str, np.ndarray]:
+    """The inverse of :func:`build_observation` for the paper's blocks (works on batches too)."""
+    s = observation_slices(dim)
+    obs = np.asarray(obs)
+    return {
+        "ee": obs[..., s["ee"]],
+        "obstacles": obs[..., s["obstacles"]].reshape(*obs.shape[:-1], K, dim),
+        "goal": obs[..., s["goal"]],
+        "ee_velocity": obs[..., s["ee_velocity"]],
+        "mask": obs[..., s["mask"]],
+    }

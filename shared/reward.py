@@ -1,0 +1,147 @@
+"""The composite reward of the paper, eq. (8), one function per term.
+
+    r = r_dist + r_prog + r_goal + r_time + r_coll + r_move + r_expl        (8)
+
+The paper gives weights for five terms and only names the last two. This
+toolkit defines them (and makes every weight configurable):
+
+* ``r_move = -w_move * ||a_t - a_{t-1}||^2`` on the normalised command in
+  [-1, 1]^dim: a smoothness ("jerk") penalty that discourages chattering
+  commands without discouraging motion itself.
+* ``r_expl = w_expl / sqrt(N(cell))``: a count-based novelty bonus, where
+  ``N`` counts this episode's visits of the end effector to a cubic/square grid
+  cell of side ``expl_cell`` metres (including the current visit).
+
+Presets (:data:`REWARD_PRESETS`): ``paper`` is the dataclass default and keeps
+the paper's five weights exactly, with ``r_move``/``r_expl`` small. The
+``toolkit`` preset is what the training presets use; see its docstring for the
+measured reason.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from shared.errors import ToolkitError
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the eq. (8) terms; the defaults are the paper's."""
+
+    w_dist: float = 10.0
+    """r_dist = -w_dist * ||p_ee - p_goal|| (paper: 10)."""
+    w_prog: float = 30.0
+    """r_prog = w_prog * (d_prev - d_curr) (paper: 30)."""
+    w_goal: float = 500.0
+    """r_goal = w_goal once d_curr < delta_goal (paper: 500)."""
+    w_time: float = 0.1
+    """r_time = -w_time every step (paper: 0.1)."""
+    w_coll: float = 100.0
+    """r_coll = -w_coll on collision (paper: 100)."""
+    w_move: float = 0.05
+    """r_move = -w_move * ||a_t - a_{t-1}||^2 (not in the paper; this toolkit's choice)."""
+    w_expl: float = 0.0
+    """r_expl = w_expl / sqrt(visits of the current grid cell) (not in the paper; off by default)."""
+    expl_cell: float = 0.1
+    """Grid cell size (m) for the r_expl visit counts."""
+
+
+def r_dist(distance: float, w: float) -> float:
+    """Distance penalty of eq. (8): ``-w ||p_ee - p_goal||``."""
+    return -w * distance
+
+
+def r_prog(d_prev: float, d_curr: float, w: float) -> float:
+    """Progress reward of eq. (8): ``w (d_prev - d_curr)``."""
+    return w * (d_prev - d_curr)
+
+
+def r_goal(d_curr: float, delta_goal: float, w: float) -> float:
+    """Goal bonus of eq. (8): ``w 1[d_curr < delta_goal]``."""
+    return w if d_curr < delta_goal else 0.0
+
+
+def r_time(w: float) -> float:
+    """Constant time penalty of eq. (8): ``-w`` per control step."""
+    return -w
+
+
+def r_coll(collided: bool, w: float) -> float:
+    """Collision penalty of eq. (8): ``-w 1[collision]``."""
+    return -w if collided else 0.0
+
+
+def r_move(action: np.ndarray, prev_action: np.ndarray, w: float) -> float:
+    """Motion-smoothness penalty (the paper's r_move, defined here): ``-w ||a_t - a_{t-1}||^2``."""
+    diff = np.asarray(action, dtype=float) - np.asarray(prev_action, dtype=float)
+    return -w * float(diff @ diff)
+
+
+def r_expl(visits: int, w: float) -> float:
+    """Count-based novelty bonus (the paper's r_expl, defined here): ``w / sqrt(N(cell))``."""
+    return w / math.sqrt(max(visits, 1))
+
+
+class VisitCounter:
+    """Per-episode visit counts of the end effector on a grid of ``cell`` metres."""
+
+    def __init__(self, cell: float):
+        self.cell = cell
+        self.counts: dict[tuple[int, ...], int] = {}
+
+    def reset(self) -> None:
+        self.counts.clear()
+
+    def visit(self, position: np.ndarray) -> int:
+        """Count a visit to ``position``'s cell and return that cell's count so far."""
+        key = tuple(np.floor(np.asarray(position) / self.cell).astype(int).tolist())
+        n = self.counts.get(key, 0) + 1
+        self.counts[key] = n
+        return n
+
+
+def reward_terms(cfg: RewardConfig, *, d_prev: float, d_curr: float, delta_goal: float,
+                 collided: bool, action: np.ndarray, prev_action: np.ndarray,
+                 visits: int) -> dict[str, float]:
+    """All seven terms of eq. (8) for one control step, keyed ``r_dist`` ... ``r_expl``."""
+    return {
+        "r_dist": r_dist(d_curr, cfg.w_dist),
+        "r_prog": r_prog(d_prev, d_curr, cfg.w_prog),
+        "r_goal": r_goal(d_curr, delta_goal, cfg.w_goal),
+        "r_time": r_time(cfg.w_time),
+        "r_coll": r_coll(collided, cfg.w_coll),
+        "r_move": r_move(action, prev_action, cfg.w_move),
+        "r_expl": r_expl(visits, cfg.w_expl) if cfg.w_expl else 0.0,
+    }
+
+
+def total_reward(terms: dict[str, float]) -> float:
+    """Eq. (8): the sum of the terms."""
+    return float(sum(terms.values()))
+
+
+PAPER = RewardConfig()
+
+TOOLKIT = replace(PAPER, w_dist=1.0, w_coll=500.0)
+"""The toolkit's training default.
+
+With the paper's weights and termination on collision, an episode that crashes
+early scores better than one that wanders: 400 steps at 0.5 m from the goal
+cost 400 * (10 * 0.5 + 0.1) = -2,040, a crash costs -100 plus the few steps
+before it. An untrained agent therefore learns to crash. Lowering w_dist to 1
+and raising w_coll to 500 makes the crash the worse outcome (about -240 for
+wandering, -500 for a crash) while keeping goal, progress and time terms as
+published. ``tutorials/02_reward_terms.py`` measures this.
+"""
+
+REWARD_PRESETS = {"paper": PAPER, "toolkit": TOOLKIT}
+
+
+def reward_preset(name: str) -> RewardConfig:
+    if name not in REWARD_PRESETS:
+        raise ToolkitError(f"unknown reward preset {name!r}; known: {', '.join(REWARD_PRESETS)}")
+    return REWARD_PRESETS[name]

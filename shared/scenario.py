@@ -1,0 +1,236 @@
+"""Scenarios and suites: the task instances every controller is evaluated on.
+
+A suite is a JSON list of scenarios (units: metres, radians, m/s)::
+
+    [{"name": "open-01", "stage": "2d", "seed": 7,
+      "goal": [0.6, 0.4], "start_joints": [0.1, 1.2, -0.6],
+      "workspace": {"low": [-1.3, -1.3], "high": [1.3, 1.3]},
+      "obstacles": [{"position": [0.3, 0.5], "radius": 0.08, "velocity": [0.0, -0.1]}],
+      "max_steps": 400}]
+
+Only ``name``, ``stage`` and ``goal`` are required. Every problem is reported
+as one line naming the file, the scenario (name and index) and the field, e.g.
+``suite.json: scenario 'open-01' (#0): field 'obstacles[0].radius': must be >= 0, got -0.1``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.errors import ScenarioError, ToolkitError
+from shared.stages import get_stage
+
+#: the observation holds this many obstacle slots (paper: "up to three dynamic obstacles")
+MAX_OBSTACLES = 3
+
+_FIELDS = {"name", "stage", "seed", "goal", "start_joints", "workspace", "obstacles", "max_steps"}
+_OBSTACLE_FIELDS = {"position", "radius", "velocity"}
+
+
+@dataclass(frozen=True)
+class ObstacleSpec:
+    """An obstacle's start: centre (m), radius (m) and constant velocity (m/s)."""
+
+    position: tuple[float, ...]
+    radius: float
+    velocity: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One reaching task: start configuration, goal, workspace and obstacles."""
+
+    name: str
+    stage: str
+    goal: tuple[float, ...]
+    seed: int = 0
+    start_joints: tuple[float, ...] | None = None
+    workspace_low: tuple[float, ...] | None = None
+    workspace_high: tuple[float, ...] | None = None
+    obstacles: tuple[ObstacleSpec, ...] = field(default_factory=tuple)
+    max_steps: int = 400
+
+    @property
+    def group(self) -> str:
+        """The scenario name without its trailing ``-NN`` (how results are grouped)."""
+        return re.sub(r"-\d+$", "", self.name)
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"name": self.name, "stage": self.stage, "seed": self.seed,
+                               "goal": list(self.goal)}
+        if self.start_joints is not None:
+            out["start_joints"] = list(self.start_joints)
+        if self.workspace_low is not None:
+            out["workspace"] = {"low": list(self.workspace_low), "high": list(self.workspace_high)}
+        out["obstacles"] = [{"position": list(o.position), "radius": o.radius,
+                             "velocity": list(o.velocity)} for o in self.obstacles]
+        out["max_steps"] = self.max_steps
+        return out
+
+    def resolved(self) -> Scenario:
+        """A copy with the stage defaults filled in for every optional field."""
+        spec = get_stage(self.stage)
+        return Scenario(
+            name=self.name, stage=self.stage, goal=self.goal, seed=self.seed,
+            start_joints=self.start_joints or spec.default_start_joints,
+            workspace_low=self.workspace_low or spec.workspace_low,
+            workspace_high=self.workspace_high or spec.workspace_high,
+            obstacles=self.obstacles, max_steps=self.max_steps,
+        )
+
+
+class _Where:
+    """Builds the one-line error prefix for a scenario inside a file."""
+
+    def __init__(self, source: str, index: int, name: str | None):
+        self.prefix = f"{source}: scenario {name!r} (#{index})" if name else f"{source}: scenario #{index}"
+
+    def fail(self, fieldname: str, problem: str) -> ScenarioError:
+        return ScenarioError(f"{self.prefix}: field {fieldname!r}: {problem}")
+
+
+def _number(value: Any, where: _Where, fieldname: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise where.fail(fieldname, f"must be a number, got {json.dumps(value)}")
+    if not math.isfinite(value):
+        raise where.fail(fieldname, f"must be finite, got {value}")
+    return float(value)
+
+
+def _vector(value: Any, length: int, where: _Where, fieldname: str) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise where.fail(fieldname, f"must be a list of {length} numbers, got {json.dumps(value)}")
+    if len(value) != length:
+        raise where.fail(fieldname, f"must have {length} values, got {len(value)}")
+    return tuple(_number(v, where, f"{fieldname}[{i}]") for i, v in enumerate(value))
+
+
+def _integer(value: Any, where: _Where, fieldname: str, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise where.fail(fieldname, f"must be an integer, got {json.dumps(value)}")
+    if value < minimum:
+        raise where.fail(fieldname, f"must be >= {minimum}, got {value}")
+    return value
+
+
+def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scenario:
+    """Validate one scenario dict and return a :class:`Scenario` (raises :class:`ScenarioError`)."""
+    name = raw.get("name") if isinstance(raw, dict) else None
+    where = _Where(source, index, name if isinstance(name, str) else None)
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where.prefix}: must be a JSON object, got {json.dumps(raw)[:40]}")
+    for key in raw:
+        if key not in _FIELDS:
+            raise where.fail(key, f"unknown field; allowed: {', '.join(sorted(_FIELDS))}")
+    for key in ("name", "stage", "goal"):
+        if key not in raw:
+            raise where.fail(key, "missing (required: name, stage, goal)")
+    if not isinstance(name, str) or not name:
+        raise where.fail("name", f"must be a non-empty string, got {json.dumps(name)}")
+    stage = raw["stage"]
+    try:
+        spec = get_stage(stage) if isinstance(stage, str) else None
+    except ToolkitError as err:
+        raise where.fail("stage", str(err)) from None
+    if spec is None:
+        raise where.fail("stage", f"must be a string, got {json.dumps(stage)}")
+    dim = spec.dim
+
+    goal = _vector(raw["goal"], dim, where, "goal")
+    seed = _integer(raw.get("seed", 0), where, "seed", 0)
+    max_steps = _integer(raw.get("max_steps", 400), where, "max_steps", 1)
+
+    start = None
+    if "start_joints" in raw:
+        start = _vector(raw["start_joints"], spec.n_joints, where, "start_joints")
+        for i, (q, lo, hi) in enumerate(zip(start, spec.joint_low, spec.joint_high)):
+            if not lo <= q <= hi:
+                raise where.fail(f"start_joints[{i}]", f"{q} is outside the joint limits [{lo}, {hi}]")
+
+    low, high = spec.workspace_low, spec.workspace_high
+    if "workspace" in raw:
+        ws = raw["workspace"]
+        if not isinstance(ws, dict) or set(ws) != {"low", "high"}:
+            raise where.fail("workspace", 'must be {"low": [...], "high": [...]}')
+        low = _vector(ws["low"], dim, where, "workspace.low")
+        high = _vector(ws["high"], dim, where, "workspace.high")
+        if any(lo >= hi for lo, hi in zip(low, high)):
+            raise where.fail("workspace", "low must be below high on every axis")
+    workspace_given = "workspace" in raw
+
+    obstacles_raw = raw.get("obstacles", [])
+    if not isinstance(obstacles_raw, list):
+        raise where.fail("obstacles", "must be a list")
+    if len(obstacles_raw) > MAX_OBSTACLES:
+        raise where.fail("obstacles", f"at most {MAX_OBSTACLES} obstacles fit the observation, got {len(obstacles_raw)}")
+    obstacles = []
+    for j, ob in enumerate(obstacles_raw):
+        tag = f"obstacles[{j}]"
+        if not isinstance(ob, dict):
+            raise where.fail(tag, "must be an object with position, radius, velocity")
+        for key in ob:
+            if key not in _OBSTACLE_FIELDS:
+                raise where.fail(f"{tag}.{key}", "unknown field; allowed: position, radius, velocity")
+        for key in ("position", "radius"):
+            if key not in ob:
+                raise where.fail(f"{tag}.{key}", "missing")
+        position = _vector(ob["position"], dim, where, f"{tag}.position")
+        radius = _number(ob["radius"], where, f"{tag}.radius")
+        if radius <= 0:
+            raise where.fail(f"{tag}.radius", f"must be > 0, got {radius}")
+        velocity = _vector(ob.get("velocity", [0.0] * dim), dim, where, f"{tag}.velocity")
+        if any(not lo <= p <= hi for p, lo, hi in zip(position, low, high)):
+            raise where.fail(f"{tag}.position", f"{list(position)} is outside the workspace")
+        obstacles.append(ObstacleSpec(position, radius, velocity))
+
+    reach = float(np.linalg.norm(np.subtract(goal, spec.base)))
+    if reach > spec.reach:
+        raise where.fail("goal", f"{list(goal)} is {reach:.3f} m from the base, beyond the arm's reach of {spec.reach:.3f} m")
+    if any(not lo <= g <= hi for g, lo, hi in zip(goal, low, high)):
+        raise where.fail("goal", f"{list(goal)} is outside the workspace")
+
+    scenario = Scenario(
+        name=name, stage=stage, goal=goal, seed=seed, start_joints=start,
+        workspace_low=low if workspace_given else None,
+        workspace_high=high if workspace_given else None,
+        obstacles=tuple(obstacles), max_steps=max_steps,
+    )
+    for fieldname, problem in spec.extra_checks(scenario):
+        raise where.fail(fieldname, problem)
+    return scenario
+
+
+def parse_suite(raw: Any, source: str = "<suite>") -> list[Scenario]:
+    """Validate a decoded JSON suite (a non-empty list of scenario objects)."""
+    if isinstance(raw, dict):
+        raw = [raw]
+    if not isinstance(raw, list):
+        raise ScenarioError(f"{source}: a suite must be a JSON list of scenarios")
+    if not raw:
+        raise ScenarioError(f"{source}: the suite is empty; it needs at least one scenario")
+    return [parse_scenario(item, source, i) for i, item in enumerate(raw)]
+
+
+def load_suite(path: str | Path) -> list[Scenario]:
+    """Read and validate a suite file; every problem is one :class:`ScenarioError` line."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ScenarioError(f"{path}: cannot read the suite file ({err.strerror})") from None
+    try:
+        raw = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ScenarioError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
+    return parse_suite(raw, str(path))
+
+
+def save_suite(scenarios: list[Scenario], path: str | Path) -> None:
+    Path(path).write_text(json.dumps([s.to_dict() for s in scenarios], indent=1) + "\n")
