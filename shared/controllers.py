@@ -94,6 +94,9 @@ class GreedyController:
         self.decisions += 1
         parts = unpack_observation(obs, self.dim)
         command = self.gain * (parts["goal"] - parts["ee"])
+        speed = np.linalg.norm(command)
+        if speed > self.speed_limit:  # cap the norm, not each axis, so the direction is kept
+            command *= self.speed_limit / speed
         return (command / self.speed_limit).astype(np.float32)
 
 
