@@ -16,7 +16,7 @@ import numpy as np
 def damped_least_squares(jacobian: np.ndarray, velocity: np.ndarray, damping: float) -> np.ndarray:
     """Joint rates ``J^T (J J^T + damping^2 I)^-1 v`` for a ``(m, n)`` Jacobian and ``(m,)`` velocity."""
     jjt = jacobian @ jacobian.T
-    jjt[np.diag_indices_from(jjt)] += damping * damping
+    jjt.flat[:: jjt.shape[0] + 1] += damping * damping
     return jacobian.T @ np.linalg.solve(jjt, velocity)
 
 

@@ -21,6 +21,8 @@ def reflect_in_box(
     """Fold centres back into ``[low + r, high - r]`` and flip the velocity of each axis that bounced."""
     lo = low[None, :] + radii[:, None]
     hi = high[None, :] - radii[:, None]
+    if ((positions >= lo) & (positions <= hi)).all():  # the common case: no wall reached
+        return positions, velocities
     p = positions.copy()
     v = velocities.copy()
     for _ in range(4):  # one fold per wall is enough for any step shorter than the box

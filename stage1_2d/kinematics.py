@@ -11,6 +11,8 @@ and the end effector is ``p_3``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 LINK_LENGTHS = (0.5, 0.4, 0.3)
@@ -30,8 +32,12 @@ def forward_kinematics(q: np.ndarray, lengths=LINK_LENGTHS) -> np.ndarray:
 
 def jacobian(q: np.ndarray, lengths=LINK_LENGTHS) -> np.ndarray:
     """The 2x3 Jacobian d p_ee / d q: column j sums the links from joint j outward."""
-    phi = np.cumsum(q)
-    lx = -np.asarray(lengths) * np.sin(phi)
-    ly = np.asarray(lengths) * np.cos(phi)
-    # d p_ee / d q_j = sum_{i >= j} L_i (-sin phi_i, cos phi_i)
-    return np.vstack([np.cumsum(lx[::-1])[::-1], np.cumsum(ly[::-1])[::-1]])
+    # d p_ee / d q_j = sum_{i >= j} L_i (-sin phi_i, cos phi_i); scalar math: this runs every step
+    l1, l2, l3 = lengths
+    p1 = float(q[0])
+    p2 = p1 + float(q[1])
+    p3 = p2 + float(q[2])
+    x3, y3 = l3 * math.cos(p3), l3 * math.sin(p3)
+    x2, y2 = x3 + l2 * math.cos(p2), y3 + l2 * math.sin(p2)
+    x1, y1 = x2 + l1 * math.cos(p1), y2 + l1 * math.sin(p1)
+    return np.array([[-y1, -y2, -y3], [x1, x2, x3]])

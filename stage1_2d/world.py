@@ -127,6 +127,7 @@ class PlanarArmWorld:
         self.goal = np.asarray(scenario.goal, dtype=float)
         self._build(np.asarray(scenario.start_joints, dtype=float))
         self._touched = False
+        self._clearance = self._compute_clearance()
 
     def step(self, ee_velocity_command: np.ndarray) -> None:
         q = self.joint_positions
@@ -137,14 +138,15 @@ class PlanarArmWorld:
             motor.rate = -float(rate)  # pymunk's SimpleMotor drives b.w - a.w = -rate
         T = self.control_period
         next_p, next_v = self.field.peek(T)
-        for body, p0, p1 in zip(self.obstacle_bodies, self.field.positions, next_p):
-            body.velocity = tuple((p1 - p0) / T)
+        for body, v in zip(self.obstacle_bodies, ((next_p - self.field.positions) / T).tolist()):
+            body.velocity = v
         self._touched = False
         for _ in range(self.config.substeps):
             self.space.step(self._dt)
         self.field.positions, self.field.velocities = next_p, next_v
-        for body, p in zip(self.obstacle_bodies, next_p):
-            body.position = tuple(p)
+        for body, p in zip(self.obstacle_bodies, next_p.tolist()):
+            body.position = p
+        self._clearance = self._compute_clearance()
 
     @property
     def ee_position(self) -> np.ndarray:
@@ -156,8 +158,8 @@ class PlanarArmWorld:
 
     @property
     def joint_positions(self) -> np.ndarray:
-        a = [b.angle for b in self.links]
-        return np.array([a[0], a[1] - a[0], a[2] - a[1]])
+        a0, a1, a2 = (b.angle for b in self.links)
+        return np.array([a0, a1 - a0, a2 - a1])
 
     @property
     def joint_velocities(self) -> np.ndarray:
@@ -169,18 +171,21 @@ class PlanarArmWorld:
         return self.field.state()
 
     def link_points(self) -> np.ndarray:
-        pts = [np.array(b.position) for b in self.links]
-        return np.vstack(pts + [self.ee_position])
+        pts = [tuple(b.position) for b in self.links]
+        return np.array(pts + [tuple(self.links[-1].local_to_world((self.lengths[-1], 0.0)))])
 
-    def clearance(self) -> float:
+    def _compute_clearance(self) -> float:
         if self.field.radii.size == 0:
             return float("inf")
         pts = self.link_points()
         d = points_to_segments_distance(self.field.positions, pts[:-1], pts[1:])
         return float((d.min(axis=1) - self.field.radii).min() - self.config.link_radius)
 
+    def clearance(self) -> float:
+        return self._clearance
+
     def in_collision(self) -> bool:
-        return self._touched or self.clearance() <= 0.0
+        return self._touched or self._clearance <= 0.0
 
     def render(self) -> np.ndarray:
         from shared.plotting import render_scene
