@@ -71,9 +71,10 @@ class PlanarArmWorld:
         self._rate_limits = np.full(3, cfg.max_joint_rate)
         self._dt = cfg.control_period / cfg.substeps
         self.field = ObstacleField(2, np.array([-1.3, -1.3]), np.array([1.3, 1.3]))
-        self.space: pymunk.Space | None = None
         self.goal = np.zeros(2)
         self._touched = False
+        self._build(np.zeros(3))  # a valid arm before the first reset, so every property answers
+        self._clearance = float("inf")
 
     # -- construction ----------------------------------------------------------------------
     def _build(self, q: np.ndarray) -> None:
