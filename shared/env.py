@@ -8,7 +8,7 @@ the reward of eq. (8) and the episode rules. It is registered as
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
@@ -118,7 +118,8 @@ class ArmReachEnv(gym.Env):
     def __init__(self, stage: str = "2d", config: EnvConfig | None = None,
                  scenarios: list[Scenario] | None = None, render_mode: str | None = None):
         self.stage = get_stage(stage)
-        self.config = config or EnvConfig()
+        # a private copy: the curriculum changes ``difficulty`` per env, never the caller's object
+        self.config = replace(config) if config is not None else EnvConfig()
         self.scenarios = list(scenarios) if scenarios else None
         self.metadata = {**self.metadata, "render_modes": list(self.stage.render_modes)}
         if render_mode is not None and render_mode not in self.stage.render_modes:
@@ -198,6 +199,10 @@ class ArmReachEnv(gym.Env):
         self.world.close()
 
     # -- helpers ---------------------------------------------------------------------------
+    def set_difficulty(self, level: int) -> None:
+        """Generate the following episodes' scenarios at ``level`` (used by the curriculum)."""
+        self.config.difficulty = int(level)
+
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         """Scale a normalised action to an EE velocity (m/s) with its norm capped at the speed limit."""
         command = np.asarray(action, dtype=float) * self.config.speed_limit

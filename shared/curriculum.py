@@ -1,0 +1,79 @@
+"""Curriculum learning (the paper's contribution 3, section VII-A).
+
+Training starts on the easiest level of :data:`shared.suites.LEVELS` (open
+reaching) and moves up one level -- more, larger and faster obstacles, farther
+goals -- once the rolling success rate over the last ``window`` episodes at the
+current level reaches ``promote_at``. The paper gives no schedule; this rule
+and its thresholds are this toolkit's, and configurable.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+
+@dataclass
+class CurriculumConfig:
+    """When to move to the next difficulty level."""
+
+    enabled: bool = True
+    """Use the curriculum; False trains on ``levels[-1]`` from the start."""
+    levels: tuple[int, ...] = (0, 1, 2, 3)
+    """Difficulty levels (indices into ``shared.suites.LEVELS``), easiest first."""
+    promote_at: float = 0.6
+    """Rolling success rate at which the next level starts."""
+    window: int = 40
+    """Episodes in the rolling success rate (counted at the current level only)."""
+    min_episodes: int = 20
+    """Episodes at least spent on a level before a promotion."""
+
+
+@dataclass
+class Curriculum:
+    """Tracks episode outcomes and the current level; checkpointable via :meth:`state_dict`."""
+
+    config: CurriculumConfig = field(default_factory=CurriculumConfig)
+    stage_index: int = 0
+    episodes_at_level: int = 0
+
+    def __post_init__(self):
+        if not self.config.enabled:
+            self.stage_index = len(self.config.levels) - 1
+        self.recent: deque[bool] = deque(maxlen=self.config.window)
+
+    @property
+    def difficulty(self) -> int:
+        """The current difficulty level (an index into ``shared.suites.LEVELS``)."""
+        return self.config.levels[self.stage_index]
+
+    @property
+    def at_last_level(self) -> bool:
+        return self.stage_index == len(self.config.levels) - 1
+
+    @property
+    def success_rate(self) -> float:
+        return sum(self.recent) / len(self.recent) if self.recent else 0.0
+
+    def record(self, success: bool) -> bool:
+        """Count one finished episode; returns True if this promoted to the next level."""
+        self.recent.append(bool(success))
+        self.episodes_at_level += 1
+        if (self.config.enabled and not self.at_last_level
+                and self.episodes_at_level >= self.config.min_episodes
+                and len(self.recent) == self.config.window  # a full window, not a lucky start
+                and self.success_rate >= self.config.promote_at):
+            self.stage_index += 1
+            self.episodes_at_level = 0
+            self.recent.clear()
+            return True
+        return False
+
+    def state_dict(self) -> dict:
+        return {"stage_index": self.stage_index, "episodes_at_level": self.episodes_at_level,
+                "recent": list(self.recent)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.stage_index = int(state["stage_index"])
+        self.episodes_at_level = int(state["episodes_at_level"])
+        self.recent = deque((bool(x) for x in state["recent"]), maxlen=self.config.window)
