@@ -1,0 +1,367 @@
+"""The neural networks of the agents (paper section V, "Neural Network Architecture").
+
+Two policies share one interface, so one PPO update trains both::
+
+    action, logp, value = policy.act(obs)                 # rollout (no grad), numpy-free torch
+    logp, entropy, value = policy.evaluate(obs, action)   # update (with grad)
+    value = policy.value(obs)
+
+* :class:`ActorCritic` - the flat PPO agent: a Gaussian policy over the env's
+  Box action with a state-independent learned ``log_std`` (CleanRL's
+  ``ppo_continuous_action``). By default actor and critic are separate
+  MLPs 128-128 with tanh (the usual continuous-control choice; the paper gives
+  sizes only for the options network). ``shared_backbone``/``activation``/
+  ``tanh_mean`` switch it to the options network's layout, which the
+  SMDP-reduces-to-PPO test uses.
+* :class:`OptionsActorCritic` - the paper's hierarchical actor-critic for the
+  SMDP agent, layer by layer as published, plus the duration policy of eq. (5).
+
+:class:`RunningMeanStd` is the observation normaliser (Welford / Chan et al.'s
+parallel update); its statistics travel in every checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch import nn
+
+LOG_2PI = math.log(2.0 * math.pi)
+ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
+
+
+# -- observation normaliser ---------------------------------------------------------------
+class RunningMeanStd:
+    """Running mean and variance of a stream of vectors (parallel Welford update).
+
+    ``normalize(x) = clip((x - mean) / sqrt(var + eps), -clip, clip)``. ``update``
+    merges a batch with Chan et al.'s formula, so batches of any size give the
+    same statistics as one-by-one updates.
+    """
+
+    def __init__(self, shape: tuple[int, ...], clip: float = 10.0, eps: float = 1e-8):
+        self.mean = np.zeros(shape, dtype=np.float64)
+        self.var = np.ones(shape, dtype=np.float64)
+        self.count = 1e-4  # SB3/CleanRL's prior count: avoids a division by zero on the first batch
+        self.clip = clip
+        self.eps = eps
+
+    def update(self, batch: np.ndarray) -> None:
+        batch = np.asarray(batch, dtype=np.float64).reshape(-1, *self.mean.shape)
+        b_mean, b_var, b_count = batch.mean(axis=0), batch.var(axis=0), batch.shape[0]
+        delta = b_mean - self.mean
+        total = self.count + b_count
+        self.mean = self.mean + delta * b_count / total
+        m2 = self.var * self.count + b_var * b_count + delta**2 * self.count * b_count / total
+        self.var = m2 / total
+        self.count = total
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        out = (x - self.mean) / np.sqrt(self.var + self.eps)
+        return np.clip(out, -self.clip, self.clip).astype(np.float32)
+
+    def state_dict(self) -> dict:
+        return {"mean": self.mean.copy(), "var": self.var.copy(), "count": self.count,
+                "clip": self.clip, "eps": self.eps}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.mean = np.array(state["mean"], dtype=np.float64)
+        self.var = np.array(state["var"], dtype=np.float64)
+        self.count = float(state["count"])
+        self.clip = float(state.get("clip", self.clip))
+        self.eps = float(state.get("eps", self.eps))
+
+
+class IdentityNormalizer:
+    """Stands in for :class:`RunningMeanStd` when observation normalisation is off."""
+
+    def update(self, batch: np.ndarray) -> None:
+        pass
+
+    def normalize(self, x: np.ndarray) -> np.ndarray:
+        return np.asarray(x, dtype=np.float32)
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        pass
+
+
+# -- building blocks ----------------------------------------------------------------------
+def layer_init(layer: nn.Linear, std: float = math.sqrt(2), bias: float = 0.0,
+               orthogonal: bool = True) -> nn.Linear:
+    """Orthogonal weights with gain ``std`` and constant bias (PPO's "implementation detail")."""
+    if orthogonal:
+        nn.init.orthogonal_(layer.weight, std)
+        nn.init.constant_(layer.bias, bias)
+    return layer
+
+
+def mlp(sizes: list[int], activation: str, orthogonal: bool, last_activation: bool = True) -> nn.Sequential:
+    """Linear-act-Linear-act... over ``sizes``; the last activation is optional."""
+    layers: list[nn.Module] = []
+    for i in range(len(sizes) - 1):
+        layers.append(layer_init(nn.Linear(sizes[i], sizes[i + 1]), orthogonal=orthogonal))
+        if last_activation or i < len(sizes) - 2:
+            layers.append(ACTIVATIONS[activation]())
+    return nn.Sequential(*layers)
+
+
+def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
+    """log N(x; mean, exp(log_std)^2) summed over the last axis (diagonal Gaussian)."""
+    z = (x - mean) * torch.exp(-log_std)
+    return (-0.5 * z * z - log_std - 0.5 * LOG_2PI).sum(-1)
+
+
+def gaussian_entropy(log_std: torch.Tensor) -> torch.Tensor:
+    """Entropy of a diagonal Gaussian, summed over the last axis: sum(log_std + 0.5 log(2 pi e))."""
+    return (log_std + 0.5 * (LOG_2PI + 1.0)).sum(-1)
+
+
+# -- flat PPO -----------------------------------------------------------------------------
+class ActorCritic(nn.Module):
+    """Gaussian actor-critic for a Box action: ``a ~ N(mu(s), exp(log_std)^2)``, ``V(s)``.
+
+    Shapes: ``obs (B, obs_dim)``, ``action (B, act_dim)``, ``logp/entropy/value (B,)``.
+    """
+
+    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...] = (128, 128),
+                 activation: str = "tanh", orthogonal_init: bool = True, log_std_init: float = 0.0,
+                 shared_backbone: bool = False, tanh_mean: bool = False):
+        super().__init__()
+        self.shared_backbone = shared_backbone
+        self.tanh_mean = tanh_mean
+        sizes = [obs_dim, *hidden]
+        if shared_backbone:
+            self.backbone = mlp(sizes, activation, orthogonal_init)
+        else:
+            self.actor_body = mlp(sizes, activation, orthogonal_init)
+            self.critic_body = mlp(sizes, activation, orthogonal_init)
+        # small actor gain: the initial policy is close to N(0, exp(log_std_init)), CleanRL's 0.01
+        self.actor_head = layer_init(nn.Linear(hidden[-1], act_dim), std=0.01, orthogonal=orthogonal_init)
+        self.critic_head = layer_init(nn.Linear(hidden[-1], 1), std=1.0, orthogonal=orthogonal_init)
+        self.log_std = nn.Parameter(torch.full((act_dim,), float(log_std_init)))
+
+    def _features(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        if self.shared_backbone:
+            h = self.backbone(obs)
+            return h, h
+        return self.actor_body(obs), self.critic_body(obs)
+
+    def _mean(self, h: torch.Tensor) -> torch.Tensor:
+        mean = self.actor_head(h)
+        return torch.tanh(mean) if self.tanh_mean else mean
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.critic_head(self._features(obs)[1]).squeeze(-1)
+
+    def act(self, obs: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
+        """Sample (or take the mean of) the policy: returns ``action, logp, value``."""
+        ha, hc = self._features(obs)
+        mean = self._mean(ha)
+        if deterministic:
+            action = mean
+        else:
+            noise = torch.randn(mean.shape, generator=generator)
+            action = mean + noise * torch.exp(self.log_std)
+        return action, gaussian_log_prob(action, mean, self.log_std), self.critic_head(hc).squeeze(-1)
+
+    def numpy_snapshot(self) -> NumpyActorCritic:
+        """A numpy copy of the current weights for fast rollouts (see :class:`NumpyActorCritic`)."""
+        return NumpyActorCritic(self)
+
+    def evaluate(self, obs: torch.Tensor, action: torch.Tensor):
+        """``log pi(a|s)``, entropy and ``V(s)`` for a batch (the PPO update's forward pass)."""
+        ha, hc = self._features(obs)
+        mean = self._mean(ha)
+        log_std = self.log_std.expand_as(mean)
+        return (gaussian_log_prob(action, mean, log_std), gaussian_entropy(log_std),
+                self.critic_head(hc).squeeze(-1))
+
+
+class NumpyActorCritic:
+    """The same forward pass as :class:`ActorCritic` in numpy, for the rollout loop.
+
+    A batch-1 MLP forward costs ~36 us in torch and ~8 us in numpy on this
+    machine (docs ANCHORS), and the rollout needs no gradients; the update
+    still runs in torch. Refresh the snapshot after every update.
+    """
+
+    def __init__(self, net: ActorCritic):
+        def layers(seq):
+            out = []
+            for m in seq:
+                if isinstance(m, nn.Linear):
+                    out.append([m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy(), None])
+                else:
+                    out[-1][2] = np.tanh if isinstance(m, nn.Tanh) else (lambda x: np.maximum(x, 0.0))
+            return out
+        self.shared = net.shared_backbone
+        if self.shared:
+            self.body = layers(net.backbone)
+        else:
+            self.actor_body, self.critic_body = layers(net.actor_body), layers(net.critic_body)
+        self.actor_head = layers([net.actor_head])[0]
+        self.critic_head = layers([net.critic_head])[0]
+        self.tanh_mean = net.tanh_mean
+        self.log_std = net.log_std.detach().numpy().astype(np.float64).copy()
+        self.std = np.exp(self.log_std)
+
+    @staticmethod
+    def _run(x, layers):
+        for w, b, act in layers:
+            x = x @ w + b
+            if act is not None:
+                x = act(x)
+        return x
+
+    def act(self, obs: np.ndarray, deterministic: bool, rng: np.random.Generator):
+        if self.shared:
+            ha = hc = self._run(obs, self.body)
+        else:
+            ha, hc = self._run(obs, self.actor_body), self._run(obs, self.critic_body)
+        w, b, _ = self.actor_head
+        mean = ha @ w + b
+        if self.tanh_mean:
+            mean = np.tanh(mean)
+        if deterministic:
+            action = mean
+            logp = (-self.log_std - 0.5 * LOG_2PI).sum() * np.ones(mean.shape[0])
+        else:
+            noise = rng.standard_normal(mean.shape)
+            action = mean + noise * self.std
+            logp = (-0.5 * noise * noise - self.log_std - 0.5 * LOG_2PI).sum(-1)
+        w, b, _ = self.critic_head
+        value = (hc @ w + b)[:, 0]
+        return action.astype(np.float32), logp.astype(np.float32), value
+
+    def value(self, obs: np.ndarray) -> np.ndarray:
+        hc = self._run(obs, self.body if self.shared else self.critic_body)
+        w, b, _ = self.critic_head
+        return (hc @ w + b)[:, 0]
+
+
+# -- the paper's hierarchical options network ----------------------------------------------
+class OptionsActorCritic(nn.Module):
+    """The paper's hierarchical actor-critic (section V) with the duration policy of eq. (5).
+
+    =====================  ====================================================  ==============
+    part                   layers (as published)                                 output
+    =====================  ====================================================  ==============
+    backbone               Linear(state,128)-ReLU-Linear(128,128)-ReLU            h (128)
+    actor head, option o   Linear(128, param_dim)-Tanh                           mean of param
+    log_stds               parameter (num_options, param_dim)                    std of param
+    critic head, option o  Linear(128, 1)                                        V_o(s)
+    option selector        Linear(state,64)-ReLU-Linear(64,num_options)          logits of o
+    duration head (ours)   Linear(128, num_options * max_duration) on h          logits of d|o
+    =====================  ====================================================  ==============
+
+    The paper names pi_d(d|s) but not its layers; here it is a linear head on the
+    shared backbone whose row for the chosen option gives a categorical over
+    d = 1..max_duration, i.e. pi_d(d|s, o).
+
+    A decision is ``(o, param, d)``, stored as one float vector
+    ``[o, param_1..param_P, d]`` (continuous mode) or ``[o, d]`` (discrete mode,
+    where every option uses its default parameter and the Gaussian heads are
+    unused). Its log-probability factorises as eq. (5) with the option choice::
+
+        log pi(o, a, d | s) = log pi_o(o|s) + log pi_a(a|s,o) + log pi_d(d|s,o)
+
+    and the entropy is the sum of the three entropies at the chosen option.
+
+    The state value is the selector-weighted mean of the option critics,
+    ``V(s) = sum_o pi_o(o|s) V_o(s)`` with the weights detached (the value
+    loss trains the critics, never the selector). With one option, ``V = V_0``.
+    """
+
+    def __init__(self, obs_dim: int, param_dim: int, num_options: int = 2, max_duration: int = 8,
+                 continuous: bool = True, orthogonal_init: bool = True, log_std_init: float = 0.0):
+        super().__init__()
+        self.param_dim = param_dim
+        self.num_options = num_options
+        self.max_duration = max_duration
+        self.continuous = continuous
+        o = orthogonal_init
+        self.backbone = mlp([obs_dim, 128, 128], "relu", o)
+        self.actor_heads = nn.ModuleList(
+            nn.Sequential(layer_init(nn.Linear(128, param_dim), std=0.01, orthogonal=o), nn.Tanh())
+            for _ in range(num_options))
+        self.log_stds = nn.Parameter(torch.full((num_options, param_dim), float(log_std_init)))
+        self.critic_heads = nn.ModuleList(layer_init(nn.Linear(128, 1), std=1.0, orthogonal=o)
+                                          for _ in range(num_options))
+        self.selector = nn.Sequential(layer_init(nn.Linear(obs_dim, 64), orthogonal=o), nn.ReLU(),
+                                      layer_init(nn.Linear(64, num_options), std=0.01, orthogonal=o))
+        self.duration_head = layer_init(nn.Linear(128, num_options * max_duration), std=0.01, orthogonal=o)
+
+    @property
+    def action_size(self) -> int:
+        """Length of the stored decision vector ``[o, (param...), d]``."""
+        return 2 + (self.param_dim if self.continuous else 0)
+
+    def _heads(self, obs: torch.Tensor):
+        h = self.backbone(obs)
+        means = torch.stack([head(h) for head in self.actor_heads], dim=1)          # (B, K, P)
+        values = torch.cat([head(h) for head in self.critic_heads], dim=1)           # (B, K)
+        option_logits = self.selector(obs)                                           # (B, K)
+        duration_logits = self.duration_head(h).view(-1, self.num_options, self.max_duration)
+        return means, values, option_logits, duration_logits
+
+    @staticmethod
+    def _state_value(values: torch.Tensor, option_logp: torch.Tensor) -> torch.Tensor:
+        return (torch.exp(option_logp).detach() * values).sum(-1)
+
+    def value(self, obs: torch.Tensor) -> torch.Tensor:
+        _, values, option_logits, _ = self._heads(obs)
+        return self._state_value(values, torch.log_softmax(option_logits, -1))
+
+    def _decision_log_prob(self, means, option_logp, duration_logits, option, param, duration_index):
+        """Eq. (5) with the option choice; returns ``logp`` and the entropy, both ``(B,)``."""
+        rows = torch.arange(option.shape[0])
+        logp = option_logp[rows, option]
+        entropy = -(torch.exp(option_logp) * option_logp).sum(-1)
+        d_logp = torch.log_softmax(duration_logits[rows, option], -1)                 # (B, D)
+        logp = logp + d_logp[rows, duration_index]
+        entropy = entropy - (torch.exp(d_logp) * d_logp).sum(-1)
+        if self.continuous:
+            log_std = self.log_stds[option]
+            logp = logp + gaussian_log_prob(param, means[rows, option], log_std)
+            entropy = entropy + gaussian_entropy(log_std)
+        return logp, entropy
+
+    def act(self, obs: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
+        """Sample a decision (or take the modes): returns ``decision (B, action_size), logp, value``."""
+        means, values, option_logits, duration_logits = self._heads(obs)
+        option_logp = torch.log_softmax(option_logits, -1)
+        rows = torch.arange(obs.shape[0])
+        if deterministic:
+            option = option_logits.argmax(-1)
+            d_index = duration_logits[rows, option].argmax(-1)
+        else:
+            option = torch.multinomial(torch.exp(option_logp), 1, generator=generator).squeeze(-1)
+            d_probs = torch.softmax(duration_logits[rows, option], -1)
+            d_index = torch.multinomial(d_probs, 1, generator=generator).squeeze(-1)
+        parts = [option.unsqueeze(-1).float()]
+        param = None
+        if self.continuous:
+            mean = means[rows, option]
+            if deterministic:
+                param = mean
+            else:
+                param = mean + torch.randn(mean.shape, generator=generator) * torch.exp(self.log_stds[option])
+            parts.append(param)
+        parts.append((d_index + 1).unsqueeze(-1).float())
+        logp, _ = self._decision_log_prob(means, option_logp, duration_logits, option, param, d_index)
+        return torch.cat(parts, -1), logp, self._state_value(values, option_logp)
+
+    def evaluate(self, obs: torch.Tensor, decision: torch.Tensor):
+        """``log pi(o,a,d|s)`` (eq. 5), entropy and ``V(s)`` for stored decisions."""
+        means, values, option_logits, duration_logits = self._heads(obs)
+        option_logp = torch.log_softmax(option_logits, -1)
+        option = decision[:, 0].long()
+        d_index = decision[:, -1].long() - 1
+        param = decision[:, 1:1 + self.param_dim] if self.continuous else None
+        logp, entropy = self._decision_log_prob(means, option_logp, duration_logits, option, param, d_index)
+        return logp, entropy, self._state_value(values, option_logp)

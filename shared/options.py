@@ -1,0 +1,291 @@
+"""Macro-actions (options) and their executor (paper sections III-A, III-B, IV-C).
+
+Background
+----------
+In the SMDP formulation the agent does not pick a velocity every control step:
+it picks a macro-action, its parameter and a duration ``d``; a low-level
+controller then runs for up to ``d`` primitive steps, and the agent sees one
+transition with the discounted reward of eq. (6).
+
+The two macro-actions (``param`` is in [-1, 1]^dim; 0 is the default used in
+the discrete mode):
+
+======  ================  ===========================================================
+index   name              waypoint the low level steers the end effector to
+======  ================  ===========================================================
+0       Move to Waypoint  ``goal + param * waypoint_scale`` (anchor "goal", default) or
+                          ``ee + param * waypoint_scale`` (anchor "ee"); fixed when
+                          the option starts
+1       Avoid Obstacle    a point on the circle/sphere of radius ``r + avoid_margin``
+                          around the obstacle nearest to the end effector, in the
+                          direction ``unit(t + param)``, where ``t`` is the unit
+                          tangent at the EE's bearing pointing toward the goal's
+                          side; recomputed every step as obstacle and EE move (so
+                          the EE orbits the obstacle toward the goal). Without
+                          obstacles it steers to the goal.
+======  ================  ===========================================================
+
+Key equation
+------------
+    R(s, a, d, s') = sum_{i=0}^{d-1} gamma^i r(s_i, a)                      (6)
+
+Rolling-horizon re-evaluation: an option ends before its ``d`` steps on
+success, collision (any episode termination), truncation, or when the arm's
+clearance drops below ``safety_radius`` having been at least ``safety_radius``
+when the option started (an obstacle *entered* the safety radius; an option
+started inside it is not stopped for that, or the agent could never act there
+for more than one step). The transition records the duration actually run.
+
+The low level is pluggable: ``OptionsConfig.low_level(env_unwrapped,
+option_index, waypoint) -> action`` or ``-> (action, layer_name)``; the default
+is proportional EE-velocity control toward the waypoint (layer ``"option"``).
+The MPC layer and the hybrid switching rule plug in here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from shared.smdp import smdp_return
+
+OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle")
+MOVE_TO_WAYPOINT, AVOID_OBSTACLE = 0, 1
+
+
+@dataclass
+class OptionsConfig:
+    """Macro-action settings of the SMDP agent."""
+
+    mode: str = "continuous"
+    """"continuous": the agent picks option, parameter and duration; "discrete": option and duration."""
+    max_duration: int = 8
+    """Largest duration d (primitive steps) the agent may choose; d is in 1..max_duration."""
+    gamma: float = 0.99
+    """Discount of eq. (6); training sets it to the PPO gamma."""
+    waypoint_anchor: str = "goal"
+    """Move to Waypoint's reference point: "goal" or "ee"."""
+    waypoint_scale: float = 0.3
+    """Metres of waypoint offset per unit of parameter."""
+    avoid_margin: float = 0.12
+    """Avoid Obstacle's detour radius beyond the obstacle's radius (m)."""
+    safety_radius: float = 0.05
+    """Clearance (m) whose crossing ends an option early (rolling-horizon re-evaluation)."""
+    gain: float = 4.0
+    """Proportional gain (1/s) of the default low level: v = gain * (waypoint - ee), capped."""
+    low_level: Callable[..., Any] | None = field(default=None, repr=False, compare=False)
+    """Optional low level ``(env_unwrapped, option, waypoint) -> action | (action, layer)``; not saved."""
+
+    def to_dict(self) -> dict[str, Any]:
+        data = asdict(self)
+        data.pop("low_level")
+        return data
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> OptionsConfig:
+        return cls(**{k: v for k, v in data.items() if k != "low_level"})
+
+    @property
+    def num_options(self) -> int:
+        return len(OPTION_NAMES)
+
+
+# -- waypoints of the two macro-actions ---------------------------------------------------
+def unit(v: np.ndarray, eps: float = 1e-9) -> np.ndarray:
+    n = np.linalg.norm(v)
+    return v / n if n > eps else np.zeros_like(v)
+
+
+def _perpendicular(e: np.ndarray) -> np.ndarray:
+    """Some unit vector perpendicular to unit vector ``e`` (2D: rotated +90 degrees)."""
+    if e.shape[0] == 2:
+        return np.array([-e[1], e[0]])
+    axis = np.eye(e.shape[0])[int(np.argmin(np.abs(e)))]
+    return unit(np.cross(e, axis))
+
+
+def move_to_waypoint_target(ee: np.ndarray, goal: np.ndarray, param: np.ndarray, cfg: OptionsConfig):
+    """Move to Waypoint: the anchor (goal or EE) plus ``param * waypoint_scale``."""
+    anchor = goal if cfg.waypoint_anchor == "goal" else ee
+    return anchor + np.asarray(param) * cfg.waypoint_scale
+
+
+def nearest_obstacle(ee: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> int | None:
+    """Index of the obstacle whose surface is nearest to the end effector (None if there is none)."""
+    if radii.shape[0] == 0:
+        return None
+    return int(np.argmin(np.linalg.norm(positions - ee, axis=1) - radii))
+
+
+def avoid_obstacle_target(ee: np.ndarray, goal: np.ndarray, centre: np.ndarray, radius: float,
+                          param: np.ndarray, cfg: OptionsConfig) -> np.ndarray:
+    """Avoid Obstacle: a point at ``radius + avoid_margin`` from the obstacle centre.
+
+    Direction ``unit(t + param)``: ``t`` is the unit tangent at the EE's bearing
+    ``e = unit(ee - centre)`` that points toward the goal, i.e. the part of
+    ``goal - centre`` perpendicular to ``e``.
+    """
+    e = unit(ee - centre)
+    if not e.any():
+        e = unit(goal - centre)
+    to_goal = goal - centre
+    t = unit(to_goal - (to_goal @ e) * e)
+    if not t.any():
+        t = _perpendicular(e)
+    u = unit(t + np.asarray(param))
+    if not u.any():
+        u = e
+    return centre + (radius + cfg.avoid_margin) * u
+
+
+def proportional_low_level(env, option: int, waypoint: np.ndarray, gain: float = 4.0) -> np.ndarray:
+    """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action."""
+    command = gain * (waypoint - env.world.ee_position)
+    limit = env.config.speed_limit
+    speed = np.linalg.norm(command)
+    if speed > limit:
+        command *= limit / speed
+    return env.action_from_command(command)
+
+
+# -- the executor shared by the wrapper and the evaluation controller ------------------------
+class OptionExecutor:
+    """Runs one macro-action primitive step by primitive step.
+
+    Use::
+
+        executor.begin(env_unwrapped, decision)       # decision = [o, (param...), d]
+        while True:
+            action = executor.action(env_unwrapped)   # one primitive step's normalised action
+            ... env.step(action) ...
+            if executor.advance(info, terminated, truncated):
+                break                                 # executor.ended_by says why
+    """
+
+    def __init__(self, config: OptionsConfig, dim: int):
+        self.config = config
+        self.dim = dim
+        self.option = 0
+        self.param = np.zeros(dim)
+        self.duration = 1
+        self.steps = 0
+        self.waypoint = np.zeros(dim)
+        self.obstacle: int | None = None
+        self.started_inside = False
+        self.layer = "option"
+        self.ended_by = ""
+
+    @property
+    def param_dim(self) -> int:
+        return self.dim if self.config.mode == "continuous" else 0
+
+    def action_space(self) -> spaces.Box:
+        """Box ``[o, param_1..param_P, d]`` (continuous) or ``[o, d]`` (discrete); o and d are rounded."""
+        cfg = self.config
+        low = [0.0] + [-1.0] * self.param_dim + [1.0]
+        high = [cfg.num_options - 1.0] + [1.0] * self.param_dim + [float(cfg.max_duration)]
+        return spaces.Box(np.array(low, np.float32), np.array(high, np.float32), dtype=np.float32)
+
+    def decode(self, decision) -> tuple[int, np.ndarray, int]:
+        """``decision`` vector -> (option index, parameter, duration), rounded and clipped."""
+        decision = np.asarray(decision, dtype=float).ravel()
+        option = int(np.clip(np.rint(decision[0]), 0, self.config.num_options - 1))
+        duration = int(np.clip(np.rint(decision[-1]), 1, self.config.max_duration))
+        if self.config.mode == "continuous":
+            param = np.clip(decision[1:1 + self.dim], -1.0, 1.0)
+        else:
+            param = np.zeros(self.dim)
+        return option, param, duration
+
+    def begin(self, env, decision) -> None:
+        """Start the macro-action ``decision`` in the (unwrapped) env."""
+        self.option, self.param, self.duration = self.decode(decision)
+        self.steps = 0
+        self.ended_by = ""
+        world = env.world
+        self.started_inside = world.clearance() < self.config.safety_radius
+        obstacles = world.obstacles
+        self.obstacle = nearest_obstacle(world.ee_position, obstacles.positions, obstacles.radii)
+        self.waypoint = self._waypoint(env)
+
+    def _waypoint(self, env) -> np.ndarray:
+        ee, goal = env.world.ee_position, np.asarray(env.goal, dtype=float)
+        if self.option == MOVE_TO_WAYPOINT or self.obstacle is None:
+            return move_to_waypoint_target(ee, goal, self.param if self.option == MOVE_TO_WAYPOINT
+                                           else np.zeros(self.dim), self.config)
+        obstacles = env.world.obstacles
+        return avoid_obstacle_target(ee, goal, obstacles.positions[self.obstacle],
+                                     float(obstacles.radii[self.obstacle]), self.param, self.config)
+
+    def action(self, env) -> np.ndarray:
+        """The low level's normalised action for the next primitive step (sets ``self.layer``)."""
+        if self.option == AVOID_OBSTACLE and self.obstacle is not None and self.steps > 0:
+            self.waypoint = self._waypoint(env)  # the obstacle moved: keep orbiting it
+        if self.config.low_level is None:
+            self.layer = "option"
+            return proportional_low_level(env, self.option, self.waypoint, self.config.gain)
+        out = self.config.low_level(env, self.option, self.waypoint)
+        if isinstance(out, tuple):
+            out, self.layer = out
+        else:
+            self.layer = "custom"
+        return np.asarray(out, dtype=np.float32)
+
+    def advance(self, info: dict[str, Any], terminated: bool = False, truncated: bool = False) -> bool:
+        """Count the step just taken; True when the option ends (reason in ``ended_by``)."""
+        self.steps += 1
+        if info.get("is_success"):
+            self.ended_by = "success"
+        elif info.get("collision"):
+            self.ended_by = "collision"
+        elif terminated:
+            self.ended_by = "terminated"
+        elif truncated:
+            self.ended_by = "truncated"
+        elif not self.started_inside and info.get("clearance", np.inf) < self.config.safety_radius:
+            self.ended_by = "safety"
+        elif self.steps >= self.duration:
+            self.ended_by = "duration"
+        return bool(self.ended_by)
+
+
+class OptionsWrapper(gym.Wrapper):
+    """Turns the reaching env into an SMDP: one ``step`` runs one whole macro-action.
+
+    Action space: ``Box([o, param_1..param_dim, d])`` in continuous mode,
+    ``Box([o, d])`` in discrete mode; ``o`` (0..1) and ``d`` (1..max_duration)
+    are rounded to integers. A Box keeps vector envs and PPO's buffer unchanged.
+
+    ``step`` returns the eq. (6) reward and adds to ``info``: ``duration`` (steps
+    run), ``primitive_steps`` (env steps so far this episode),
+    ``undiscounted_reward`` (plain sum, for episode returns), ``option``,
+    ``waypoint``, ``ended_by`` and ``layers`` (which layer acted at each
+    primitive step; ``layer`` is the last one).
+    """
+
+    def __init__(self, env: gym.Env, config: OptionsConfig | None = None):
+        super().__init__(env)
+        self.config = config or OptionsConfig()
+        self.executor = OptionExecutor(self.config, env.unwrapped.dim)
+        self.action_space = self.executor.action_space()
+
+    def step(self, action):
+        env = self.env.unwrapped
+        ex = self.executor
+        ex.begin(env, action)
+        rewards, layers = [], []
+        while True:
+            obs, reward, terminated, truncated, info = self.env.step(ex.action(env))
+            rewards.append(float(reward))
+            layers.append(ex.layer)
+            if ex.advance(info, terminated, truncated):
+                break
+        info = dict(info)
+        info.update(duration=len(rewards), primitive_steps=env.steps, undiscounted_reward=float(sum(rewards)),
+                    option=ex.option, waypoint=ex.waypoint.copy(), ended_by=ex.ended_by, layers=layers,
+                    layer=layers[-1])
+        return obs, smdp_return(rewards, self.config.gamma), terminated, truncated, info

@@ -1,0 +1,161 @@
+"""Tests of shared/options.py: macro-actions, durations, early termination, eq. (6)."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from shared.agents import SMDPController
+from shared.env import ArmReachEnv, EnvConfig
+from shared.options import (
+    AVOID_OBSTACLE,
+    MOVE_TO_WAYPOINT,
+    OptionExecutor,
+    OptionsConfig,
+    OptionsWrapper,
+    avoid_obstacle_target,
+)
+from shared.scenario import ObstacleSpec, Scenario
+
+EE_START = np.array([0.4332, 0.7921])  # end effector at the 2D stage's default start joints
+OPEN = Scenario(name="open-test", stage="2d", goal=(0.0, 0.6))
+BLOCKED = Scenario(name="blocked-test", stage="2d", goal=(0.0, 0.6),
+                   obstacles=(ObstacleSpec((0.22, 0.70), 0.05, (0.0, 0.0)),))
+
+
+class RecordRewards(gym.Wrapper):
+    """Keeps the primitive rewards the options wrapper sees."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.rewards = []
+
+    def step(self, action):
+        out = self.env.step(action)
+        self.rewards.append(out[1])
+        return out
+
+
+def make(config: OptionsConfig, scenario=OPEN):
+    inner = RecordRewards(ArmReachEnv("2d", EnvConfig()))
+    env = OptionsWrapper(inner, config)
+    env.reset(seed=0, options={"scenario": scenario})
+    return env, inner
+
+
+def test_macro_action_runs_the_requested_duration():
+    env, inner = make(OptionsConfig(max_duration=8))
+    _, _, term, trunc, info = env.step(np.array([MOVE_TO_WAYPOINT, 0.0, 0.0, 5.0]))
+    assert info["duration"] == 5 and info["primitive_steps"] == 5 and len(inner.rewards) == 5
+    assert info["ended_by"] == "duration" and not (term or trunc)
+    _, _, _, _, info = env.step(np.array([MOVE_TO_WAYPOINT, 0.0, 0.0, 99.0]))  # clipped to max_duration
+    assert info["duration"] == 8 and info["primitive_steps"] == 13
+
+
+def test_reward_is_the_discounted_sum_of_eq6():
+    env, inner = make(OptionsConfig(gamma=0.9))
+    _, reward, _, _, info = env.step(np.array([MOVE_TO_WAYPOINT, 0.3, -0.2, 4.0]))
+    r = inner.rewards
+    assert reward == pytest.approx(r[0] + 0.9 * r[1] + 0.81 * r[2] + 0.729 * r[3])
+    assert info["undiscounted_reward"] == pytest.approx(sum(r))
+
+
+def test_option_ends_early_when_an_obstacle_enters_the_safety_radius():
+    env, _ = make(OptionsConfig(max_duration=8, safety_radius=0.1), BLOCKED)
+    assert env.unwrapped.world.clearance() > 0.1
+    _, _, _, _, info = env.step(np.array([MOVE_TO_WAYPOINT, 0.0, 0.0, 8.0]))
+    assert info["ended_by"] == "safety"
+    assert info["duration"] < 8 and info["clearance"] < 0.1
+
+
+def test_option_started_inside_the_safety_radius_is_not_cut_for_it():
+    env, _ = make(OptionsConfig(max_duration=3, safety_radius=10.0), BLOCKED)
+    _, _, _, _, info = env.step(np.array([MOVE_TO_WAYPOINT, 0.0, 0.0, 3.0]))
+    assert info["ended_by"] == "duration" and info["duration"] == 3
+
+
+def test_option_ends_on_success():
+    near = Scenario(name="near", stage="2d", goal=(0.42, 0.78))
+    env, _ = make(OptionsConfig(max_duration=8), near)
+    _, _, term, _, info = env.step(np.array([MOVE_TO_WAYPOINT, 0.0, 0.0, 8.0]))
+    assert term and info["is_success"] and info["ended_by"] == "success" and info["duration"] < 8
+
+
+def test_discrete_mode_uses_the_default_parameter():
+    cfg = OptionsConfig(mode="discrete", max_duration=4)
+    env, _ = make(cfg)
+    assert env.action_space.shape == (2,)
+    _, _, _, _, info = env.step(np.array([MOVE_TO_WAYPOINT, 2.0]))
+    np.testing.assert_allclose(info["waypoint"], OPEN.goal)  # default: the goal itself
+    assert info["duration"] == 2
+
+
+def test_avoid_obstacle_waypoint_lies_on_the_detour_circle_toward_the_goal():
+    cfg = OptionsConfig(avoid_margin=0.1)
+    centre, ee, goal = np.array([0.0, 0.0]), np.array([-0.3, 0.0]), np.array([0.5, 0.2])
+    wp = avoid_obstacle_target(ee, goal, centre, 0.05, np.zeros(2), cfg)
+    assert np.linalg.norm(wp - centre) == pytest.approx(0.15)
+    assert wp[1] > 0  # the tangent on the goal's side (goal is above the EE-obstacle line)
+    wp2 = avoid_obstacle_target(ee, goal, centre, 0.05, np.array([0.0, -1.0]) * 3, cfg)
+    assert np.linalg.norm(wp2 - centre) == pytest.approx(0.15) and wp2[1] < 0
+
+
+def test_avoid_obstacle_without_obstacles_steers_to_the_goal():
+    env, _ = make(OptionsConfig())
+    _, _, _, _, info = env.step(np.array([AVOID_OBSTACLE, 0.5, 0.5, 2.0]))
+    np.testing.assert_allclose(info["waypoint"], OPEN.goal)
+
+
+def test_low_level_is_pluggable_and_every_step_records_its_layer():
+    calls = []
+
+    def brake(env, option, waypoint):
+        calls.append(option)
+        return np.zeros(2), "mpc"
+
+    env, _ = make(OptionsConfig(low_level=brake))
+    _, _, _, _, info = env.step(np.array([AVOID_OBSTACLE, 0.0, 0.0, 3.0]))
+    assert info["layers"] == ["mpc"] * 3 and info["layer"] == "mpc" and calls == [AVOID_OBSTACLE] * 3
+    assert "low_level" not in OptionsConfig(low_level=brake).to_dict()
+
+
+class FixedDecisionAgent:
+    """Stands in for a trained agent: always option 0, parameter 0, duration 3."""
+
+    obs_dim = 15
+
+    class obs_rms:  # noqa: N801 - mimics the normaliser interface
+        @staticmethod
+        def normalize(x):
+            return x
+
+    def act(self, obs, deterministic=False):
+        return np.array([[0.0, 0.0, 0.0, 3.0]]), None, None
+
+
+def test_smdp_controller_follows_the_wrapper_semantics():
+    cfg = OptionsConfig(max_duration=8)
+    env = ArmReachEnv("2d", EnvConfig())
+    obs, info = env.reset(options={"scenario": OPEN})
+    ctrl = SMDPController(FixedDecisionAgent(), cfg, 2)
+    ctrl.reset(env)
+    actions = []
+    for _ in range(7):
+        actions.append(ctrl.act(obs, info))
+        obs, _, _, _, info = env.step(actions[-1])
+    assert ctrl.decisions == 3  # steps 1-3, 4-6, 7
+    wrapped, _ = make(cfg)
+    ee = []
+    for _ in range(2):
+        wrapped.step(np.array([0.0, 0.0, 0.0, 3.0]))
+        ee.append(wrapped.unwrapped.world.ee_position.copy())
+    ref = ArmReachEnv("2d", EnvConfig())
+    ref.reset(options={"scenario": OPEN})
+    for a in actions[:6]:
+        ref.step(a)
+    np.testing.assert_allclose(ref.world.ee_position, ee[-1], atol=1e-9)
+
+
+def test_executor_decodes_and_clips_decisions():
+    ex = OptionExecutor(OptionsConfig(max_duration=5), 2)
+    assert ex.decode([1.7, 3.0, -0.5, 0.2]) == (1, pytest.approx(np.array([1.0, -0.5])), 1)
+    assert ex.decode([-3.0, 0.0, 0.0, 4.6])[2] == 5
