@@ -1,0 +1,146 @@
+"""Trained agents as controllers, for ``arl evaluate --controller ppo|ppo-smdp --checkpoint PATH``.
+
+A controller acts one primitive step at a time (:mod:`shared.controllers`):
+
+* :class:`PolicyController` - the flat PPO policy, deterministic (the Gaussian mean).
+* :class:`SMDPController` - the options agent: at each decision it takes the
+  modes of option, parameter and duration, then runs the macro-action through
+  the same :class:`~shared.options.OptionExecutor` as training's
+  :class:`~shared.options.OptionsWrapper`; ``decisions`` counts macro-actions
+  and ``layer`` says which layer produced the last action.
+
+Both normalise observations with the statistics saved in the checkpoint.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shared.controllers import register_controller
+from shared.errors import ToolkitError
+from shared.options import OptionExecutor
+
+
+def _check_obs(agent, obs: np.ndarray, name: str) -> None:
+    expected = agent.obs_dim
+    if obs.shape[-1] != expected:
+        raise ToolkitError(f"{name}: the checkpoint expects observations of size {expected}, the env gives "
+                           f"{obs.shape[-1]}; evaluate on the stage/env config it was trained on")
+
+
+class PolicyController:
+    """Deterministic flat PPO policy as a controller."""
+
+    name = "ppo"
+
+    def __init__(self, agent, dim: int | None = None):
+        self.agent = agent
+        self.decisions = 0
+        self.layer = "policy"
+
+    def reset(self, env) -> None:
+        self.decisions = 0
+
+    def act(self, obs, info):
+        obs = np.asarray(obs, dtype=np.float32)
+        _check_obs(self.agent, obs, self.name)
+        self.decisions += 1
+        action, _, _ = self.agent.act(self.agent.obs_rms.normalize(obs[None]), deterministic=True)
+        return np.clip(action[0], -1.0, 1.0).astype(np.float32)
+
+
+class SMDPController:
+    """The options agent, evaluated primitive step by primitive step with the training semantics."""
+
+    name = "ppo-smdp"
+
+    def __init__(self, agent, options_config, dim: int):
+        self.agent = agent
+        self.executor = OptionExecutor(options_config, dim)
+        self.env = None
+        self.active = False
+        self.decisions = 0
+        self.layer = "option"
+
+    def reset(self, env) -> None:
+        self.env = env
+        self.active = False
+        self.decisions = 0
+
+    def act(self, obs, info):
+        obs = np.asarray(obs, dtype=np.float32)
+        _check_obs(self.agent, obs, self.name)
+        # the previous primitive step's info decides whether the running option ends (rolling horizon)
+        if self.active and self.executor.advance(info):
+            self.active = False
+        if not self.active:
+            decision, _, _ = self.agent.act(self.agent.obs_rms.normalize(obs[None]), deterministic=True)
+            self.executor.begin(self.env, decision[0])
+            self.active = True
+            self.decisions += 1
+        action = self.executor.action(self.env)
+        self.layer = self.executor.layer
+        return np.asarray(action, dtype=np.float32)
+
+
+def controller_for_agent(agent, config):
+    """The controller of an in-memory agent (training's periodic evaluation uses this)."""
+    from shared.stages import get_stage
+    from shared.training import options_for
+
+    if config.algo == "ppo-smdp":
+        return SMDPController(agent, options_for(config), get_stage(config.stage).dim)
+    return PolicyController(agent)
+
+
+def load_agent(path: str | Path):
+    """``(agent, TrainConfig)`` from a checkpoint file or a run directory (its ``checkpoints/latest.pt``).
+
+    The agent's weights and observation-normaliser statistics are restored; it
+    is ready for ``agent.act(agent.obs_rms.normalize(obs), deterministic=True)``.
+    """
+    from shared.training import TrainConfig, build_agent, make_env, read_checkpoint
+
+    state = read_checkpoint(path)
+    config = TrainConfig.from_dict(state["config"])
+    env = make_env(config)
+    try:
+        agent = build_agent(config, env.observation_space, env.action_space)
+    finally:
+        env.close()
+    try:
+        agent.load_state_dict(state["agent"])
+    except (RuntimeError, KeyError) as err:
+        raise ToolkitError(f"checkpoint {state['path']} does not match its own config ({err.__class__.__name__}); "
+                           "it may come from another toolkit version") from None
+    agent.policy.eval()
+    return agent, config
+
+
+def make_policy_controller(path: str | Path, algo: str | None = None):
+    """A deterministic controller for the checkpoint at ``path`` (file or run directory).
+
+    ``algo`` (the ``--controller`` name) is checked against the checkpoint's.
+    """
+    agent, config = load_agent(path)
+    if algo is not None and algo != config.algo:
+        raise ToolkitError(f"{path} holds a {config.algo} agent; use --controller {config.algo}")
+    if config.env_id is not None:
+        raise ToolkitError(f"{path} was trained on {config.env_id}, not a reaching stage; "
+                           "arl evaluate runs reaching scenarios only")
+    return controller_for_agent(agent, config)
+
+
+def _factory(algo: str):
+    def build(dim: int, checkpoint: str | Path | None = None, seed: int = 0, **_: Any):
+        if checkpoint is None:
+            raise ToolkitError(f"--controller {algo} needs --checkpoint PATH (a run directory or .pt file)")
+        return make_policy_controller(checkpoint, algo)
+    return build
+
+
+register_controller("ppo", _factory("ppo"))
+register_controller("ppo-smdp", _factory("ppo-smdp"))

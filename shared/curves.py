@@ -1,0 +1,86 @@
+"""Learning curves of training runs (``arl plot RUN [RUN ...] --out FILE.png``).
+
+Paper style: for each run a smoothed line (exponential moving average) over a
+light band of the raw per-update values, x = timesteps, one legend entry per run.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from shared.errors import ToolkitError
+
+
+def read_progress(run_dir: str | Path) -> dict[str, np.ndarray]:
+    """The columns of a run's ``progress.csv`` as float arrays (blank cells become NaN)."""
+    run = Path(run_dir)
+    if not run.is_dir() or not (run / "progress.csv").exists() or not (run / "config.json").exists():
+        raise ToolkitError(f"{run} is not a training run (it needs progress.csv and config.json, "
+                           "as written by `arl train --out DIR`)")
+    with (run / "progress.csv").open() as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ToolkitError(f"{run}/progress.csv has no rows yet; let the run finish at least one update")
+    return {k: np.array([float(r[k]) if r.get(k) not in ("", None) else np.nan for r in rows])
+            for k in rows[0]}
+
+
+def smooth(values: np.ndarray, weight: float = 0.8) -> np.ndarray:
+    """Exponential moving average that skips NaNs (TensorBoard's smoothing, debiased)."""
+    out = np.full_like(values, np.nan, dtype=float)
+    avg, norm = 0.0, 0.0
+    for i, v in enumerate(values):
+        if np.isnan(v):
+            continue
+        avg = weight * avg + (1 - weight) * v
+        norm = weight * norm + (1 - weight)
+        out[i] = avg / norm
+    return out
+
+
+def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str = "return_mean",
+                         smoothing: float = 0.8, title: str | None = None) -> Path:
+    """Plot ``column`` against timesteps for every run into ``out_png``; returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run_dirs = [Path(r) for r in run_dirs]
+    if not run_dirs:
+        raise ToolkitError("no run directories given; pass at least one RUN")
+    if labels is not None and len(labels) != len(run_dirs):
+        raise ToolkitError(f"{len(labels)} labels for {len(run_dirs)} runs; give one label per run")
+    data = [read_progress(r) for r in run_dirs]
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for k, (run, cols) in enumerate(zip(run_dirs, data)):
+        if column not in cols:
+            raise ToolkitError(f"{run}/progress.csv has no column {column!r}; known: {', '.join(cols)}")
+        x, y = cols["timesteps"], cols[column]
+        keep = ~np.isnan(y)
+        if not keep.any():
+            continue
+        if labels is not None:
+            label = labels[k]
+        else:
+            cfg = json.loads((run / "config.json").read_text())
+            label = f"{run.name} ({cfg.get('algo', '?')})"
+        color = f"C{k % 10}"
+        ax.plot(x[keep], y[keep], color=color, alpha=0.25, linewidth=1.0)
+        ax.fill_between(x[keep], y[keep], smooth(y[keep], smoothing), color=color, alpha=0.12, linewidth=0)
+        ax.plot(x[keep], smooth(y[keep], smoothing), color=color, linewidth=2.0, label=label)
+    ax.set_xlabel("timesteps")
+    ax.set_ylabel(column.replace("_", " "))
+    ax.set_title(title or f"{column.replace('_', ' ')} during training")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    fig.tight_layout()
+    out = Path(out_png)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=120)
+    plt.close(fig)
+    return out

@@ -1,0 +1,155 @@
+"""Tests of shared/training.py, shared/agents.py and shared/curves.py on short real runs."""
+
+import csv
+import json
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import torch
+
+from shared.agents import load_agent, make_policy_controller
+from shared.controllers import make_controller
+from shared.curves import plot_learning_curves
+from shared.env import ArmReachEnv
+from shared.errors import ToolkitError
+from shared.training import (
+    PROGRESS_COLUMNS,
+    TrainConfig,
+    make_preset,
+    read_checkpoint,
+    train,
+    validation_suite,
+)
+
+
+def tiny(algo="ppo", **over):
+    """A few updates on the open 2D task: enough to exercise every file a run writes."""
+    cfg = make_preset("quick", algo)
+    cfg = replace(cfg, total_timesteps=512, n_steps=128, num_envs=2, eval_every=256, eval_episodes=3,
+                  checkpoint_every=256, ppo=replace(cfg.ppo, n_epochs=2, batch_size=64))
+    return replace(cfg, **over)
+
+
+def rows(run):
+    with (run / "progress.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    return train(tiny(), tmp_path_factory.mktemp("runs") / "tiny", progress=False)
+
+
+def test_run_directory_holds_config_progress_checkpoints_and_eval(tiny_run):
+    assert json.loads((tiny_run / "config.json").read_text())["algo"] == "ppo"
+    table = rows(tiny_run)
+    assert set(PROGRESS_COLUMNS) <= set(table[0])
+    assert [int(r["timesteps"]) for r in table] == [256, 512]
+    assert all(r["eval_success_rate"] != "" for r in table)  # eval_every 256
+    assert (tiny_run / "checkpoints" / "step_00000256.pt").exists()
+    assert (tiny_run / "checkpoints" / "latest.pt").exists()
+    assert "summary" in json.loads((tiny_run / "eval.json").read_text())
+
+
+def test_checkpoint_round_trip_restores_weights_and_normaliser(tiny_run):
+    state = read_checkpoint(tiny_run)
+    agent, config = load_agent(tiny_run)
+    assert config.to_dict() == TrainConfig.from_dict(state["config"]).to_dict()
+    for k, v in state["agent"]["policy"].items():
+        assert torch.equal(agent.policy.state_dict()[k], v)
+    np.testing.assert_array_equal(agent.obs_rms.mean, state["agent"]["obs_rms"]["mean"])
+    assert agent.obs_rms.count == state["agent"]["obs_rms"]["count"] > 100  # really trained statistics
+    obs = np.random.default_rng(0).normal(size=(4, 15)).astype(np.float32)
+    again, _ = load_agent(tiny_run / "checkpoints" / "latest.pt")
+    np.testing.assert_array_equal(agent.act(agent.obs_rms.normalize(obs), True)[0],
+                                  again.act(again.obs_rms.normalize(obs), True)[0])
+
+
+def test_same_seed_and_config_give_the_same_numbers(tiny_run, tmp_path):
+    other = train(tiny(), tmp_path / "again", progress=False)
+    skip = {"steps_per_s", "time_s"}
+    for a, b in zip(rows(tiny_run), rows(other)):
+        assert {k: v for k, v in a.items() if k not in skip} == {k: v for k, v in b.items() if k not in skip}
+
+
+def test_resume_continues_from_the_saved_step_without_duplicated_rows(tiny_run, tmp_path):
+    run = tmp_path / "interrupted"
+    shutil.copytree(tiny_run, run)
+    # pretend the run died after the 512 row was written but before its checkpoint
+    shutil.copy(run / "checkpoints" / "step_00000256.pt", run / "checkpoints" / "latest.pt")
+    train(replace(tiny(), total_timesteps=1024), run, resume=True, progress=False)
+    steps = [int(r["timesteps"]) for r in rows(run)]
+    assert steps == [256, 512, 768, 1024]
+    assert read_checkpoint(run)["timesteps"] == 1024
+    assert read_checkpoint(run)["updates"] == 4
+
+
+def test_resume_and_load_errors_name_the_problem(tmp_path, tiny_run):
+    with pytest.raises(ToolkitError, match="not a training run"):
+        train(None, tmp_path / "nothing", resume=True, progress=False)
+    with pytest.raises(ToolkitError, match="already holds a run"):
+        train(tiny(), tiny_run, progress=False)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(ToolkitError, match="corrupt"):
+        load_agent(bad)
+    with pytest.raises(ToolkitError, match="does not exist"):
+        load_agent(tmp_path / "missing.pt")
+    with pytest.raises(ToolkitError, match="--controller ppo"):
+        make_policy_controller(tiny_run, algo="ppo-smdp")
+
+
+def test_plot_on_a_real_run_directory(tiny_run, tmp_path):
+    out = plot_learning_curves([tiny_run, tiny_run], tmp_path / "curves.png", labels=["a", "b"])
+    assert out.stat().st_size > 5000
+    with pytest.raises(ToolkitError, match="not a training run"):
+        plot_learning_curves([tmp_path], tmp_path / "x.png")
+
+
+def test_smdp_agent_trains_and_evaluates_through_the_option_executor(tmp_path):
+    run = train(tiny("ppo-smdp", n_steps=64), tmp_path / "smdp", progress=False)
+    table = rows(run)
+    assert int(table[-1]["timesteps"]) >= 512
+    controller = make_policy_controller(run, algo="ppo-smdp")
+    env = ArmReachEnv("2d", TrainConfig.from_dict(json.loads((run / "config.json").read_text())).env_config())
+    obs, info = env.reset(seed=1)
+    controller.reset(env)
+    for _ in range(20):
+        obs, _, term, trunc, info = env.step(controller.act(obs, info))
+        if term or trunc:
+            break
+    assert 1 <= controller.decisions <= env.steps
+
+
+def test_train_works_on_a_generic_gymnasium_env(tmp_path):
+    cfg = TrainConfig(env_id="Pendulum-v1", total_timesteps=400, n_steps=200, eval_every=0, eval_episodes=1,
+                      checkpoint_every=0)
+    run = train(cfg, tmp_path / "pendulum", progress=False)
+    assert float(rows(run)[-1]["eval_return_mean"]) < 0
+    agent, _ = load_agent(run)
+    assert agent.obs_dim == 3
+
+
+def _success(controller, scenarios, env_config):
+    env, wins = ArmReachEnv("2d", env_config), 0
+    for s in scenarios:
+        obs, info = env.reset(options={"scenario": s})
+        controller.reset(env)
+        done = False
+        while not done:
+            obs, _, term, trunc, info = env.step(controller.act(obs, info))
+            done = term or trunc
+        wins += info["is_success"]
+    return wins / len(scenarios)
+
+
+def test_short_training_run_beats_random_and_hold(tmp_path):
+    cfg = replace(make_preset("quick", "ppo"), total_timesteps=30_000, eval_every=0, eval_episodes=20)
+    run = train(cfg, tmp_path / "learn", progress=False)
+    scenarios, env_config = validation_suite(cfg), cfg.env_config()
+    learned = _success(make_policy_controller(run), scenarios, env_config)
+    random_ = _success(make_controller("random", 2), scenarios, env_config)
+    hold = _success(make_controller("hold", 2), scenarios, env_config)
+    assert learned >= 0.6 and learned >= random_ + 0.4 and learned >= hold + 0.4, (learned, random_, hold)
