@@ -58,8 +58,12 @@ def run_episode(env: ArmReachEnv, controller, scenario: Scenario, record: bool =
         recorder.record()
     total, min_clearance, collided, success = 0.0, info["clearance"], False, False
     terminated = truncated = False
+    layers: dict[str, int] = {}
     while not (terminated or truncated):
         action = controller.act(obs, info)
+        layer = getattr(controller, "layer", None)  # which control layer acted (hybrid, MPC)
+        if layer is not None:
+            layers[layer] = layers.get(layer, 0) + 1
         obs, reward, terminated, truncated, info = env.step(action)
         total += reward
         min_clearance = min(min_clearance, info["clearance"])
@@ -76,6 +80,8 @@ def run_episode(env: ArmReachEnv, controller, scenario: Scenario, record: bool =
         "min_clearance": float(min_clearance) if np.isfinite(min_clearance) else None,
         "decisions": int(getattr(controller, "decisions", info["steps"])),
     }
+    if layers:
+        episode["layers"] = layers
     return episode, (recorder.result() if recorder else None)
 
 
@@ -107,6 +113,8 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
     stage = stage or scenarios[0].stage
     own_env = env is None
     env = env or ArmReachEnv(stage=stage, config=env_config or EnvConfig())
+    if hasattr(controller, "reset_diagnostics"):
+        controller.reset_diagnostics()
     episodes = []
     for i, scenario in enumerate(scenarios):
         episode, trajectory = run_episode(env, controller, scenario, record=record_dir is not None)
@@ -125,7 +133,10 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
     groups = defaultdict(list)
     for e in episodes:
         groups[e["group"]].append(e)
-    return {"summary": summarize(episodes),
+    summary = summarize(episodes)
+    if hasattr(controller, "diagnostics"):  # e.g. mpc_steps, mpc_solve_ms_median, mpc_fallbacks
+        summary.update(controller.diagnostics())
+    return {"summary": summary,
             "groups": {g: summarize(es) for g, es in groups.items()},
             "episodes": episodes}
 

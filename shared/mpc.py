@@ -262,7 +262,8 @@ def predict_obstacles(
 
 
 def tilt_head_on_normals(
-    normals: np.ndarray, centres: np.ndarray, reference: np.ndarray, min_sine: float = 0.2
+    normals: np.ndarray, centres: np.ndarray, reference: np.ndarray, min_sine: float = 0.2,
+    side_hint: np.ndarray | None = None,
 ) -> np.ndarray:
     """Tilt half-space normals that face the reference head-on, to avoid a deadlock.
 
@@ -272,6 +273,10 @@ def tilt_head_on_normals(
     ``min_sine`` (and n_k points away from the reference), it is rotated to
     that sine on the side it already leans to (a fixed side if none), so the
     plan slides around the obstacle. normals and centres are (H, n, dim).
+
+    ``side_hint`` (a point, e.g. the arm's base) picks the side instead: the
+    plan passes the obstacle on the side facing that point. For an arm this
+    keeps its links, which lie between base and end effector, off the obstacle.
     """
     to_ref = reference[None, None] - centres
     u = to_ref / np.maximum(np.linalg.norm(to_ref, axis=-1, keepdims=True), 1e-9)
@@ -285,6 +290,11 @@ def tilt_head_on_normals(
     axis = np.eye(u.shape[-1])[np.argmin(np.abs(u), axis=-1)]
     fixed_side = axis - np.sum(axis * u, axis=-1, keepdims=True) * u
     side = np.where(sine > 1e-6, lateral, fixed_side)
+    if side_hint is not None:
+        to_hint = np.asarray(side_hint, dtype=float)[None, None] - centres
+        hint_lateral = to_hint - np.sum(to_hint * u, axis=-1, keepdims=True) * u
+        usable = np.linalg.norm(hint_lateral, axis=-1, keepdims=True) > 1e-6
+        side = np.where(usable, hint_lateral, side)
     side /= np.maximum(np.linalg.norm(side, axis=-1, keepdims=True), 1e-12)
     cosine = np.sqrt(1.0 - min_sine**2)
     tilted = -cosine * u + min_sine * side
@@ -298,6 +308,7 @@ def linearised_obstacle_halfspaces(
     radii: np.ndarray,
     margin: float,
     reference: np.ndarray | None = None,
+    side_hint: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Half-spaces n_k^T p_k >= n_k^T o_k + radius + margin tangent to each inflated obstacle.
 
@@ -317,7 +328,7 @@ def linearised_obstacle_halfspaces(
     first_axis[..., 0] = 1.0
     normals = np.where(distance > 1e-9, offset / np.maximum(distance, 1e-12), first_axis)
     if reference is not None:
-        normals = tilt_head_on_normals(normals, predicted_centres, reference)
+        normals = tilt_head_on_normals(normals, predicted_centres, reference, side_hint=side_hint)
     rhs = np.sum(normals * predicted_centres, axis=-1) + radii[None, :] + margin
     return normals, rhs
 
@@ -537,7 +548,7 @@ class MPCController:
             return np.repeat(position[None], self.config.horizon, axis=0)
         return np.vstack([self._plan[2:], self._plan[-1:]])
 
-    def _set_obstacles(self, position, reference, centres, velocities, radii) -> int:
+    def _set_obstacles(self, position, reference, centres, velocities, radii, side_hint=None) -> int:
         """Write the linearised obstacle half-spaces into the parameters; returns slots used."""
         cfg, dim, h, m = self.config, self.dim, self.config.horizon, self.config.max_obstacles
         if len(radii) > m:  # keep the nearest surfaces; farther ones matter less within H
@@ -551,7 +562,7 @@ class MPCController:
             predicted = predict_obstacles(centres, velocities, h, cfg.dt)
             normals[:, :k], rhs[:, :k] = linearised_obstacle_halfspaces(
                 self._linearisation_plan(position), position, predicted, radii,
-                cfg.obstacle_margin, reference,
+                cfg.obstacle_margin, reference, side_hint,
             )
         self.normals.value = normals.reshape(h, m * dim)
         self.rhs.value = rhs
@@ -581,13 +592,14 @@ class MPCController:
         self.solve_times_ms.append(result.solve_ms)
         return result
 
-    def solve(self, position, velocity, reference, obstacles=()) -> MPCResult:
+    def solve(self, position, velocity, reference, obstacles=(), side_hint=None) -> MPCResult:
         """Plan over the horizon from the measured EE state and return the first command.
 
         position, velocity, reference: (dim,) arrays in m and m/s.
         obstacles: sequence of (position (dim,), velocity (dim,), radius) triples, or a
         tuple of arrays (positions (n, dim), velocities (n, dim), radii (n,)); at most
         ``max_obstacles`` (the nearest) are used.
+        side_hint: optional point (dim,); obstacles met head-on are passed on its side.
         Shape errors raise ValueError. A failed solve or non-finite input never
         raises: the result carries a braking command and fallback=True.
         """
@@ -609,7 +621,7 @@ class MPCController:
         if not inputs_finite:
             return self._fallback(position, velocity, "invalid_input", start)
 
-        slots = self._set_obstacles(position, reference, centres, obstacle_velocities, radii)
+        slots = self._set_obstacles(position, reference, centres, obstacle_velocities, radii, side_hint)
         x0 = np.concatenate([position, velocity]) if self._double else position
         state_ref = np.zeros_like(x0)
         state_ref[:dim] = reference

@@ -1,0 +1,200 @@
+"""The hybrid control layer (paper section III-C) and the MPC-only baseline.
+
+    RL policy:   global planning, picks macro-actions (options) and durations;
+    MPC module:  "activated for precise positioning near the goal and for
+                 obstacle avoidance, where small corrective motions are required".
+
+The paper does not say when exactly the MPC takes over. This toolkit's rule is
+one function, :func:`select_layer`, with its thresholds in
+:class:`HybridConfig`:
+
+==========================================  =============  ===========================
+condition (checked in this order)           layer          MPC reference
+==========================================  =============  ===========================
+goal distance < ``goal_radius``             ``mpc-goal``   the goal
+clearance < ``obstacle_distance``           ``mpc-avoid``  the option's waypoint
+otherwise                                   ``option``     (the option's own P-control)
+==========================================  =============  ===========================
+
+In both MPC layers the obstacles enter the QP as constraints (eq. 7), inflated
+by the arm's link half-thickness, so the MPC keeps the end effector -- not the
+whole arm -- clear; the arm's other links are the RL policy's job.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from shared.controllers import register_controller
+from shared.mpc import MPCConfig, MPCController, MPCResult
+from shared.options import proportional_low_level
+
+OPTION, MPC_GOAL, MPC_AVOID, MPC = "option", "mpc-goal", "mpc-avoid", "mpc"
+
+
+def arm_mpc_config() -> MPCConfig:
+    """MPC settings for steering an arm's end effector: a wider obstacle margin (0.08 m).
+
+    The MPC plans for the end-effector point only; the links trailing behind it
+    cut corners around an obstacle. Measured on the default 2D suite and on an
+    obstacle placed on the straight line to the goal, 0.03 m let the wrist link
+    clip the obstacle and 0.08 m did not.
+    """
+    return MPCConfig(obstacle_margin=0.08)
+
+
+@dataclass
+class HybridConfig:
+    """When the MPC takes over from the option's low level."""
+
+    goal_radius: float = 0.15
+    """Goal distance (m) below which the MPC tracks the goal."""
+    obstacle_distance: float = 0.20
+    """Arm clearance (m) below which the MPC tracks the option's waypoint under obstacle constraints."""
+    mpc: MPCConfig = field(default_factory=arm_mpc_config)
+    """The MPC's own settings (horizon, weights, solver)."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> HybridConfig:
+        data = dict(data)
+        if isinstance(data.get("mpc"), dict):
+            data["mpc"] = MPCConfig(**data["mpc"])
+        return cls(**data)
+
+
+def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -> str:
+    """The switching rule of the hybrid controller (section III-C): which layer acts this step."""
+    if goal_distance < config.goal_radius:
+        return MPC_GOAL
+    if clearance < config.obstacle_distance:
+        return MPC_AVOID
+    return OPTION
+
+
+class EnvMPC:
+    """An :class:`~shared.mpc.MPCController` fitted to an env: speed, period, workspace, link radius."""
+
+    def __init__(self, config: MPCConfig | None = None, use_side_hint: bool = True):
+        self.base_config = config or arm_mpc_config()
+        self.use_side_hint = use_side_hint
+        self.mpc: MPCController | None = None
+        self._key: tuple | None = None
+        self.last: MPCResult | None = None
+        self.steps = 0
+        self.fallbacks = 0
+        self.solve_ms: list[float] = []
+
+    def _controller_for(self, env) -> MPCController:
+        scenario = env.scenario
+        key = (env.dim, scenario.workspace_low, scenario.workspace_high, env.config.speed_limit,
+               env.world.control_period)
+        if self.mpc is None or key != self._key:  # built once per workspace: DPP compile is ~50 ms
+            cfg = MPCConfig(**{**asdict(self.base_config), "speed_limit": env.config.speed_limit,
+                               "dt": env.world.control_period})
+            self.mpc = MPCController(cfg, env.dim, scenario.workspace_low, scenario.workspace_high)
+            self._key = key
+        return self.mpc
+
+    def reset(self) -> None:
+        if self.mpc is not None:
+            self.mpc.reset()
+
+    def _side_hint(self, env):
+        """Pass obstacles on the base's side: the links lie between base and end effector."""
+        return np.asarray(env.stage.base, dtype=float) if self.use_side_hint else None
+
+    def command(self, env, reference: np.ndarray) -> np.ndarray:
+        """Solve eq. (7) toward ``reference`` from the env's state; returns a normalised action."""
+        mpc = self._controller_for(env)
+        world = env.world
+        obstacles = world.obstacles
+        inflate = env.stage.link_radius
+        result = mpc.solve(world.ee_position, world.ee_velocity, reference,
+                           (obstacles.positions, obstacles.velocities, obstacles.radii + inflate),
+                           side_hint=self._side_hint(env))
+        self.last = result
+        self.steps += 1
+        self.fallbacks += int(result.fallback)
+        self.solve_ms.append(result.solve_ms)
+        return env.action_from_command(result.command).astype(np.float32)
+
+    def reset_diagnostics(self) -> None:
+        self.steps, self.fallbacks, self.solve_ms = 0, 0, []
+
+    def diagnostics(self) -> dict[str, Any]:
+        """``mpc_steps``, ``mpc_solve_ms_median`` and ``mpc_fallbacks`` so far."""
+        return {"mpc_steps": self.steps,
+                "mpc_solve_ms_median": float(np.median(self.solve_ms)) if self.solve_ms else None,
+                "mpc_fallbacks": self.fallbacks}
+
+
+class MPCBaselineController:
+    """``mpc``: the MPC alone drives the end effector to the goal (a baseline the paper does not report)."""
+
+    name = "mpc"
+
+    def __init__(self, dim: int, seed: int = 0, config: MPCConfig | None = None):
+        self.dim = dim
+        self.layer = MPC
+        self.env_mpc = EnvMPC(config)
+        self.decisions = 0
+
+    def reset(self, env) -> None:
+        self.env = env
+        self.env_mpc.reset()
+        self.decisions = 0
+
+    def act(self, obs, info):
+        self.decisions += 1
+        return self.env_mpc.command(self.env, self.env.goal)
+
+    def reset_diagnostics(self) -> None:
+        self.env_mpc.reset_diagnostics()
+
+    def diagnostics(self) -> dict[str, Any]:
+        return self.env_mpc.diagnostics()
+
+
+class HybridLowLevel:
+    """The low level of ``ppo-smdp-mpc``: plugs into ``OptionsConfig.low_level``.
+
+    Each primitive step :func:`select_layer` picks the option's own controller
+    or the MPC (toward the goal or the option's waypoint). Built lazily, so it
+    pickles cheaply into vector-env subprocesses.
+    """
+
+    def __init__(self, config: HybridConfig | None = None):
+        self.config = config or HybridConfig()
+        self.env_mpc: EnvMPC | None = None
+        self._episode_key = None
+
+    def __call__(self, env, option: int, waypoint: np.ndarray):
+        if self.env_mpc is None:
+            self.env_mpc = EnvMPC(self.config.mpc)
+        if (id(env.scenario), env.steps == 0) != self._episode_key and env.steps == 0:
+            self.env_mpc.reset()  # a new episode: forget the previous plan
+        self._episode_key = (id(env.scenario), env.steps == 0)
+        layer = select_layer(env.goal_distance, env.world.clearance(), self.config)
+        if layer == MPC_GOAL:
+            return self.env_mpc.command(env, env.goal), layer
+        if layer == MPC_AVOID:
+            return self.env_mpc.command(env, np.asarray(waypoint, dtype=float)), layer
+        return proportional_low_level(env, option, waypoint), layer
+
+    def reset_diagnostics(self) -> None:
+        if self.env_mpc is not None:
+            self.env_mpc.reset_diagnostics()
+
+    def diagnostics(self) -> dict[str, Any]:
+        if self.env_mpc is None:
+            return {"mpc_steps": 0, "mpc_solve_ms_median": None, "mpc_fallbacks": 0}
+        return self.env_mpc.diagnostics()
+
+
+register_controller("mpc", MPCBaselineController)
