@@ -72,7 +72,49 @@ def time_raw_2d(env: ArmReachEnv, steps: int) -> float:
     return (time.perf_counter() - t0) / steps
 
 
-RAW_TIMERS = {"2d": time_raw_2d}
+def time_raw_3d(env: ArmReachEnv, steps: int) -> float:
+    """Seconds per control step spent in PyBullet calls alone, replaying what the env's steps made.
+
+    The greedy drive of :func:`time_env_steps` is recorded (joint-rate targets,
+    sphere positions, clearance search distances) and replayed as bare
+    PyBullet calls: motor targets, sphere moves, the 12 substeps, the state
+    reads (joint states, EE link state, Jacobian) and the distance queries
+    (closest points to each sphere, floor contacts).
+    """
+    import pybullet as pb
+
+    world = env.world
+    controller = make_controller("greedy", env.dim)
+    obs, info = env.reset(seed=0, options={"scenario": bench_scenario(env.stage.name)})
+    controller.reset(env)
+    env.config.terminate_on_collision = False
+    rng = np.random.default_rng(0)
+    record = []
+    for i in range(steps):
+        obs, _, terminated, _, info = env.step(controller.act(obs, info))
+        record.append((world.last_joint_rates.tolist(), world.field.positions.tolist(), world.last_search))
+        if i % 40 == 0 or terminated:
+            env.goal = np.asarray(env.scenario.goal) + rng.uniform(-0.3, 0.3, env.dim)
+    world.reset(env.scenario)
+    c, arm, joints = world.client, world.arm, list(range(world.n_joints))
+    forces, zeros, orn = [world.config.motor_force] * len(joints), [0.0] * len(joints), (0.0, 0.0, 0.0, 1.0)
+    t0 = time.perf_counter()
+    for rates, positions, search in record:
+        pb.setJointMotorControlArray(arm, joints, pb.VELOCITY_CONTROL, targetVelocities=rates, forces=forces,
+                                     physicsClientId=c)
+        for body, p in zip(world.obstacle_bodies, positions):
+            pb.resetBasePositionAndOrientation(body, p, orn, physicsClientId=c)
+        for _ in range(world.substeps):
+            pb.stepSimulation(physicsClientId=c)
+        q = [s[0] for s in pb.getJointStates(arm, joints, physicsClientId=c)]
+        pb.getLinkState(arm, joints[-1], computeForwardKinematics=True, physicsClientId=c)
+        pb.calculateJacobian(arm, joints[-1], world.jacobian_point, q, zeros, zeros, physicsClientId=c)
+        world._measure_clearance(search)
+        pb.getContactPoints(arm, world.plane, physicsClientId=c)
+    return (time.perf_counter() - t0) / steps
+
+
+RAW_TIMERS = {"2d": time_raw_2d, "3d": time_raw_3d}
 
 
 def run(stage: str = "2d", steps: int = 4000, repeats: int = 5) -> dict:

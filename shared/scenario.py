@@ -190,20 +190,20 @@ def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scen
             raise where.fail(f"{tag}.position", f"{list(position)} is outside the workspace")
         obstacles.append(ObstacleSpec(position, radius, velocity))
 
-    reach = float(np.linalg.norm(np.subtract(goal, spec.base)))
-    if reach > spec.reach:
-        raise where.fail("goal", f"{list(goal)} is {reach:.3f} m from the base, beyond the arm's reach of {spec.reach:.3f} m")
-    if any(not lo <= g <= hi for g, lo, hi in zip(goal, low, high)):
-        raise where.fail("goal", f"{list(goal)} is outside the workspace")
-
     scenario = Scenario(
         name=name, stage=stage, goal=goal, seed=seed, start_joints=start,
         workspace_low=low if workspace_given else None,
         workspace_high=high if workspace_given else None,
         obstacles=tuple(obstacles), max_steps=max_steps,
     )
+    # the stage's own checks first: "below the floor" says more than "outside the workspace"
     for fieldname, problem in spec.extra_checks(scenario):
         raise where.fail(fieldname, problem)
+    reach = float(np.linalg.norm(np.subtract(goal, spec.base)))
+    if reach > spec.reach:
+        raise where.fail("goal", f"{list(goal)} is {reach:.3f} m from the base, beyond the arm's reach of {spec.reach:.3f} m")
+    if any(not lo <= g <= hi for g, lo, hi in zip(goal, low, high)):
+        raise where.fail("goal", f"{list(goal)} is outside the workspace")
     return scenario
 
 

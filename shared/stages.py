@@ -19,9 +19,9 @@ import numpy as np
 from shared.errors import ToolkitError
 
 #: stage name -> package that defines ``STAGE``
-STAGE_PACKAGES = {"2d": "stage1_2d"}
+STAGE_PACKAGES = {"2d": "stage1_2d", "3d": "stage2_3d"}
 #: stage name -> gymnasium id (registered by ``import shared``)
-ENV_IDS = {"2d": "ARL/PlanarArmReach-v0"}
+ENV_IDS = {"2d": "ARL/PlanarArmReach-v0", "3d": "ARL/KukaReach-v0"}
 
 
 @dataclass(frozen=True)
@@ -60,6 +60,10 @@ class StageSpec:
     """Render modes the stage's world supports."""
     extra_checks: Callable[[Any], list[tuple[str, str]]] = field(default=lambda scenario: [])
     """Stage-specific scenario checks returning ``(field, problem)`` pairs."""
+    goal_radii: tuple[float, float] | None = None
+    """Distances (m) from ``base`` between which generated goals lie; None: 0.25 to 0.92 x ``reach``."""
+    goal_margin: float = 0.05
+    """Generated goals stay this far (m) inside the workspace box (e.g. to keep them off the floor)."""
 
 
 def available_stages() -> list[str]:

@@ -1,0 +1,76 @@
+"""Stage 2: the KUKA LBR iiwa in PyBullet, reaching among moving spheres in 3D.
+
+Only what is specific to PyBullet lives here; the env, reward, options,
+controllers and agents are in :mod:`shared`. Every figure of :data:`STAGE`
+except the workspace and the start pose is measured on the URDF when this
+package is imported (:mod:`stage2_3d.kinematics`): the joint limits
+(``getJointInfo``), the shoulder that reach is measured from, the reach
+(0.901 m), the smallest reach (0.329 m) and the link thickness used to keep
+generated obstacles off the arm.
+
+Scenario checks beyond the shared ones (joint count and limits, reach,
+workspace): a goal below the floor or inside the smallest reach, and a start
+pose that puts a joint below the floor.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shared.stages import StageSpec
+from stage2_3d import kinematics
+from stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available
+
+#: height (m) of the floor plane
+FLOOR = 0.0
+
+_shoulder, _reach = kinematics.shoulder_and_reach()
+_min_reach = kinematics.min_reach()
+
+
+def _make_world(**kwargs):
+    from stage2_3d.world import KukaPhysicsConfig, KukaWorld
+
+    render_mode = kwargs.pop("render_mode", None)
+    return KukaWorld(KukaPhysicsConfig(**kwargs), render_mode=render_mode)
+
+
+def _extra_checks(scenario) -> list[tuple[str, str]]:
+    """The 3D-only problems, as ``(field, problem)`` pairs."""
+    problems = []
+    goal = list(scenario.goal)
+    if goal[2] < FLOOR:
+        problems.append(("goal", f"{goal} is below the floor (z = {goal[2]} < {FLOOR})"))
+    r = float(np.linalg.norm(np.subtract(goal, _shoulder)))
+    if r < _min_reach:
+        problems.append(("goal", f"{goal} is {r:.3f} m from the shoulder, inside the smallest reach of "
+                                 f"{_min_reach:.3f} m (the elbow cannot fold that far)"))
+    if scenario.start_joints is not None:
+        lowest = float(kinematics.link_points(np.asarray(scenario.start_joints))[1:, 2].min())
+        if lowest < FLOOR:
+            problems.append(("start_joints", f"puts a joint of the arm below the floor (z = {lowest:.3f})"))
+    return problems
+
+
+STAGE = StageSpec(
+    name="3d",
+    dim=3,
+    n_joints=kinematics.N_JOINTS,
+    reach=_reach,
+    base=tuple(float(x) for x in _shoulder),
+    joint_low=tuple(float(x) for x in kinematics.model().joint_low),
+    joint_high=tuple(float(x) for x in kinematics.model().joint_high),
+    default_start_joints=kinematics.HOME,
+    workspace_low=WORKSPACE_LOW,
+    workspace_high=WORKSPACE_HIGH,
+    env_id="ARL/KukaReach-v0",
+    make_world=_make_world,
+    link_points=kinematics.link_points,
+    link_radius=kinematics.link_radius(),
+    # the GUI only where it can open; gymnasium's check_env tries every declared mode
+    render_modes=("rgb_array", "human") if display_available() else ("rgb_array",),
+    extra_checks=_extra_checks,
+    # 0.1 m clear of the folded-elbow dead zone and of the outer rim; goals >= 0.15 m above the floor
+    goal_radii=(_min_reach + 0.1, 0.92 * _reach),
+    goal_margin=0.1,
+)
