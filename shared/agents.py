@@ -85,14 +85,25 @@ class SMDPController:
         self.layer = self.executor.layer
         return np.asarray(action, dtype=np.float32)
 
+    def reset_diagnostics(self) -> None:
+        if hasattr(self.executor.config.low_level, "reset_diagnostics"):
+            self.executor.config.low_level.reset_diagnostics()
+
+    def diagnostics(self) -> dict[str, Any]:
+        """The MPC layer's counters for ppo-smdp-mpc (``mpc_steps``, ...); empty otherwise."""
+        low = self.executor.config.low_level
+        return low.diagnostics() if hasattr(low, "diagnostics") else {}
+
 
 def controller_for_agent(agent, config):
     """The controller of an in-memory agent (training's periodic evaluation uses this)."""
     from shared.stages import get_stage
-    from shared.training import options_for
+    from shared.training import SMDP_ALGOS, options_for
 
-    if config.algo == "ppo-smdp":
-        return SMDPController(agent, options_for(config), get_stage(config.stage).dim)
+    if config.algo in SMDP_ALGOS:
+        controller = SMDPController(agent, options_for(config), get_stage(config.stage).dim)
+        controller.name = config.algo
+        return controller
     return PolicyController(agent)
 
 
@@ -144,3 +155,4 @@ def _factory(algo: str):
 
 register_controller("ppo", _factory("ppo"))
 register_controller("ppo-smdp", _factory("ppo-smdp"))
+register_controller("ppo-smdp-mpc", _factory("ppo-smdp-mpc"))

@@ -18,7 +18,7 @@ class CurriculumConfig:
     """When to move to the next difficulty level."""
 
     enabled: bool = True
-    """Use the curriculum; False trains on ``levels[-1]`` from the start."""
+    """Use the curriculum; False trains at the env config's ``difficulty`` throughout."""
     levels: tuple[int, ...] = (0, 1, 2, 3)
     """Difficulty levels (indices into ``shared.suites.LEVELS``), easiest first."""
     promote_at: float = 0.6
@@ -38,8 +38,6 @@ class Curriculum:
     episodes_at_level: int = 0
 
     def __post_init__(self):
-        if not self.config.enabled:
-            self.stage_index = len(self.config.levels) - 1
         self.recent: deque[bool] = deque(maxlen=self.config.window)
 
     @property
@@ -59,7 +57,7 @@ class Curriculum:
         """Count one finished episode; returns True if this promoted to the next level."""
         self.recent.append(bool(success))
         self.episodes_at_level += 1
-        if (self.config.enabled and not self.at_last_level
+        if (not self.at_last_level
                 and self.episodes_at_level >= self.config.min_episodes
                 and len(self.recent) == self.config.window  # a full window, not a lucky start
                 and self.success_rate >= self.config.promote_at):

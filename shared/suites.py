@@ -58,13 +58,15 @@ def _sample_goal(spec: StageSpec, start_ee: np.ndarray, diff: Difficulty, rng: n
     base = np.asarray(spec.base)
     low = np.asarray(spec.workspace_low)
     high = np.asarray(spec.workspace_high)
+    r_min, r_max = spec.goal_radii or (0.25 * spec.reach, 0.92 * spec.reach)
+    m = spec.goal_margin
     for _ in range(200):
         direction = rng.normal(size=spec.dim)
         direction /= np.linalg.norm(direction)
         goal = start_ee + direction * rng.uniform(*diff.goal_distance) * spec.reach
         r = np.linalg.norm(goal - base)
         # keep well inside the reachable annulus so the goal is reachable without singular poses
-        if 0.25 * spec.reach < r < 0.92 * spec.reach and np.all(goal > low + 0.05) and np.all(goal < high - 0.05):
+        if r_min < r < r_max and np.all(goal > low + m) and np.all(goal < high - m):
             return goal
     raise ToolkitError("could not place a goal; the workspace is too small for this arm")
 
@@ -89,13 +91,13 @@ def sample_scenario(stage: str, difficulty: int | Difficulty, rng: np.random.Gen
     while len(obstacles) < n and tries < 500:
         tries += 1
         radius = float(rng.uniform(*diff.radius))
-        along = start_ee + rng.uniform(0.25, 0.85) * (goal - start_ee)
+        along = start_ee + rng.uniform(0.35, 0.85) * (goal - start_ee)
         centre = along + rng.normal(scale=0.12, size=spec.dim)
         if np.any(centre < low + radius) or np.any(centre > high - radius):
             continue
         if np.linalg.norm(centre - goal) < radius + 0.10:
             continue
-        if points_to_polyline_distance(centre[None], arm)[0] < radius + spec.link_radius + 0.08:
+        if points_to_polyline_distance(centre[None], arm)[0] < radius + spec.link_radius + 0.12:
             continue
         if any(np.linalg.norm(centre - np.asarray(o.position)) < radius + o.radius + 0.05 for o in obstacles):
             continue
@@ -119,9 +121,10 @@ def generate_suite(stage: str, difficulty: int, n: int, seed: int = 0,
     return [sample_scenario(stage, diff, rng, f"{diff.name}-{i + 1:02d}", max_steps) for i in range(n)]
 
 
-def default_suite(stage: str, per_level: int = 5, seed: int = 0, levels=(0, 1, 2, 3)) -> list[Scenario]:
+def default_suite(stage: str, per_level: int = 5, seed: int = 0, levels=(0, 1, 2, 3),
+                  max_steps: int = 400) -> list[Scenario]:
     """The built-in evaluation suite: ``per_level`` scenarios of each difficulty."""
     suite: list[Scenario] = []
     for lvl in levels:
-        suite += generate_suite(stage, lvl, per_level, seed)
+        suite += generate_suite(stage, lvl, per_level, seed, max_steps)
     return suite

@@ -36,14 +36,18 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from shared.curriculum import Curriculum, CurriculumConfig
 from shared.errors import ToolkitError
+from shared.hybrid import HybridConfig, HybridLowLevel
 from shared.options import OptionsConfig, OptionsWrapper
 from shared.ppo import PPOAgent, PPOConfig, RewardScaler, RolloutBuffer
 from shared.reward import PAPER, TOOLKIT
 from shared.smdp import SMDPAgent
 
-ALGOS = ("ppo", "ppo-smdp")
-PROGRESS_COLUMNS = ["timesteps", "episodes", "updates", "return_mean", "success_rate", "episode_length",
+ALGOS = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
+#: algorithms whose agent picks macro-actions (the options agent); the last adds the MPC layer
+SMDP_ALGOS = ("ppo-smdp", "ppo-smdp-mpc")
+PROGRESS_COLUMNS = ["timesteps", "episodes", "updates", "level", "return_mean", "success_rate", "episode_length",
                     "eval_return_mean", "eval_success_rate", "eval_episode_length", "policy_loss",
                     "value_loss", "entropy", "approx_kl", "clip_fraction", "explained_variance",
                     "steps_per_s", "time_s"]
@@ -60,7 +64,7 @@ class TrainConfig:
     """Everything a training run needs; saved as ``config.json`` in the run directory."""
 
     algo: str = "ppo"
-    """"ppo" (flat PPO) or "ppo-smdp" (the options agent)."""
+    """"ppo" (flat PPO), "ppo-smdp" (the options agent) or "ppo-smdp-mpc" (options + MPC layer)."""
     stage: str = "2d"
     """Stage whose reaching env is trained on (ignored when env_id is set)."""
     env_id: str | None = None
@@ -90,15 +94,22 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters."""
     options: OptionsConfig = field(default_factory=OptionsConfig)
-    """Macro-action settings (used by ppo-smdp)."""
+    """Macro-action settings (used by ppo-smdp and ppo-smdp-mpc)."""
+    hybrid: HybridConfig = field(default_factory=HybridConfig)
+    """When the MPC takes over from the options' low level (used by ppo-smdp-mpc)."""
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    """Difficulty schedule of the generated training scenarios (stage envs only)."""
     preset: str = ""
     """Name of the preset this config started from (informational)."""
 
     def to_dict(self) -> dict[str, Any]:
-        data = {k: v for k, v in asdict(self).items() if k not in ("ppo", "options")}
+        data = {k: v for k, v in asdict(self).items() if k not in ("ppo", "options", "hybrid", "curriculum")}
         data["ppo"] = asdict(self.ppo)
         data["ppo"]["hidden"] = list(self.ppo.hidden)
         data["options"] = self.options.to_dict()
+        data["hybrid"] = self.hybrid.to_dict()
+        data["curriculum"] = asdict(self.curriculum)
+        data["curriculum"]["levels"] = list(self.curriculum.levels)
         return data
 
     @classmethod
@@ -108,11 +119,16 @@ class TrainConfig:
         if "hidden" in ppo:
             ppo["hidden"] = tuple(ppo["hidden"])
         options = OptionsConfig.from_dict(data.pop("options", {}))
+        hybrid = HybridConfig.from_dict(data.pop("hybrid", {}))
+        curriculum = dict(data.pop("curriculum", {}))
+        if "levels" in curriculum:
+            curriculum["levels"] = tuple(curriculum["levels"])
         known = {f for f in cls.__dataclass_fields__}
         unknown = set(data) - known
         if unknown:
             raise ToolkitError(f"unknown training config field(s) {sorted(unknown)}; known: {sorted(known)}")
-        return cls(ppo=PPOConfig(**ppo), options=options, **data)
+        return cls(ppo=PPOConfig(**ppo), options=options, hybrid=hybrid,
+                   curriculum=CurriculumConfig(**curriculum), **data)
 
     def env_config(self):
         from shared.env import EnvConfig
@@ -130,7 +146,7 @@ def paper_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     """
     from shared.env import EnvConfig
 
-    ppo = PPOConfig(batch_size=128 if algo == "ppo-smdp" else 64)
+    ppo = PPOConfig(batch_size=128 if algo in SMDP_ALGOS else 64)
     env = EnvConfig(reward=PAPER, difficulty=2).to_dict()
     return TrainConfig(algo=algo, stage=stage, total_timesteps=10_000_000, env=env, ppo=ppo,
                        eval_every=100_000, eval_episodes=40, checkpoint_every=500_000, preset="paper")
@@ -167,9 +183,11 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
 
     ppo = PPOConfig(batch_size=256, learning_rate=1e-3, normalize_reward=True, ent_coef=0.0, log_std_init=-0.5)
     env = EnvConfig(reward=TOOLKIT, difficulty=0, max_steps=200).to_dict()
-    n_steps = 512 if algo == "ppo-smdp" else 1024
+    n_steps = 512 if algo in SMDP_ALGOS else 1024
+    curriculum = CurriculumConfig(levels=(0, 1), promote_at=0.8, window=40, min_episodes=40)
     return TrainConfig(algo=algo, stage=stage, total_timesteps=100_000, num_envs=2, n_steps=n_steps, env=env,
-                       ppo=ppo, eval_every=25_000, eval_episodes=20, checkpoint_every=50_000, preset="quick")
+                       ppo=ppo, eval_every=25_000, eval_episodes=20, checkpoint_every=50_000, preset="quick",
+                       curriculum=curriculum)
 
 
 PRESETS = {"paper": paper_preset, "quick": quick_preset}
@@ -199,8 +217,8 @@ class _EnvFactory:
 def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
     """One training env: the stage env (wrapped in OptionsWrapper for ppo-smdp) or ``gym.make(env_id)``."""
     if config.env_id is not None:
-        if config.algo == "ppo-smdp":
-            raise ToolkitError("ppo-smdp needs the reaching env (its options steer an end effector); "
+        if config.algo in SMDP_ALGOS:
+            raise ToolkitError(f"{config.algo} needs the reaching env (its options steer an end effector); "
                                "use --stage instead of --env, or --algo ppo")
         try:
             env = gym.make(config.env_id)
@@ -213,14 +231,24 @@ def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
     from shared.env import ArmReachEnv
 
     env = ArmReachEnv(config.stage, config.env_config(), scenarios=scenarios)
-    if config.algo == "ppo-smdp":
+    if config.algo in SMDP_ALGOS:
         env = OptionsWrapper(env, options_for(config))
     return env
 
 
 def options_for(config: TrainConfig) -> OptionsConfig:
-    """The options config with eq. (6)'s gamma tied to PPO's."""
-    return replace(config.options, gamma=config.ppo.gamma)
+    """The options config with eq. (6)'s gamma tied to PPO's, and the MPC low level for ppo-smdp-mpc."""
+    low_level = HybridLowLevel(config.hybrid) if config.algo == "ppo-smdp-mpc" else None
+    return replace(config.options, gamma=config.ppo.gamma, low_level=low_level)
+
+
+def set_difficulty(envs: gym.vector.VectorEnv, level: int) -> None:
+    """Make every env copy generate its next scenarios at difficulty ``level`` (the curriculum)."""
+    if isinstance(envs, SerialVectorEnv):
+        for env in envs.envs:
+            env.unwrapped.set_difficulty(level)
+    else:
+        envs.call("set_difficulty", level)
 
 
 class SerialVectorEnv(gym.vector.VectorEnv):
@@ -291,6 +319,22 @@ def _unbatch_final(infos: dict, i: int) -> tuple[np.ndarray | None, dict | None]
     return fo[i], {k: v[i] for k, v in fi.items() if not k.startswith("_")}
 
 
+def _smdp_fields(infos: dict, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Durations and undiscounted rewards of the last macro-actions, whichever vector env batched them.
+
+    gymnasium's vector envs replace a finished copy's info by its reset info and keep the step's
+    info under ``final_info``, so a finished copy's duration is read from there.
+    """
+    if isinstance(infos.get("final_info"), list):  # SerialVectorEnv: flat arrays for every copy
+        return infos["duration"], infos["undiscounted_reward"]
+    dur, raw = np.ones(n), np.zeros(n)
+    for i in range(n):
+        _, final = _unbatch_final(infos, i)
+        source = final if final is not None else {k: infos[k][i] for k in ("duration", "undiscounted_reward")}
+        dur[i], raw[i] = source["duration"], source["undiscounted_reward"]
+    return dur, raw
+
+
 def make_vector_env(config: TrainConfig) -> gym.vector.VectorEnv:
     fns = [_EnvFactory(config.to_dict()) for _ in range(config.num_envs)]
     if config.vector == "serial":
@@ -306,7 +350,7 @@ def build_agent(config: TrainConfig, observation_space, action_space) -> PPOAgen
     obs_dim = int(np.prod(observation_space.shape))
     if config.algo == "ppo":
         return PPOAgent.build(obs_dim, int(np.prod(action_space.shape)), config.ppo, config.seed)
-    if config.algo == "ppo-smdp":
+    if config.algo in SMDP_ALGOS:
         opt = config.options
         continuous = opt.mode == "continuous"
         # the decision vector is [o, param..., d]; in discrete mode the (unused) heads get size 1
@@ -357,12 +401,22 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
 
 
 # -- evaluation (kept small; shared.evaluation is the full version) -----------------------
-def validation_suite(config: TrainConfig):
-    """The fixed, seeded validation scenarios of the run (stage envs only)."""
-    from shared.suites import generate_suite
+def training_levels(config: TrainConfig) -> tuple[int, ...]:
+    """Difficulty levels the run trains on: the curriculum's, or the env's one level without it."""
+    if config.curriculum.enabled:
+        return tuple(config.curriculum.levels)
+    return (int(config.env["difficulty"]),)
 
-    return generate_suite(config.stage, int(config.env["difficulty"]), config.eval_episodes, config.eval_seed,
+
+def validation_suite(config: TrainConfig):
+    """The fixed, seeded validation scenarios of the run (stage envs only): equal shares of every level trained on."""
+    from shared.suites import default_suite
+
+    levels = training_levels(config)
+    per_level = -(-config.eval_episodes // len(levels))
+    suite = default_suite(config.stage, per_level, config.eval_seed, levels,
                           max_steps=config.env.get("max_steps") or 400)
+    return suite[:config.eval_episodes] if len(levels) == 1 else suite
 
 
 def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict[str, Any]:
@@ -389,21 +443,14 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
             successes.append(float(info.get("is_success", np.nan)))
         env.close()
     else:
-        from shared.env import ArmReachEnv
+        from shared.evaluation import evaluate
 
-        env = ArmReachEnv(config.stage, config.env_config())
-        controller = controller_for_agent(agent, config)
-        for scenario in scenarios if scenarios is not None else validation_suite(config):
-            obs, info = env.reset(options={"scenario": scenario})
-            controller.reset(env)
-            done, ret = False, 0.0
-            while not done:
-                obs, r, term, trunc, info = env.step(controller.act(obs, info))
-                ret, done = ret + float(r), term or trunc
-            returns.append(ret)
-            lengths.append(env.steps)
-            successes.append(float(info["is_success"]))
-        env.close()
+        results = evaluate(controller_for_agent(agent, config),
+                           scenarios if scenarios is not None else validation_suite(config),
+                           config.env_config(), config.stage)
+        returns = [e["return"] for e in results["episodes"]]
+        successes = [float(e["success"]) for e in results["episodes"]]
+        lengths = [e["steps"] for e in results["episodes"]]
     return {"return_mean": float(np.mean(returns)), "return_std": float(np.std(returns)),
             "success_rate": float(np.mean(successes)), "episode_length": float(np.mean(lengths)),
             "episodes": len(returns)}
@@ -483,8 +530,14 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
         _restore_rng(state["rng"])
         if scaler is not None and "reward_scaler" in state:
             scaler.rms.load_state_dict(state["reward_scaler"])
-    smdp = config.algo == "ppo-smdp"
+    smdp = config.algo in SMDP_ALGOS
     box = envs.single_action_space
+    use_curriculum = config.env_id is None and config.curriculum.enabled
+    curriculum = Curriculum(config.curriculum) if use_curriculum else None
+    if curriculum is not None:
+        if state is not None and "curriculum" in state:
+            curriculum.load_state_dict(state["curriculum"])
+        set_difficulty(envs, curriculum.difficulty)
     act_dim = int(np.prod(box.shape))
     buf = RolloutBuffer(n_steps, n_env, int(np.prod(envs.single_observation_space.shape)), act_dim)
 
@@ -498,6 +551,8 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
     def checkpoint():
         counters = {"timesteps": timesteps, "episodes": episodes, "updates": updates}
         extra = {"reward_scaler": scaler.rms.state_dict()} if scaler is not None else {}
+        if curriculum is not None:
+            extra["curriculum"] = curriculum.state_dict()
         save_checkpoint(ckpt_dir / f"step_{timesteps:08d}.pt", agent, config, counters, extra)
         save_checkpoint(ckpt_dir / "latest.pt", agent, config, counters, extra)
 
@@ -525,8 +580,7 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
                 action, logp, value = agent.act(obs_n)
                 env_action = action if smdp else np.clip(action, low, high)
                 next_obs, reward, term, trunc, infos = envs.step(env_action)
-                dur = infos["duration"] if smdp else None
-                raw = infos["undiscounted_reward"] if smdp else reward
+                dur, raw = _smdp_fields(infos, n_env) if smdp else (None, reward)
                 done = term | trunc
                 if scaler is not None:
                     reward = scaler(reward, done, dur)
@@ -549,6 +603,8 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
                     recent_succ.append(float(final_info.get("is_success", np.nan)) if final_info else np.nan)
                     ep_return[i], ep_length[i] = 0.0, 0
                     episodes += 1
+                    if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
+                        set_difficulty(envs, curriculum.difficulty)  # takes effect at each copy's next reset
                 agent.obs_rms.update(next_obs)
                 obs = next_obs
             # ---- advantages and update ----
@@ -559,6 +615,7 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
             elapsed = time.perf_counter() - t0
             row: dict[str, Any] = {
                 "timesteps": timesteps, "episodes": episodes, "updates": updates,
+                "level": curriculum.difficulty if curriculum is not None else None,
                 "return_mean": float(np.mean(recent_ret)) if recent_ret else None,
                 "success_rate": float(np.nanmean(recent_succ)) if recent_succ and not
                 np.all(np.isnan(recent_succ)) else None,

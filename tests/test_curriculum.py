@@ -31,10 +31,17 @@ def test_mixed_stream_below_threshold_does_not_promote():
     assert cur.difficulty == 0
 
 
-def test_disabled_curriculum_starts_at_the_hardest_level():
-    cur = Curriculum(CurriculumConfig(enabled=False, levels=(0, 2, 3)))
-    assert cur.difficulty == 3
-    assert not any(cur.record(True) for _ in range(100))
+def test_disabled_curriculum_trains_at_the_env_difficulty():
+    from dataclasses import replace
+
+    from shared.training import make_preset, training_levels, validation_suite
+
+    cfg = make_preset("quick", "ppo")
+    assert training_levels(cfg) == (0, 1)
+    off = replace(cfg, curriculum=CurriculumConfig(enabled=False), env={**cfg.env, "difficulty": 2})
+    assert training_levels(off) == (2,)
+    assert {s.group for s in validation_suite(off)} == {"moving"}
+    assert {s.group for s in validation_suite(cfg)} == {"open", "static"}
 
 
 def test_state_round_trip_resumes_mid_level():

@@ -4,8 +4,15 @@ import pytest
 from shared.controllers import make_controller
 from shared.env import ArmReachEnv
 from shared.evaluation import evaluate, run_episode
-from shared.hybrid import (MPC_AVOID, MPC_GOAL, OPTION, HybridConfig, HybridLowLevel,
-                           MPCBaselineController, select_layer)
+from shared.hybrid import (
+    MPC_AVOID,
+    MPC_GOAL,
+    OPTION,
+    HybridConfig,
+    HybridLowLevel,
+    MPCBaselineController,
+    select_layer,
+)
 from shared.options import OptionsConfig, OptionsWrapper
 from shared.scenario import ObstacleSpec, Scenario
 

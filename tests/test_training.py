@@ -11,6 +11,7 @@ import torch
 
 from shared.agents import load_agent, make_policy_controller
 from shared.controllers import make_controller
+from shared.curriculum import CurriculumConfig
 from shared.curves import plot_learning_curves
 from shared.env import ArmReachEnv
 from shared.errors import ToolkitError
@@ -146,7 +147,9 @@ def _success(controller, scenarios, env_config):
 
 
 def test_short_training_run_beats_random_and_hold(tmp_path):
-    cfg = replace(make_preset("quick", "ppo"), total_timesteps=30_000, eval_every=0, eval_episodes=20)
+    # the open level only (no curriculum): what flat PPO learns in ~30 s
+    cfg = replace(make_preset("quick", "ppo"), total_timesteps=30_000, eval_every=0, eval_episodes=20,
+                  curriculum=CurriculumConfig(enabled=False, levels=(0,)))
     run = train(cfg, tmp_path / "learn", progress=False)
     scenarios, env_config = validation_suite(cfg), cfg.env_config()
     learned = _success(make_policy_controller(run), scenarios, env_config)
