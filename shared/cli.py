@@ -13,9 +13,12 @@ import os
 import sys
 from pathlib import Path
 
+from dataclasses import replace
+
 from shared.errors import ToolkitError
 
 EXIT_USAGE = 2
+LEARNED = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 
 
 def _set_threads() -> None:
@@ -55,19 +58,27 @@ def cmd_evaluate(args) -> int:
     from shared.env import EnvConfig
     from shared.evaluation import evaluate, format_summary_table, save_results
 
-    suite = _suite_from_args(args)
+    import shared.agents  # noqa: F401  (registers ppo, ppo-smdp, ppo-smdp-mpc)
+    import shared.hybrid  # noqa: F401  (registers mpc)
+
     env_config = EnvConfig()
     if args.checkpoint:
-        from shared.agents import make_policy_controller
+        from shared.agents import load_agent, make_policy_controller
 
-        controller, env_config = make_policy_controller(args.checkpoint, expected_algo=args.controller)
-    elif args.controller in ("ppo", "ppo-smdp", "ppo-smdp-mpc"):
+        controller = make_policy_controller(args.checkpoint, algo=args.controller)
+        train_config = load_agent(args.checkpoint)[1]
+        if train_config.stage != args.stage:
+            raise ToolkitError(f"{args.checkpoint} was trained on stage {train_config.stage}; "
+                               f"use --stage {train_config.stage}")
+        # the trained env's settings (observation layout, reward, speed), each scenario's own max_steps
+        env_config = replace(train_config.env_config(), max_steps=None)
+    elif args.controller in LEARNED:
         raise ToolkitError(f"--controller {args.controller} needs --checkpoint PATH (a run directory or .pt file)")
     else:
         if args.controller not in controller_names():
-            raise ToolkitError(f"unknown controller {args.controller!r}; known: "
-                               f"{', '.join(controller_names() + ['ppo', 'ppo-smdp'])}")
+            raise ToolkitError(f"unknown controller {args.controller!r}; known: {', '.join(controller_names())}")
         controller = make_controller(args.controller, _dim(args.stage), seed=args.seed)
+    suite = _suite_from_args(args)
     with _progress_bar(len(suite), f"evaluate {args.controller}") as bar:
         results = evaluate(controller, suite, env_config, args.stage, record_dir=args.record,
                            progress=lambda i: bar.update(1))
@@ -99,6 +110,101 @@ def cmd_suite(args) -> int:
     return 0
 
 
+def _train_config(args):
+    from shared.training import TrainConfig, make_preset
+
+    if args.env:
+        if args.algo != "ppo":
+            raise ToolkitError(f"--env trains flat PPO only; {args.algo} needs a reaching stage (--stage)")
+        base = make_preset(args.preset, "ppo", "2d")
+        # a generic gymnasium env: the preset's PPO settings, none of its reaching-task settings
+        config = TrainConfig(algo="ppo", env_id=args.env, ppo=base.ppo, total_timesteps=base.total_timesteps,
+                             num_envs=base.num_envs, n_steps=base.n_steps, eval_every=base.eval_every,
+                             eval_episodes=10, preset=args.preset)
+    else:
+        config = make_preset(args.preset, args.algo, args.stage)
+    overrides = {"seed": args.seed, "total_timesteps": args.timesteps, "num_envs": args.num_envs,
+                 "vector": args.vector}
+    config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
+    if args.no_curriculum:
+        config = replace(config, curriculum=replace(config.curriculum, enabled=False))
+    for name, value in (("--timesteps", config.total_timesteps), ("--num-envs", config.num_envs)):
+        if value < 1:
+            raise ToolkitError(f"{name} must be >= 1, got {value}")
+    return config
+
+
+def cmd_train(args) -> int:
+    from shared.training import train
+
+    out = Path(args.out or f"runs/{args.env.replace('/', '_') if args.env else args.stage}_{args.algo}_s{args.seed or 0}")
+    config = None if (args.resume and args.timesteps is None and not args.env) else _train_config(args)
+    run = train(config, out, resume=args.resume, progress=True)
+    _report_run(run)
+    return 0
+
+
+def _report_run(run: Path) -> None:
+    from shared.curves import plot_learning_curves
+
+    curve = plot_learning_curves([run], run / "learning_curve.png")
+    print(f"run directory: {run}/ (config.json, progress.csv, checkpoints/, eval.json)")
+    print(f"learning curve: {curve}")
+    eval_file = run / "eval.json"
+    if eval_file.exists():
+        summary = json.loads(eval_file.read_text()).get("summary", {})
+        keys = ("success_rate", "average_reward", "return_mean", "episode_length", "collision_rate")
+        shown = [f"{k} {summary[k]:.3g}" for k in keys
+                 if isinstance(summary.get(k), (int, float)) and summary[k] == summary[k]]  # drop NaN
+        print("final evaluation: " + ", ".join(shown))
+
+
+def cmd_plot(args) -> int:
+    from shared.curves import plot_learning_curves
+
+    path = plot_learning_curves(args.runs, args.out, labels=args.labels, column=args.column)
+    print(f"learning curves written to {path}")
+    return 0
+
+
+# == arl compare (owned by the issue-5 work; keep edits inside this block) ====================
+def cmd_compare(args) -> int:
+    from shared.compare import run_compare
+
+    run_compare(args)
+    return 0
+
+
+def _add_compare_parser(sub) -> None:
+    co = sub.add_parser("compare", help="train and compare PPO, PPO+SMDP, PPO+SMDP+MPC and baselines")
+    co.add_argument("--stage", default="2d")
+    co.add_argument("--preset", default="quick", choices=("quick", "paper"))
+    co.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    co.add_argument("--suite", help="JSON suite file to evaluate on (default: the built-in seeded suite)")
+    co.add_argument("--timesteps", type=int, help="override the preset's training steps")
+    co.add_argument("--out", required=True)
+    co.set_defaults(func=cmd_compare)
+# == end arl compare ==========================================================================
+
+
+# == arl promote (owned by the issue-6 work; keep edits inside this block) ====================
+def cmd_promote(args) -> int:
+    from shared.promotion import run_promote
+
+    run_promote(args)
+    return 0
+
+
+def _add_promote_parser(sub) -> None:
+    pr = sub.add_parser("promote", help="start a 3D run from a 2D run (lifted weights, same config)")
+    pr.add_argument("run_2d")
+    pr.add_argument("--out", required=True)
+    pr.add_argument("--timesteps", type=int)
+    pr.add_argument("--from-scratch", action="store_true", help="the control run: same config and seed, fresh weights")
+    pr.set_defaults(func=cmd_promote)
+# == end arl promote ==========================================================================
+
+
 def cmd_bench(args, rest: list[str]) -> int:
     import importlib
 
@@ -118,31 +224,50 @@ def cmd_bench(args, rest: list[str]) -> int:
 
 
 def cmd_demo(args) -> int:
-    """The main job on built-in defaults: baselines on the default 2D suite, with pictures."""
+    """The main job on built-in defaults: the 2D quick check of the paper's full system.
+
+    Trains PPO+SMDP+MPC with the ``quick`` preset (40k steps instead of 100k,
+    to stay under 5 minutes), then evaluates it beside the ``greedy`` and
+    ``mpc`` baselines on the default seeded 2D suite, with pictures.
+    """
+    import shared.hybrid  # noqa: F401  (registers mpc)
+    from shared.agents import make_policy_controller
     from shared.controllers import make_controller
+    from shared.curves import plot_learning_curves
+    from shared.env import ArmReachEnv
     from shared.evaluation import evaluate, format_summary_table, run_episode, save_results
     from shared.plotting import plot_trajectory
     from shared.suites import default_suite
+    from shared.training import make_preset, train
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    run = out / "run_ppo-smdp-mpc"
+    config = make_preset("quick", "ppo-smdp-mpc", "2d", total_timesteps=args.timesteps)
+    print(f"1/3 training PPO+SMDP+MPC on the 2D arm ({config.total_timesteps:,} steps, quick preset) -> {run}/")
+    resume = (run / "checkpoints" / "latest.pt").exists()
+    train(config, run, resume=resume, progress=True)
+    plot_learning_curves([run], out / "learning_curve.png", labels=["PPO+SMDP+MPC"])
+
     suite = default_suite("2d", per_level=5, seed=0)
+    print(f"2/3 evaluating on the default 2D suite ({len(suite)} scenarios, 4 difficulty levels)")
+    controllers = {"greedy": make_controller("greedy", 2), "mpc": make_controller("mpc", 2),
+                   "ppo-smdp-mpc": make_policy_controller(run)}
     summary = {}
-    for name in ("hold", "random", "greedy"):
-        controller = make_controller(name, 2, seed=0)
+    for name, controller in controllers.items():
         results = evaluate(controller, suite, stage="2d")
         save_results(results, out / f"eval_{name}.json")
         summary[name] = results["summary"]
-        print(format_summary_table(results, f"\n{name} on the default 2D suite ({len(suite)} scenarios)"))
-    from shared.env import ArmReachEnv
+        print(format_summary_table(results, f"\n{name}"))
 
+    print("3/3 drawing trajectories")
     env = ArmReachEnv("2d")
-    for scenario in (suite[5], suite[10]):
-        _, trajectory = run_episode(env, make_controller("greedy", 2), scenario, record=True)
-        plot_trajectory(trajectory, out / f"trajectory_greedy_{scenario.name}.png",
-                        title=f"greedy on {scenario.name}")
+    for scenario in (suite[6], suite[11]):
+        for name, controller in controllers.items():
+            _, trajectory = run_episode(env, controller, scenario, record=True)
+            plot_trajectory(trajectory, out / f"trajectory_{scenario.name}_{name}.png",
+                            title=f"{name} on {scenario.name}")
     (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
-    print(f"\noutputs: {out}/ (eval_*.json, summary.json, trajectory_*.png)")
+    print(f"\noutputs: {out}/ (learning_curve.png, eval_*.json, summary.json, trajectory_*.png, run_ppo-smdp-mpc/)")
     return 0
 
 
@@ -152,7 +277,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ev = sub.add_parser("evaluate", help="evaluate a controller on a scenario suite")
     ev.add_argument("--stage", default="2d")
-    ev.add_argument("--controller", default="greedy", help="hold, random, greedy, ppo, ppo-smdp, ...")
+    ev.add_argument("--controller", default="greedy",
+                    help="hold, random, greedy, mpc, or with --checkpoint: ppo, ppo-smdp, ppo-smdp-mpc")
     ev.add_argument("--checkpoint", help="checkpoint file or run directory of a trained agent")
     ev.add_argument("--suite", help="JSON suite file (default: the built-in seeded suite)")
     ev.add_argument("--episodes", type=int, default=20, help="episodes of the built-in suite")
@@ -160,6 +286,30 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", help="write results JSON here")
     ev.add_argument("--record", help="write one trajectory PNG per episode into this directory")
     ev.set_defaults(func=cmd_evaluate)
+
+    tr = sub.add_parser("train", help="train PPO, PPO+SMDP or PPO+SMDP+MPC")
+    tr.add_argument("--stage", default="2d")
+    tr.add_argument("--env", help="train flat PPO on any gymnasium env with a Box action space instead")
+    tr.add_argument("--algo", default="ppo", choices=LEARNED)
+    tr.add_argument("--preset", default="quick", choices=("quick", "paper"))
+    tr.add_argument("--seed", type=int)
+    tr.add_argument("--timesteps", type=int, help="override the preset's total timesteps")
+    tr.add_argument("--num-envs", type=int, help="env copies stepped together")
+    tr.add_argument("--vector", choices=("serial", "async"), help="env copies in this process or subprocesses")
+    tr.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
+    tr.add_argument("--out", help="run directory (default runs/<stage>_<algo>_s<seed>)")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    tr.set_defaults(func=cmd_train)
+
+    pl = sub.add_parser("plot", help="learning curves of one or more runs")
+    pl.add_argument("runs", nargs="+")
+    pl.add_argument("--out", required=True)
+    pl.add_argument("--labels", nargs="+")
+    pl.add_argument("--column", default="return_mean", help="progress.csv column to draw")
+    pl.set_defaults(func=cmd_plot)
+
+    _add_compare_parser(sub)
+    _add_promote_parser(sub)
 
     su = sub.add_parser("suite", help="write a seeded scenario suite to JSON")
     su.add_argument("--stage", default="2d")
@@ -175,6 +325,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     de = sub.add_parser("demo", help="the main job on built-in defaults")
     de.add_argument("--out", default="outputs/demo")
+    de.add_argument("--timesteps", type=int, default=40_000, help="training steps of the quick check")
     de.set_defaults(func=cmd_demo)
     return parser
 

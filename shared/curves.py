@@ -42,6 +42,16 @@ def smooth(values: np.ndarray, weight: float = 0.8) -> np.ndarray:
     return out
 
 
+def draw_level_changes(ax, timesteps: np.ndarray, levels: np.ndarray | None, color: str) -> None:
+    """Dotted vertical lines where the curriculum moved up a level, labelled with the new level."""
+    if levels is None or np.all(np.isnan(levels)):
+        return
+    for i in np.flatnonzero(np.diff(levels) > 0) + 1:
+        ax.axvline(timesteps[i], color=color, linestyle=":", linewidth=1.0, alpha=0.7)
+        ax.annotate(f"level {int(levels[i])}", (timesteps[i], 0.0), xycoords=("data", "axes fraction"),
+                    xytext=(2, 4), textcoords="offset points", fontsize=7, color=color)
+
+
 def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str = "return_mean",
                          smoothing: float = 0.8, title: str | None = None) -> Path:
     """Plot ``column`` against timesteps for every run into ``out_png``; returns the path."""
@@ -73,6 +83,7 @@ def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str
         ax.plot(x[keep], y[keep], color=color, alpha=0.25, linewidth=1.0)
         ax.fill_between(x[keep], y[keep], smooth(y[keep], smoothing), color=color, alpha=0.12, linewidth=0)
         ax.plot(x[keep], smooth(y[keep], smoothing), color=color, linewidth=2.0, label=label)
+        draw_level_changes(ax, x, cols.get("level"), color)
     ax.set_xlabel("timesteps")
     ax.set_ylabel(column.replace("_", " "))
     ax.set_title(title or f"{column.replace('_', ' ')} during training")
