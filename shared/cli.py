@@ -11,9 +11,8 @@ import argparse
 import json
 import os
 import sys
-from pathlib import Path
-
 from dataclasses import replace
+from pathlib import Path
 
 from shared.errors import ToolkitError
 
@@ -54,12 +53,11 @@ def _progress_bar(total: int, desc: str):
 
 
 def cmd_evaluate(args) -> int:
+    import shared.agents  # noqa: F401  (registers ppo, ppo-smdp, ppo-smdp-mpc)
+    import shared.hybrid  # noqa: F401  (registers mpc)
     from shared.controllers import controller_names, make_controller
     from shared.env import EnvConfig
     from shared.evaluation import evaluate, format_summary_table, save_results
-
-    import shared.agents  # noqa: F401  (registers ppo, ppo-smdp, ppo-smdp-mpc)
-    import shared.hybrid  # noqa: F401  (registers mpc)
 
     env_config = EnvConfig()
     if args.checkpoint:
