@@ -53,8 +53,6 @@ def _progress_bar(total: int, desc: str):
 
 
 def cmd_evaluate(args) -> int:
-    import shared.agents  # noqa: F401  (registers ppo, ppo-smdp, ppo-smdp-mpc)
-    import shared.hybrid  # noqa: F401  (registers mpc)
     from shared.controllers import controller_names, make_controller
     from shared.env import EnvConfig
     from shared.evaluation import evaluate, format_summary_table, save_results
@@ -73,8 +71,12 @@ def cmd_evaluate(args) -> int:
     elif args.controller in LEARNED:
         raise ToolkitError(f"--controller {args.controller} needs --checkpoint PATH (a run directory or .pt file)")
     else:
+        if args.controller == "mpc":
+            import shared.hybrid  # noqa: F401  (registers mpc; imported only when used: cvxpy is slow to load)
         if args.controller not in controller_names():
-            raise ToolkitError(f"unknown controller {args.controller!r}; known: {', '.join(controller_names())}")
+            known = sorted(set(controller_names()) | {"mpc"})
+            raise ToolkitError(f"unknown controller {args.controller!r}; known: {', '.join(known)}, "
+                               f"and with --checkpoint: {', '.join(LEARNED)}")
         controller = make_controller(args.controller, _dim(args.stage), seed=args.seed)
     suite = _suite_from_args(args)
     with _progress_bar(len(suite), f"evaluate {args.controller}") as bar:
@@ -169,17 +171,30 @@ def cmd_plot(args) -> int:
 def cmd_compare(args) -> int:
     from shared.compare import run_compare
 
-    run_compare(args)
+    out = Path(args.out)
+    results = run_compare(args)
+    print((out / "table.md").read_text())
+    print(f"jobs run {results['jobs_run']}, reused {results['jobs_reused']}; "
+          f"wall clock {results['wall_clock_s']:.0f} s")
+    print(f"outputs in {out}/: table.md, table.csv, results.json, comparison.png, learning_curves.png, "
+          "suite.json, runs/, evals/, baselines/")
     return 0
 
 
 def _add_compare_parser(sub) -> None:
-    co = sub.add_parser("compare", help="train and compare PPO, PPO+SMDP, PPO+SMDP+MPC and baselines")
+    co = sub.add_parser("compare", help="train and compare PPO, PPO+SMDP, PPO+SMDP+MPC and baselines",
+                        description="Train PPO, PPO+SMDP and PPO+SMDP+MPC with identical budgets, seeds, "
+                                    "curriculum and suite, evaluate them and the mpc, greedy and random "
+                                    "baselines, and write the paper's Table I and Figs. 5-9 (resumable).")
     co.add_argument("--stage", default="2d")
     co.add_argument("--preset", default="quick", choices=("quick", "paper"))
     co.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     co.add_argument("--suite", help="JSON suite file to evaluate on (default: the built-in seeded suite)")
+    co.add_argument("--per-level", type=int, default=10, help="scenarios per level of the built-in suite")
+    co.add_argument("--suite-seed", type=int, default=0, help="seed of the built-in suite")
     co.add_argument("--timesteps", type=int, help="override the preset's training steps")
+    co.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
+    co.add_argument("--workers", type=int, default=2, help="processes running jobs at once (default 2)")
     co.add_argument("--out", required=True)
     co.set_defaults(func=cmd_compare)
 # == end arl compare ==========================================================================
@@ -207,7 +222,8 @@ def cmd_bench(args, rest: list[str]) -> int:
     import importlib
 
     names = {"env": "benchmarks.bench_env", "mpc": "benchmarks.bench_mpc",
-             "pendulum": "benchmarks.bench_pendulum", "throughput": "benchmarks.bench_throughput"}
+             "pendulum": "benchmarks.bench_pendulum", "throughput": "benchmarks.bench_throughput",
+             "hybrid": "benchmarks.bench_hybrid", "promote": "benchmarks.bench_promote"}
     targets = list(names) if args.what == "all" else [args.what]
     for what in targets:
         if what not in names:

@@ -1,0 +1,59 @@
+"""Training throughput of PPO+SMDP+MPC against PPO+SMDP, interleaved in one run.
+
+    arl bench hybrid --stage 2d [--steps 8000] [--repeats 2]
+
+Both train from scratch with the ``quick`` preset (no evaluation, no
+checkpoints but the last) for the same number of env steps; the two are
+alternated so the machine's noise hits both alike. The figure is env steps/s
+of the whole training loop (rollout with the MPC in it, plus PPO updates).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+
+from shared.training import make_preset, train
+
+
+def run(stage: str = "2d", steps: int = 8000, repeats: int = 2) -> dict:
+    times: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
+    for r in range(repeats):
+        for algo in times:
+            cfg = replace(make_preset("quick", algo, stage), total_timesteps=steps, eval_episodes=0,
+                          checkpoint_every=10**12, seed=r)
+            with tempfile.TemporaryDirectory() as tmp:
+                t0 = time.perf_counter()
+                train(cfg, f"{tmp}/run", progress=False)
+                times[algo].append(time.perf_counter() - t0)
+    out = {"stage": stage, "steps": steps, "repeats": repeats}
+    for algo, ts in times.items():
+        out[f"{algo}_steps_per_s"] = steps / statistics.median(ts)
+    out["ratio_hybrid_over_smdp"] = out["ppo-smdp-mpc_steps_per_s"] / out["ppo-smdp_steps_per_s"]
+    return out
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stage", default="2d")
+    parser.add_argument("--steps", type=int, default=8000)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    out = run(args.stage, args.steps, args.repeats)
+    print(f"stage {out['stage']}, {out['steps']} steps x {out['repeats']} (median):")
+    print(f"  ppo-smdp      {out['ppo-smdp_steps_per_s']:8.0f} env steps/s")
+    print(f"  ppo-smdp-mpc  {out['ppo-smdp-mpc_steps_per_s']:8.0f} env steps/s  "
+          f"({out['ratio_hybrid_over_smdp']:.2f}x of ppo-smdp)")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()
