@@ -83,7 +83,11 @@ def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str
         ax.plot(x[keep], y[keep], color=color, alpha=0.25, linewidth=1.0)
         ax.fill_between(x[keep], y[keep], smooth(y[keep], smoothing), color=color, alpha=0.12, linewidth=0)
         ax.plot(x[keep], smooth(y[keep], smoothing), color=color, linewidth=2.0, label=label)
-        draw_level_changes(ax, x, cols.get("level"), color)
+        cur = json.loads((run / "config.json").read_text()).get("curriculum", {})
+        lx, lv = x, cols.get("level")
+        if lv is not None and cur.get("enabled") and cur.get("levels"):
+            lx, lv = np.r_[0.0, x], np.r_[cur["levels"][0], lv]  # so a promotion in update 1 shows
+        draw_level_changes(ax, lx, lv, color)
     ax.set_xlabel("timesteps")
     ax.set_ylabel(column.replace("_", " "))
     ax.set_title(title or f"{column.replace('_', ' ')} during training")
