@@ -1,4 +1,4 @@
-"""The ``arl`` command line: evaluate, train, plot, bench, suite and demo.
+"""The ``arl`` command line: train, evaluate, plot, compare, promote, bench, suite and demo.
 
 Every user mistake (a bad suite file, a missing checkpoint, an unknown
 controller) ends in one line ``arl: error: ...`` and exit status 2, never a
@@ -195,6 +195,9 @@ def _add_compare_parser(sub) -> None:
     co.add_argument("--timesteps", type=int, help="override the preset's training steps")
     co.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
     co.add_argument("--workers", type=int, default=2, help="processes running jobs at once (default 2)")
+    co.add_argument("--override", action="append", metavar="KEY=VALUE",
+                    help="set a TrainConfig field for every learned method, e.g. n_steps=256 or ppo.n_epochs=4 "
+                         "(repeatable)")
     co.add_argument("--out", required=True)
     co.set_defaults(func=cmd_compare)
 # == end arl compare ==========================================================================
@@ -202,17 +205,26 @@ def _add_compare_parser(sub) -> None:
 
 # == arl promote (owned by the issue-6 work; keep edits inside this block) ====================
 def cmd_promote(args) -> int:
-    from shared.promotion import run_promote
+    from shared.promotion import start_promoted_run
+    from shared.training import train
 
-    run_promote(args)
+    run, info = start_promoted_run(args.run_2d, args.out, timesteps=args.timesteps,
+                                   from_scratch=args.from_scratch)
+    config = json.loads((run / "config.json").read_text())
+    how = "fresh weights (the control run)" if args.from_scratch else "weights lifted from 2D with z = 0"
+    print(f"promoting {info['promoted_from']} ({info['algo']}, {info['source_timesteps']:,} 2D steps) to 3D: "
+          f"{how}, seed {info['seed']}, {config['total_timesteps']:,} steps -> {run}/")
+    train(None, run, resume=True, progress=True)
+    _report_run(run)
+    print(f"provenance: {run / 'promotion.json'}")
     return 0
 
 
 def _add_promote_parser(sub) -> None:
     pr = sub.add_parser("promote", help="start a 3D run from a 2D run (lifted weights, same config)")
-    pr.add_argument("run_2d")
-    pr.add_argument("--out", required=True)
-    pr.add_argument("--timesteps", type=int)
+    pr.add_argument("run_2d", help="2D run directory (or checkpoint .pt) written by `arl train --stage 2d`")
+    pr.add_argument("--out", required=True, help="the new 3D run directory")
+    pr.add_argument("--timesteps", type=int, help="3D training steps (default: the 3D preset's)")
     pr.add_argument("--from-scratch", action="store_true", help="the control run: same config and seed, fresh weights")
     pr.set_defaults(func=cmd_promote)
 # == end arl promote ==========================================================================

@@ -17,8 +17,9 @@ otherwise                                   ``option``     (the option's own P-c
 ==========================================  =============  ===========================
 
 In both MPC layers the obstacles enter the QP as constraints (eq. 7), inflated
-by the arm's link half-thickness, so the MPC keeps the end effector -- not the
-whole arm -- clear; the arm's other links are the RL policy's job.
+by the arm's half-thickness at the end effector (``StageSpec.ee_radius``), so
+the MPC keeps the end effector -- not the whole arm -- clear; the arm's other
+links are the RL policy's job.
 """
 
 from __future__ import annotations
@@ -114,7 +115,9 @@ class EnvMPC:
         mpc = self._controller_for(env)
         world = env.world
         obstacles = world.obstacles
-        inflate = env.stage.link_radius
+        # the thickness around the planned point: in 3D the hand's (0.056 m), not the base's (0.15 m),
+        # or goals near an obstacle sit inside its inflated constraint and the MPC stops short
+        inflate = env.stage.ee_radius if env.stage.ee_radius is not None else env.stage.link_radius
         result = mpc.solve(world.ee_position, world.ee_velocity, reference,
                            (obstacles.positions, obstacles.velocities, obstacles.radii + inflate),
                            side_hint=self._side_hint(env))

@@ -56,6 +56,9 @@ class StageSpec:
     """Forward kinematics ``q -> (k, dim)`` joint/end-effector points, for generators."""
     link_radius: float = 0.0
     """Half-thickness (m) of the arm links, used when checking start clearance."""
+    ee_radius: float | None = None
+    """Half-thickness (m) of the arm around the end-effector point, by which the MPC (which plans for
+    that point) inflates the obstacles; None: ``link_radius`` (all links equally thick, as in 2D)."""
     render_modes: tuple[str, ...] = ("rgb_array",)
     """Render modes the stage's world supports."""
     extra_checks: Callable[[Any], list[tuple[str, str]]] = field(default=lambda scenario: [])

@@ -181,6 +181,8 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     """
     from shared.env import EnvConfig
 
+    if stage == "3d":
+        return quick_preset_3d(algo)
     ppo = PPOConfig(batch_size=256, learning_rate=1e-3, normalize_reward=True, ent_coef=0.0, log_std_init=-0.5)
     env = EnvConfig(reward=TOOLKIT, difficulty=0, max_steps=200).to_dict()
     n_steps = 512 if algo in SMDP_ALGOS else 1024
@@ -188,6 +190,53 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     return TrainConfig(algo=algo, stage=stage, total_timesteps=100_000, num_envs=2, n_steps=n_steps, env=env,
                        ppo=ppo, eval_every=25_000, eval_episodes=20, checkpoint_every=50_000, preset="quick",
                        curriculum=curriculum)
+
+
+#: the 3D quick preset's training steps (also what `arl promote` trains by default)
+QUICK_3D_TIMESTEPS = 100_000
+
+
+def quick_preset_3d(algo: str = "ppo") -> TrainConfig:
+    """The quick check on the 3D KUKA: the 2D quick preset with the paper's learning rate, 3e-4.
+
+    Everything else is the 2D quick preset's (reward, PPO settings, curriculum
+    (0, 1), rollout sizes, 100k steps), so a 2D run promoted to 3D (``arl
+    promote``) and a 3D run trained from scratch differ only in where their
+    weights come from. Measured on the 2-core machine (shared with other runs), seed 0:
+
+    * learning rate 3e-4 (paper) instead of the 2D preset's 1e-3: with 1e-3 flat
+      PPO learns open reaching (85 % deterministic success after 50k steps)
+      but collapses once the curriculum adds obstacles (level 1): training
+      success 90 % -> 0-5 % within 10k steps, 0 % at the end of 200k steps,
+      with or without observation normalisation, and also when trained at
+      level 1 from the start. With 3e-4 it keeps learning at level 1: 85 %
+      validation success at 100k steps, 55-90 % up to 200k (20 episodes, so
+      +-10 %). The options agent is no better with either rate (see below).
+      (A likely cause: at level 0 the obstacle inputs are always 0, so their
+      first-layer weights are still untrained when obstacles appear, and the
+      -500 collisions that follow push a large-step policy into holding still.)
+    * 100k steps, as in 2D: the hybrid's MPC (~2.5 ms a solve) acts on most of
+      its steps in 3D (goals lie 0.2-0.6 m away and it takes over within
+      0.15 m of the goal), so ppo-smdp-mpc trains at ~100-250 steps/s here
+      against ~1,000-2,000 for ppo and ppo-smdp; 100k steps keep it under 20
+      minutes. Random scores 5 % on open reaching and 0 % at level 1.
+    * the options agent (ppo-smdp) keeps 55-80 % *training* success at level 1
+      but only 5-25 % deterministic validation success: the mean policy times
+      out 0.09-0.22 m from the goal, which fits a mean waypoint parameter off
+      the goal that sampled parameters still get past. An untrained options
+      agent, whose parameter means are ~0 (waypoint = goal), scores 65-95 %
+      there. The hybrid does not have that problem: within 0.15 m of the goal
+      the MPC tracks the goal itself.
+
+    Measured with ``arl train --stage 3d --algo ALGO`` (seed 0, one run at a
+    time beside one other process), final validation success on the 20
+    scenarios of levels 0-1 (random 0 %, hold 0 %, greedy and mpc 100 %):
+    ppo 85 % in 74 s, ppo-smdp 20 % in 76 s, ppo-smdp-mpc 80 % (95-100 % at
+    25-50k steps) in 577 s.
+    """
+    config = quick_preset(algo, "2d")
+    return replace(config, stage="3d", total_timesteps=QUICK_3D_TIMESTEPS,
+                   ppo=replace(config.ppo, learning_rate=3e-4))
 
 
 PRESETS = {"paper": paper_preset, "quick": quick_preset}

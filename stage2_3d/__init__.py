@@ -67,6 +67,7 @@ STAGE = StageSpec(
     make_world=_make_world,
     link_points=kinematics.link_points,
     link_radius=kinematics.link_radius(),
+    ee_radius=kinematics.hand_radius(),
     # the GUI only where it can open; gymnasium's check_env tries every declared mode
     render_modes=("rgb_array", "human") if display_available() else ("rgb_array",),
     extra_checks=_extra_checks,

@@ -190,26 +190,38 @@ def min_reach() -> float:
     return wrist - hand
 
 
-def link_radius() -> float:
-    """How far the collision meshes reach out from the link-point polyline (m).
+def link_radii() -> list[float]:
+    """For each link (base first, the hand last), how far its collision mesh reaches out from its
+    centre-line segment (m).
 
     Each link's vertices are measured against its own centre-line segment (the
-    link points it carries), which moves rigidly with it, so for any pose
-    ``distance(x, polyline) - link_radius`` is a lower bound of the distance
-    from ``x`` to the arm's surface.
+    link points it carries), which moves rigidly with it.
     """
     m = model()
     q = np.zeros(N_JOINTS)
     points = m.link_points(q)
     # link -1 (base) carries points 0..1, link j carries j+1..j+2; link 6 carries the EE only
-    worst = 0.0
+    radii = []
     for i, vertices in enumerate(m.link_hull_points(q)):
         a = points[i]
         b = points[min(i + 1, len(points) - 1)]
         ab = b - a
         t = np.clip(((vertices - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
-        worst = max(worst, float(np.linalg.norm(vertices - a - t[:, None] * ab, axis=1).max()))
-    return worst
+        radii.append(float(np.linalg.norm(vertices - a - t[:, None] * ab, axis=1).max()))
+    return radii
+
+
+def link_radius() -> float:
+    """How far the collision meshes reach out from the link-point polyline (m): the largest of
+    :func:`link_radii` (the base's), so for any pose ``distance(x, polyline) - link_radius`` is a
+    lower bound of the distance from ``x`` to the arm's surface.
+    """
+    return max(link_radii())
+
+
+def hand_radius() -> float:
+    """How far the hand (link 6, which carries the end-effector point) reaches out from that point (m)."""
+    return link_radii()[-1]
 
 
 def rates_within_limits(jacobian: np.ndarray, velocity: np.ndarray, q: np.ndarray,

@@ -1,0 +1,86 @@
+"""The shared training core on the 3D KUKA stage: presets, a run that learns, the CLI end to end."""
+
+import json
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+
+from shared.agents import make_policy_controller
+from shared.controllers import make_controller
+from shared.curriculum import CurriculumConfig
+from shared.evaluation import evaluate
+from shared.training import (
+    QUICK_3D_TIMESTEPS,
+    make_preset,
+    read_checkpoint,
+    train,
+    validation_suite,
+)
+
+ARL = [sys.executable, "-m", "shared.cli"]
+
+
+def test_3d_presets_keep_the_2d_settings_but_the_learning_rate_and_the_paper_budget():
+    for algo in ("ppo", "ppo-smdp", "ppo-smdp-mpc"):
+        quick2, quick3 = make_preset("quick", algo, "2d"), make_preset("quick", algo, "3d")
+        assert quick3.stage == "3d" and quick3.total_timesteps == QUICK_3D_TIMESTEPS
+        assert quick2.total_timesteps == 100_000  # the 2D quick preset is unchanged
+        assert quick3.ppo.learning_rate == 3e-4 and quick2.ppo.learning_rate == 1e-3  # see quick_preset_3d
+        assert replace(quick3, stage="2d", total_timesteps=quick2.total_timesteps,
+                       ppo=replace(quick3.ppo, learning_rate=1e-3)).to_dict() == quick2.to_dict()
+        assert make_preset("paper", algo, "3d").total_timesteps == 10_000_000
+
+
+def test_short_3d_training_run_beats_random(tmp_path):
+    # open reaching (level 0, no curriculum), flat PPO, 50k steps (~30 s alone on the machine); with
+    # the 2D preset's learning rate 1e-3, which learns this level fastest (quick_preset_3d's docstring)
+    cfg = make_preset("quick", "ppo", "3d")
+    cfg = replace(cfg, total_timesteps=50_000, eval_every=0, eval_episodes=20, checkpoint_every=0,
+                  curriculum=CurriculumConfig(enabled=False, levels=(0,)), ppo=replace(cfg.ppo, learning_rate=1e-3))
+    run = train(cfg, tmp_path / "learn3d", progress=False)
+    suite, env_config = validation_suite(cfg), cfg.env_config()
+    assert {s.stage for s in suite} == {"3d"}
+    learned = evaluate(make_policy_controller(run), suite, env_config, "3d")["summary"]["success_rate"]
+    random_ = evaluate(make_controller("random", 3), suite, env_config, "3d")["summary"]["success_rate"]
+    assert learned >= 0.5 and learned >= random_ + 0.3, (learned, random_)
+
+
+def test_arl_train_on_3d_writes_a_normal_run(tmp_path):
+    out = tmp_path / "ppo3d"
+    proc = subprocess.run([*ARL, "train", "--stage", "3d", "--algo", "ppo", "--timesteps", "300", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    state = read_checkpoint(out)
+    assert state["config"]["stage"] == "3d" and state["timesteps"] == 2048  # one update of 1024 x 2
+    assert state["agent"]["obs_rms"]["mean"].shape == (21,)
+    eval_json = json.loads((out / "eval.json").read_text())
+    assert eval_json["env"] == "3d" and eval_json["summary"]["episodes"] == 20
+
+
+@pytest.mark.parametrize("algo", ["ppo-smdp", "ppo-smdp-mpc"])
+def test_options_agents_train_and_evaluate_on_3d(tmp_path, algo):
+    cfg = make_preset("quick", algo, "3d")
+    cfg = replace(cfg, total_timesteps=200, n_steps=32, eval_every=0, eval_episodes=3, checkpoint_every=0,
+                  ppo=replace(cfg.ppo, n_epochs=2, batch_size=32))
+    run = train(cfg, tmp_path / algo, progress=False)
+    state = read_checkpoint(run)
+    assert state["timesteps"] >= 200 and state["agent"]["obs_rms"]["mean"].shape == (21,)
+    summary = json.loads((run / "eval.json").read_text())["summary"]
+    assert summary["episodes"] == len(validation_suite(cfg))
+    if algo == "ppo-smdp-mpc":
+        assert summary["mpc_steps"] > 0  # the MPC layer acted in 3D
+    controller = make_policy_controller(run, algo=algo)
+    assert evaluate(controller, validation_suite(cfg)[:1], cfg.env_config(), "3d")["summary"]["episodes"] == 1
+
+
+def test_arl_evaluate_mpc_on_3d_end_to_end(tmp_path):
+    out = tmp_path / "mpc3d.json"
+    proc = subprocess.run([*ARL, "evaluate", "--stage", "3d", "--controller", "mpc", "--episodes", "4",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "mpc on 4 scenarios (stage 3d)" in proc.stdout
+    results = json.loads(out.read_text())
+    assert results["summary"]["episodes"] == 4 and results["summary"]["mpc_steps"] > 0
+    assert results["summary"]["mpc_fallbacks"] <= results["summary"]["mpc_steps"]

@@ -1,0 +1,164 @@
+"""Tutorial 08: promote the 2D run to the 3D KUKA and train it there (paper sections V, VII).
+
+Run:  python tutorials/08_promote_to_3d.py [--quick] [--out outputs/tutorials]
+
+The paper develops on a planar arm and moves to the 3D KUKA "with the same core
+promoted unchanged". `arl promote RUN_2D --out DIR` does that for one run:
+1. take tutorial 05's 2D run (``OUT/run_05``; without it, train a small one here);
+2. lift its networks to 3D: every 2D vector of the state gets z = 0, and the new
+   weights are set so the 3D network computes the 2D network's function on the
+   z = 0 plane (the table in ``shared.promotion``); check that, number by number;
+3. watch the lifted agent act in 3D before any 3D training;
+4. train the promoted run on the 3D stage (the same ``train()``) and evaluate it.
+
+--quick: a 10k-step 2D run if tutorial 05's is missing, 10k 3D steps (under a
+minute). Without it: the 3D quick preset's 100k steps (~2-3 min for ppo-smdp).
+Tutorial 09 compares the promoted run with a 3D run trained from scratch.
+"""
+
+from __future__ import annotations
+
+import json
+from argparse import ArgumentParser
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from shared.agents import load_agent, make_policy_controller
+from shared.curves import plot_learning_curves, read_progress
+from shared.env import ArmReachEnv
+from shared.evaluation import evaluate, format_summary_table
+from shared.observation import observation_labels
+from shared.promotion import (
+    embed_observation,
+    new_observation_indices,
+    observation_index_map,
+    start_promoted_run,
+)
+from shared.suites import default_suite
+from shared.training import TrainConfig, make_preset, read_checkpoint, train
+
+
+def source_2d_run(out: Path, quick: bool) -> tuple[Path, str]:
+    """Tutorial 05's run if it is there, else a 2D run trained here (reused when run again)."""
+    run_05 = out / "run_05"
+    if (run_05 / "checkpoints" / "latest.pt").exists() and read_checkpoint(run_05)["config"]["stage"] == "2d":
+        return run_05, "tutorial 05's run"
+    run = out / "run_08_2d"
+    config = make_preset("quick", "ppo-smdp", "2d")
+    if quick:  # a small run: 10k steps, evaluated every 5k so it has a curve
+        config = replace(config, total_timesteps=10_000, eval_every=5_000)
+    latest = run / "checkpoints" / "latest.pt"
+    if latest.exists() and read_checkpoint(latest)["timesteps"] >= config.total_timesteps:
+        return run, "the 2D run this tutorial trained before"
+    train(config, run, resume=latest.exists(), progress=True)
+    return run, f"a {config.total_timesteps:,}-step ppo-smdp 2D run trained just now (tutorial 05's is not in --out)"
+
+
+def outputs(agent, obs_norm: np.ndarray) -> dict[str, np.ndarray]:
+    """What the equal-output check compares: value and the policy's distribution parameters."""
+    x = torch.from_numpy(obs_norm)
+    p = agent.policy
+    with torch.no_grad():
+        out = {"value": p.value(x).numpy()}
+        if hasattr(p, "_heads"):
+            means, values, option_logits, duration_logits = p._heads(x)
+            out.update(option_logits=option_logits.numpy(), duration_logits=duration_logits.numpy(),
+                       param_means=means.numpy(), log_stds=p.log_stds.numpy())
+        else:
+            out.update(action_mean=p._mean(p._features(x)[0]).numpy(), log_std=p.log_std.numpy())
+    return out
+
+
+def main(argv=None):
+    parser = ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="10k 3D steps instead of the 3D quick preset's 100k")
+    parser.add_argument("--out", default="outputs/tutorials")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    print("Step 1. The 2D run to promote.")
+    run_2d, what = source_2d_run(out, args.quick)
+    state_2d = read_checkpoint(run_2d)
+    config_2d = TrainConfig.from_dict(state_2d["config"])
+    print(f"  {run_2d}: {what}; {config_2d.algo}, {state_2d['timesteps']:,} steps, seed {config_2d.seed}")
+
+    print("\nStep 2. Lift the networks from 2D to 3D (shared.promotion).")
+    index_map = observation_index_map()
+    labels2, labels3 = observation_labels(2), observation_labels(3)
+    print("  2D index -> 3D index of the same quantity (z entries are new):")
+    print("   " + "  ".join(f"{labels2[i]}:{i}->{j}" for i, j in enumerate(index_map)))
+    print("   new z inputs: " + ", ".join(f"{labels3[j]}:{j}" for j in new_observation_indices()))
+    print("  input layers: 2D columns copied, z columns 0; normaliser: z mean 0, var 1 (so z = 0 stays 0);")
+    print("  action (or option-parameter) heads: x, y rows copied, z row 0; the new log-std copies the mean")
+    print("  of the 2D ones; hidden layers, critics, option selector and duration head copied unchanged.")
+    steps_3d = 10_000 if args.quick else make_preset("quick", config_2d.algo, "3d").total_timesteps
+    run = out / "run_08_promoted"
+    latest = run / "checkpoints" / "latest.pt"
+    if not latest.exists():
+        start_promoted_run(run_2d, run, timesteps=steps_3d)
+    provenance = json.loads((run / "promotion.json").read_text())
+    print(f"  -> {run}/ (promotion.json: promoted_from {provenance['promoted_from']})")
+
+    # the equal-output check on real 2D states, embedded with z = 0
+    agent_2d, _ = load_agent(run_2d)
+    lifted = load_agent(run / "checkpoints" / "step_00000000.pt")[0]
+    env_2d = ArmReachEnv("2d", config_2d.env_config())
+    obs2 = np.array([env_2d.reset(options={"scenario": s})[0] for s in default_suite("2d", 2, seed=1)])
+    env_2d.close()
+    before = outputs(agent_2d, agent_2d.obs_rms.normalize(obs2))
+    after = outputs(lifted, lifted.obs_rms.normalize(embed_observation(obs2)))
+    print(f"  check on {len(obs2)} real 2D states embedded with z = 0 (largest |2D - lifted| per output):")
+    for name, value in before.items():
+        lifted_value = after[name]
+        if lifted_value.shape != value.shape:  # the action-like outputs gained a z entry: compare x, y
+            lifted_value = lifted_value[..., :2]
+        print(f"    {name:<16} {np.abs(lifted_value - value).max():.1e}")
+    print("  (float rounding only: on the plane the 3D network is the 2D network)")
+
+    print("\nStep 3. The lifted agent in 3D, before any 3D training.")
+    config = TrainConfig.from_dict(read_checkpoint(run)["config"])
+    suite = default_suite("3d", per_level=2 if args.quick else 5, seed=0, levels=tuple(config.curriculum.levels))
+    env_config = replace(config.env_config(), max_steps=None)
+    zero_shot = evaluate(make_policy_controller(run / "checkpoints" / "step_00000000.pt"), suite, env_config, "3d")
+    print(format_summary_table(zero_shot, f"  lifted {config.algo}, no 3D training ({len(suite)} 3D scenarios)"))
+    if config.algo == "ppo":
+        print("  Flat PPO commands z velocity 0 at first: it can only reach goals at its start height.")
+    else:
+        print("  The options agent picks waypoints, not velocities: Move to Waypoint aims at goal + param * 0.3 m")
+        print("  with param_z = 0, i.e. at the goal's own height, so the 2D policy already reaches in 3D.")
+
+    print(f"\nStep 4. Train the promoted run on the 3D stage ({steps_3d:,} steps).")
+    state = read_checkpoint(run)
+    if state["timesteps"] < steps_3d:
+        print("  (the same loop as `arl train --out DIR --resume`: it starts from step 0's lifted checkpoint)")
+        train(replace(config, total_timesteps=max(steps_3d, config.total_timesteps)), run, resume=True,
+              progress=True)
+    else:
+        print(f"  reusing the finished run in {run} (delete it to retrain)")
+    trained_steps = read_checkpoint(run)["timesteps"]
+    trained = evaluate(make_policy_controller(run), suite, env_config, "3d")
+    print(format_summary_table(trained, f"  promoted {config.algo} after {trained_steps:,} 3D steps"))
+    curve = plot_learning_curves([run], out / "08_promoted_learning_curve.png", labels=[f"{config.algo}, promoted"],
+                                 title="the promoted run on the 3D KUKA: training return")
+    before_s, after_s = zero_shot["summary"]["success_rate"], trained["summary"]["success_rate"]
+    progress = read_progress(run)
+    returns = progress["return_mean"][~np.isnan(progress["return_mean"])]
+    quarter = max(1, len(returns) // 4)
+    print(f"\n  success on the 3D suite: {before_s:.2f} lifted as is, {after_s:.2f} after 3D training")
+    print(f"  training return (stochastic policy): {returns[:quarter].mean():.0f} in the first quarter of the"
+          f" run, {returns[-quarter:].mean():.0f} in the last")
+    if after_s < before_s and config.algo != "ppo":
+        print("  The stochastic policy improved, the deterministic one got worse: the mean policy stops")
+        print("  0.1-0.2 m from the goal (its mean waypoint parameter is off the goal; sampled ones still get")
+        print("  there). shared.training.quick_preset_3d documents this; the hybrid (ppo-smdp-mpc) hands")
+        print("  the last 0.15 m to the MPC and does not suffer from it.")
+    print(f"Picture: {curve}")
+    print(f"Run directory (tutorial 09 compares it with a from-scratch run): {run.resolve()}")
+
+
+if __name__ == "__main__":
+    main()
