@@ -15,11 +15,30 @@ pose that puts a joint below the floor.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
-from shared.stages import StageSpec
-from stage2_3d import kinematics
-from stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available
+
+def _import_pybullet_quietly() -> None:
+    """Import pybullet with file descriptor 2 closed off: it prints its build time to stderr on import,
+    which would break the CLI's one-line error rule for anything that touches the 3D stage."""
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        import pybullet  # noqa: F401
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+_import_pybullet_quietly()
+
+from shared.stages import StageSpec  # noqa: E402
+from stage2_3d import kinematics  # noqa: E402
+from stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available  # noqa: E402
 
 #: height (m) of the floor plane
 FLOOR = 0.0

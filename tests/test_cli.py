@@ -61,3 +61,12 @@ def test_existing_run_is_not_overwritten(tmp_path):
                     "already holds a run")
     _one_line_error(_arl("evaluate", "--controller", "ppo-smdp", "--checkpoint", str(run), "--episodes", "1"),
                     "holds a ppo agent")
+
+
+def test_bad_3d_suite_is_one_line_too(tmp_path):
+    # pybullet prints its build time to stderr on import; the stage silences it
+    bad = tmp_path / "bad3d.json"
+    bad.write_text(json.dumps([{"name": "low-01", "stage": "3d", "goal": [0.5, 0.2, -0.1]}]))
+    proc = _arl("evaluate", "--stage", "3d", "--suite", str(bad))
+    _one_line_error(proc, "bad3d.json: scenario 'low-01' (#0): field 'goal'", "below the floor")
+    assert proc.stderr.strip().count("\n") == 0
