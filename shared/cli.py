@@ -32,16 +32,11 @@ def _set_threads() -> None:
 
 
 def _suite_from_args(args) -> list:
-    from shared.scenario import load_suite
+    from shared.scenario import load_suite_for_stage
     from shared.suites import default_suite
 
     if args.suite:
-        suite = load_suite(args.suite)
-        stages = {s.stage for s in suite}
-        if stages != {args.stage}:
-            raise ToolkitError(f"{args.suite}: its scenarios are for stage {', '.join(sorted(stages))}, "
-                               f"but --stage is {args.stage}")
-        return suite
+        return load_suite_for_stage(args.suite, args.stage)
     per_level = max(1, -(-args.episodes // 4))
     return default_suite(args.stage, per_level=per_level, seed=args.seed)[: args.episodes]
 

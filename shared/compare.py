@@ -218,16 +218,11 @@ def evaluation_env_config(config: CompareConfig):
 
 def comparison_suite(config: CompareConfig) -> list:
     """The suite every method is evaluated on (``--suite FILE`` or the seeded default suite)."""
-    from shared.scenario import load_suite
+    from shared.scenario import load_suite_for_stage
     from shared.suites import default_suite
 
     if config.suite_file:
-        suite = load_suite(config.suite_file)
-        stages = {s.stage for s in suite}
-        if stages != {config.stage}:
-            raise ToolkitError(f"{config.suite_file}: its scenarios are for stage {', '.join(sorted(stages))}, "
-                               f"but --stage is {config.stage}")
-        return suite
+        return load_suite_for_stage(config.suite_file, config.stage)
     return default_suite(config.stage, per_level=config.per_level, seed=config.suite_seed)
 
 

@@ -232,5 +232,15 @@ def load_suite(path: str | Path) -> list[Scenario]:
     return parse_suite(raw, str(path))
 
 
+def load_suite_for_stage(path: str | Path, stage: str) -> list[Scenario]:
+    """:func:`load_suite`, refusing a suite whose scenarios are for another stage."""
+    suite = load_suite(path)
+    stages = {s.stage for s in suite}
+    if stages != {stage}:
+        raise ScenarioError(f"{path}: its scenarios are for stage {', '.join(sorted(stages))}, "
+                            f"but --stage is {stage}")
+    return suite
+
+
 def save_suite(scenarios: list[Scenario], path: str | Path) -> None:
     Path(path).write_text(json.dumps([s.to_dict() for s in scenarios], indent=1) + "\n")
