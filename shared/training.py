@@ -673,7 +673,13 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
                 "time_s": time.perf_counter() - t_start, **stats}
             final = timesteps >= config.total_timesteps
             if config.eval_episodes > 0 and (final or _crossed(steps_before, timesteps, config.eval_every)):
-                ev = evaluate_agent(agent, config)
+                if final:  # the final evaluation is eval.json's: run it once, log it here too
+                    summary = write_eval_summary(out, agent, config)["summary"]
+                    ev = {"return_mean": summary.get("average_reward", summary.get("return_mean")),
+                          "success_rate": summary.get("success_rate"),
+                          "episode_length": summary.get("episode_length")}
+                else:
+                    ev = evaluate_agent(agent, config)
                 row.update(eval_return_mean=ev["return_mean"], eval_success_rate=ev["success_rate"],
                            eval_episode_length=ev["episode_length"])
             writer.writerow({k: _fmt(row.get(k)) for k in PROGRESS_COLUMNS})
@@ -689,7 +695,7 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
         envs.close()
         if bar is not None:
             bar.close()
-    if config.eval_episodes > 0:
+    if config.eval_episodes > 0 and not (out / "eval.json").exists():
         write_eval_summary(out, agent, config)
     return out
 
