@@ -21,6 +21,7 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from shared.errors import ToolkitError
+from shared.kinematics import clip_speed
 from shared.observation import unpack_observation
 
 
@@ -93,10 +94,8 @@ class GreedyController:
     def act(self, obs, info):
         self.decisions += 1
         parts = unpack_observation(obs, self.dim)
-        command = self.gain * (parts["goal"] - parts["ee"])
-        speed = np.linalg.norm(command)
-        if speed > self.speed_limit:  # cap the norm, not each axis, so the direction is kept
-            command *= self.speed_limit / speed
+        # cap the norm, not each axis, so the direction is kept
+        command = clip_speed(self.gain * (parts["goal"] - parts["ee"]), self.speed_limit)
         return (command / self.speed_limit).astype(np.float32)
 
 

@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from shared.kinematics import clip_speed
 from shared.observation import build_observation, observation_size
 from shared.reward import TOOLKIT, RewardConfig, VisitCounter, reward_terms, total_reward
 from shared.scenario import Scenario
@@ -205,11 +206,7 @@ class ArmReachEnv(gym.Env):
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         """Scale a normalised action to an EE velocity (m/s) with its norm capped at the speed limit."""
-        command = np.asarray(action, dtype=float) * self.config.speed_limit
-        speed = np.linalg.norm(command)
-        if speed > self.config.speed_limit:
-            command *= self.config.speed_limit / speed
-        return command
+        return clip_speed(np.asarray(action, dtype=float) * self.config.speed_limit, self.config.speed_limit)
 
     def action_from_command(self, command: np.ndarray) -> np.ndarray:
         """The normalised action that commands EE velocity ``command`` (m/s)."""

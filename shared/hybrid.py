@@ -175,14 +175,14 @@ class HybridLowLevel:
     def __init__(self, config: HybridConfig | None = None):
         self.config = config or HybridConfig()
         self.env_mpc: EnvMPC | None = None
-        self._episode_key = None
+        self._episode = None
 
     def __call__(self, env, option: int, waypoint: np.ndarray):
         if self.env_mpc is None:
             self.env_mpc = EnvMPC(self.config.mpc)
-        if (id(env.scenario), env.steps == 0) != self._episode_key and env.steps == 0:
-            self.env_mpc.reset()  # a new episode: forget the previous plan
-        self._episode_key = (id(env.scenario), env.steps == 0)
+        if env.steps == 0 and env.scenario is not self._episode:
+            self.env_mpc.reset()  # a new episode (reset makes a new scenario object): forget the old plan
+            self._episode = env.scenario
         layer = select_layer(env.goal_distance, env.world.clearance(), self.config)
         if layer == MPC_GOAL:
             return self.env_mpc.command(env, env.goal), layer

@@ -20,6 +20,12 @@ def damped_least_squares(jacobian: np.ndarray, velocity: np.ndarray, damping: fl
     return jacobian.T @ np.linalg.solve(jjt, velocity)
 
 
+def clip_speed(command: np.ndarray, speed_limit: float) -> np.ndarray:
+    """Scale a Cartesian velocity radially so its norm is at most ``speed_limit`` (keeps the direction)."""
+    speed = float(np.linalg.norm(command))
+    return command * (speed_limit / speed) if speed > speed_limit else command
+
+
 def scale_to_limits(joint_rates: np.ndarray, limits: np.ndarray) -> np.ndarray:
     """Scale all joint rates by one factor so none exceeds its limit (keeps the Cartesian direction)."""
     ratio = np.max(np.abs(joint_rates) / limits)

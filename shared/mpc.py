@@ -92,6 +92,8 @@ import control
 import cvxpy as cp
 import numpy as np
 
+from shared.kinematics import clip_speed
+
 MODELS = ("double_integrator", "single_integrator")
 SOLVERS = ("OSQP", "CLARABEL")
 
@@ -342,12 +344,6 @@ def braking_command(velocity: np.ndarray, config: MPCConfig) -> np.ndarray:
         return np.zeros_like(velocity, dtype=float)
     new_speed = min(max(speed - config.accel_limit * config.dt, 0.0), config.speed_limit)
     return velocity * (new_speed / speed)
-
-
-def clip_speed(command: np.ndarray, speed_limit: float) -> np.ndarray:
-    """Scale a velocity radially so its norm is at most speed_limit."""
-    speed = float(np.linalg.norm(command))
-    return command * (speed_limit / speed) if speed > speed_limit else command
 
 
 def mpc_objective(

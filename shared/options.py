@@ -51,6 +51,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from shared.kinematics import clip_speed
 from shared.smdp import smdp_return
 
 OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle")
@@ -144,11 +145,7 @@ def avoid_obstacle_target(ee: np.ndarray, goal: np.ndarray, centre: np.ndarray, 
 
 def proportional_low_level(env, option: int, waypoint: np.ndarray, gain: float = 4.0) -> np.ndarray:
     """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action."""
-    command = gain * (waypoint - env.world.ee_position)
-    limit = env.config.speed_limit
-    speed = np.linalg.norm(command)
-    if speed > limit:
-        command *= limit / speed
+    command = clip_speed(gain * (waypoint - env.world.ee_position), env.config.speed_limit)
     return env.action_from_command(command)
 
 
