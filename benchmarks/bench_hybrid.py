@@ -17,7 +17,7 @@ import tempfile
 import time
 from dataclasses import replace
 
-from shared.training import make_preset, train
+from shared.runs.training import make_preset, train
 
 
 def run(stage: str = "2d", steps: int = 8000, repeats: int = 2) -> dict:

@@ -49,7 +49,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
-from shared.mpc import (
+from shared.control.mpc import (
     MPCConfig,
     MPCController,
     braking_command,

@@ -26,8 +26,8 @@ def run_seed(args: tuple[int, int, str]) -> dict[int, float]:
     seed, steps, tmp = args
     import torch
 
-    from shared.ppo import PPOConfig
-    from shared.training import TrainConfig, train
+    from shared.rl.ppo import PPOConfig
+    from shared.runs.training import TrainConfig, train
 
     torch.set_num_threads(1)
     ppo = PPOConfig(learning_rate=1e-3, batch_size=64, n_epochs=10, gamma=0.9, gae_lambda=0.95, ent_coef=0.0,

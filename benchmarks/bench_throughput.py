@@ -24,8 +24,8 @@ N_STEPS, BATCH, EPOCHS, HIDDEN = 2048, 64, 10, [128, 128]
 
 def run_ours(steps: int, out: Path, vector: str = "serial", num_envs: int = 1) -> float:
     import shared  # noqa: F401 - registers the env ids
-    from shared.ppo import PPOConfig
-    from shared.training import TrainConfig, train
+    from shared.rl.ppo import PPOConfig
+    from shared.runs.training import TrainConfig, train
 
     cfg = TrainConfig(algo="ppo", stage="2d", total_timesteps=steps, n_steps=N_STEPS // num_envs,
                       num_envs=num_envs, vector=vector, eval_episodes=0, checkpoint_every=0,

@@ -6,11 +6,11 @@ Importing :mod:`shared` registers the gymnasium ids of every stage
 
 import gymnasium as gym
 
-from shared.stages import ENV_IDS
+from shared.world.stages import ENV_IDS
 
 __version__ = "0.1.0"
 
 for _stage, _env_id in ENV_IDS.items():
     if _env_id not in gym.registry:
-        gym.register(id=_env_id, entry_point="shared.env:ArmReachEnv", kwargs={"stage": _stage},
+        gym.register(id=_env_id, entry_point="shared.task.env:ArmReachEnv", kwargs={"stage": _stage},
                      max_episode_steps=None)

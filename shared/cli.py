@@ -32,8 +32,8 @@ def _set_threads() -> None:
 
 
 def _suite_from_args(args) -> list:
-    from shared.scenario import load_suite_for_stage
-    from shared.suites import default_suite
+    from shared.task.scenario import load_suite_for_stage
+    from shared.task.suites import default_suite
 
     if args.suite:
         return load_suite_for_stage(args.suite, args.stage)
@@ -48,13 +48,13 @@ def _progress_bar(total: int, desc: str):
 
 
 def cmd_evaluate(args) -> int:
-    from shared.controllers import controller_names, make_controller
-    from shared.env import EnvConfig
-    from shared.evaluation import evaluate, format_summary_table, save_results
+    from shared.control.baselines import controller_names, make_controller
+    from shared.runs.evaluation import evaluate, format_summary_table, save_results
+    from shared.task.env import EnvConfig
 
     env_config = EnvConfig()
     if args.checkpoint:
-        from shared.agents import load_agent, make_policy_controller
+        from shared.runs.agents import load_agent, make_policy_controller
 
         controller = make_policy_controller(args.checkpoint, algo=args.controller)
         train_config = load_agent(args.checkpoint)[1]
@@ -67,7 +67,7 @@ def cmd_evaluate(args) -> int:
         raise ToolkitError(f"--controller {args.controller} needs --checkpoint PATH (a run directory or .pt file)")
     else:
         if args.controller == "mpc":
-            import shared.hybrid  # noqa: F401  (registers mpc; imported only when used: cvxpy is slow to load)
+            import shared.control.hybrid  # noqa: F401  (registers mpc; imported only when used: cvxpy is slow to load)
         if args.controller not in controller_names():
             known = sorted(set(controller_names()) | {"mpc"})
             raise ToolkitError(f"unknown controller {args.controller!r}; known: {', '.join(known)}, "
@@ -86,14 +86,14 @@ def cmd_evaluate(args) -> int:
 
 
 def _dim(stage: str) -> int:
-    from shared.stages import get_stage
+    from shared.world.stages import get_stage
 
     return get_stage(stage).dim
 
 
 def cmd_suite(args) -> int:
-    from shared.scenario import save_suite
-    from shared.suites import default_suite, generate_suite
+    from shared.task.scenario import save_suite
+    from shared.task.suites import default_suite, generate_suite
 
     if args.level is None:
         suite = default_suite(args.stage, per_level=args.n, seed=args.seed)
@@ -106,7 +106,7 @@ def cmd_suite(args) -> int:
 
 
 def _train_config(args):
-    from shared.training import TrainConfig, make_preset
+    from shared.runs.training import TrainConfig, make_preset
 
     if args.env:
         if args.algo != "ppo":
@@ -130,7 +130,7 @@ def _train_config(args):
 
 
 def cmd_train(args) -> int:
-    from shared.training import train
+    from shared.runs.training import train
 
     out = Path(args.out or f"runs/{args.env.replace('/', '_') if args.env else args.stage}_{args.algo}_s{args.seed or 0}")
     config = None if (args.resume and args.timesteps is None and not args.env) else _train_config(args)
@@ -140,7 +140,7 @@ def cmd_train(args) -> int:
 
 
 def _report_run(run: Path) -> None:
-    from shared.curves import plot_learning_curves
+    from shared.viz.curves import plot_learning_curves
 
     curve = plot_learning_curves([run], run / "learning_curve.png")
     print(f"run directory: {run}/ (config.json, progress.csv, checkpoints/, eval.json)")
@@ -155,7 +155,7 @@ def _report_run(run: Path) -> None:
 
 
 def cmd_plot(args) -> int:
-    from shared.curves import plot_learning_curves
+    from shared.viz.curves import plot_learning_curves
 
     path = plot_learning_curves(args.runs, args.out, labels=args.labels, column=args.column)
     print(f"learning curves written to {path}")
@@ -164,7 +164,7 @@ def cmd_plot(args) -> int:
 
 # == arl compare (owned by the issue-5 work; keep edits inside this block) ====================
 def cmd_compare(args) -> int:
-    from shared.compare import run_compare
+    from shared.experiments.compare import run_compare
 
     out = Path(args.out)
     results = run_compare(args)
@@ -200,8 +200,8 @@ def _add_compare_parser(sub) -> None:
 
 # == arl promote (owned by the issue-6 work; keep edits inside this block) ====================
 def cmd_promote(args) -> int:
-    from shared.promotion import start_promoted_run
-    from shared.training import train
+    from shared.experiments.promotion import start_promoted_run
+    from shared.runs.training import train
 
     run, info = start_promoted_run(args.run_2d, args.out, timesteps=args.timesteps,
                                    from_scratch=args.from_scratch)
@@ -251,15 +251,15 @@ def cmd_demo(args) -> int:
     to stay under 5 minutes), then evaluates it beside the ``greedy`` and
     ``mpc`` baselines on the default seeded 2D suite, with pictures.
     """
-    import shared.hybrid  # noqa: F401  (registers mpc)
-    from shared.agents import make_policy_controller
-    from shared.controllers import make_controller
-    from shared.curves import plot_learning_curves
-    from shared.env import ArmReachEnv
-    from shared.evaluation import evaluate, format_summary_table, run_episode, save_results
-    from shared.plotting import plot_trajectory
-    from shared.suites import default_suite
-    from shared.training import make_preset, train
+    import shared.control.hybrid  # noqa: F401  (registers mpc)
+    from shared.control.baselines import make_controller
+    from shared.runs.agents import make_policy_controller
+    from shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
+    from shared.runs.training import make_preset, train
+    from shared.task.env import ArmReachEnv
+    from shared.task.suites import default_suite
+    from shared.viz.curves import plot_learning_curves
+    from shared.viz.scenes import plot_trajectory
 
     out = Path(args.out)
     run = out / "run_ppo-smdp-mpc"

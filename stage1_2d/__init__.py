@@ -6,7 +6,7 @@ controllers and agents are in :mod:`shared`.
 
 from __future__ import annotations
 
-from shared.stages import StageSpec
+from shared.world.stages import StageSpec
 from stage1_2d.kinematics import LINK_LENGTHS, link_points
 
 JOINT_LIMIT = 2.8

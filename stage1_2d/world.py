@@ -4,11 +4,11 @@
   driven by ``SimpleMotor`` s (one per joint); joints 2 and 3 are limited to
   +-2.8 rad by ``RotaryLimitJoint`` s. No gravity by default (top-down view).
 * An end-effector velocity command becomes joint rates by damped least squares
-  on the analytic 2x3 Jacobian (:func:`shared.kinematics.damped_least_squares`),
+  on the analytic 2x3 Jacobian (:func:`shared.world.kinematics.damped_least_squares`),
   scaled to the joint-rate limit, and is held for one control period of
   ``substeps`` physics steps.
 * Obstacles are kinematic circles: pymunk moves them at the velocity the shared
-  motion model (:mod:`shared.obstacles`) gives and contact never pushes them.
+  motion model (:mod:`shared.world.obstacles`) gives and contact never pushes them.
   Contact between a link and an obstacle is seen by a ``space.on_collision``
   callback (pymunk 7 API); clearance is exact segment-to-circle distance.
 """
@@ -20,10 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 import pymunk
 
-from shared.geometry import points_to_segments_distance
-from shared.kinematics import damped_least_squares, scale_to_limits
-from shared.obstacles import ObstacleField
-from shared.world import ObstacleState
+from shared.world.contract import ObstacleState
+from shared.world.geometry import points_to_segments_distance
+from shared.world.kinematics import damped_least_squares, scale_to_limits
+from shared.world.obstacles import ObstacleField
 from stage1_2d.kinematics import LINK_LENGTHS, jacobian
 
 ARM, OBSTACLE = 1, 2
@@ -58,7 +58,7 @@ class PlanarArmConfig:
 
 
 class PlanarArmWorld:
-    """A :class:`shared.world.World` backed by pymunk."""
+    """A :class:`shared.world.contract.World` backed by pymunk."""
 
     dim = 2
     n_joints = 3
@@ -189,7 +189,7 @@ class PlanarArmWorld:
         return self._touched or self._clearance <= 0.0
 
     def render(self) -> np.ndarray:
-        from shared.plotting import render_scene
+        from shared.viz.scenes import render_scene
 
         return render_scene(self.link_points(), self.obstacles, self.goal,
                             self.field.low, self.field.high)

@@ -36,7 +36,7 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from shared.stages import StageSpec  # noqa: E402
+from shared.world.stages import StageSpec  # noqa: E402
 from stage2_3d import kinematics  # noqa: E402
 from stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available  # noqa: E402
 

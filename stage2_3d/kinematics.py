@@ -40,7 +40,7 @@ import numpy as np
 import pybullet as pb
 import pybullet_data
 
-from shared.kinematics import damped_least_squares, scale_to_limits
+from shared.world.kinematics import damped_least_squares, scale_to_limits
 
 URDF = "kuka_iiwa/model.urdf"
 #: PyBullet link index whose frame origin is the end-effector point

@@ -13,7 +13,7 @@
   on, the velocity motors (300 N m each) hold the arm up.
 * Obstacles are static (mass-0) sphere bodies moved by
   ``resetBasePositionAndOrientation`` along the shared motion model
-  (:class:`shared.obstacles.ObstacleField`), so contact never moves them. By
+  (:class:`shared.world.obstacles.ObstacleField`), so contact never moves them. By
   default they do not push the arm either (``physical_contact``): contact is
   detected, not simulated, and the sphere bodies (one per obstacle slot, kept
   between episodes) can all have one reference radius, the distances being
@@ -41,8 +41,8 @@ import numpy as np
 import pybullet as pb
 
 from shared.errors import ToolkitError
-from shared.obstacles import ObstacleField
-from shared.world import ObstacleState
+from shared.world.contract import ObstacleState
+from shared.world.obstacles import ObstacleField
 from stage2_3d.kinematics import (
     EE_LINK,
     HOME,
@@ -116,7 +116,7 @@ class KukaPhysicsConfig:
 
 
 class KukaWorld:
-    """A :class:`shared.world.World` backed by PyBullet."""
+    """A :class:`shared.world.contract.World` backed by PyBullet."""
 
     dim = 3
     n_joints = N_JOINTS

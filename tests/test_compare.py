@@ -9,7 +9,8 @@ import sys
 import pytest
 import torch
 
-from shared.compare import (
+from shared.errors import ToolkitError
+from shared.experiments.compare import (
     LABELS,
     METHODS,
     METRICS,
@@ -19,9 +20,8 @@ from shared.compare import (
     training_wall_clock,
     verdict,
 )
-from shared.errors import ToolkitError
-from shared.scenario import save_suite
-from shared.suites import default_suite
+from shared.task.scenario import save_suite
+from shared.task.suites import default_suite
 
 #: a few updates per method; intermediate checkpoints so an interruption can be simulated
 TINY = ["--seeds", "0", "1", "--timesteps", "1000", "--override", "n_steps=64",

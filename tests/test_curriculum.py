@@ -1,4 +1,4 @@
-from shared.curriculum import Curriculum, CurriculumConfig
+from shared.task.curriculum import Curriculum, CurriculumConfig
 
 
 def _successes_until_promotion(cur, limit=100):
@@ -34,7 +34,7 @@ def test_mixed_stream_below_threshold_does_not_promote():
 def test_disabled_curriculum_trains_at_the_env_difficulty():
     from dataclasses import replace
 
-    from shared.training import make_preset, training_levels, validation_suite
+    from shared.runs.training import make_preset, training_levels, validation_suite
 
     cfg = make_preset("quick", "ppo")
     assert training_levels(cfg) == (0, 1)

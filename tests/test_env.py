@@ -3,10 +3,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from shared.env import ArmReachEnv, EnvConfig
-from shared.observation import observation_labels, observation_size, unpack_observation
-from shared.reward import PAPER
-from shared.scenario import ObstacleSpec, Scenario
+from shared.task.env import ArmReachEnv, EnvConfig
+from shared.task.observation import observation_labels, observation_size, unpack_observation
+from shared.task.reward import PAPER
+from shared.task.scenario import ObstacleSpec, Scenario
 
 
 def test_check_env_is_clean():

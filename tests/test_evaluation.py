@@ -2,10 +2,10 @@ import json
 import subprocess
 import sys
 
-from shared.controllers import make_controller
-from shared.evaluation import evaluate
-from shared.scenario import save_suite
-from shared.suites import default_suite, generate_suite
+from shared.control.baselines import make_controller
+from shared.runs.evaluation import evaluate
+from shared.task.scenario import save_suite
+from shared.task.suites import default_suite, generate_suite
 
 EPISODE_KEYS = {"scenario", "success", "collided", "return", "steps", "final_goal_distance", "min_clearance"}
 SUMMARY_KEYS = {"success_rate", "average_reward", "episode_length", "goal_distance_unsuccessful",

@@ -1,10 +1,8 @@
 import numpy as np
 import pytest
 
-from shared.controllers import make_controller
-from shared.env import ArmReachEnv
-from shared.evaluation import evaluate, run_episode
-from shared.hybrid import (
+from shared.control.baselines import make_controller
+from shared.control.hybrid import (
     MPC_AVOID,
     MPC_GOAL,
     OPTION,
@@ -13,8 +11,10 @@ from shared.hybrid import (
     MPCBaselineController,
     select_layer,
 )
-from shared.options import OptionsConfig, OptionsWrapper
-from shared.scenario import ObstacleSpec, Scenario
+from shared.control.options import OptionsConfig, OptionsWrapper
+from shared.runs.evaluation import evaluate, run_episode
+from shared.task.env import ArmReachEnv
+from shared.task.scenario import ObstacleSpec, Scenario
 
 
 def test_switching_rule_on_hand_made_states():
@@ -81,8 +81,8 @@ def test_hybrid_low_level_records_which_layer_acted():
 
 @pytest.mark.parametrize("name", ["mpc"])
 def test_mpc_controller_is_registered_and_reports_diagnostics(name):
-    import shared.hybrid  # noqa: F401  (registers "mpc")
-    from shared.suites import generate_suite
+    import shared.control.hybrid  # noqa: F401  (registers "mpc")
+    from shared.task.suites import generate_suite
 
     results = evaluate(make_controller(name, 2), generate_suite("2d", 0, 2, seed=0))
     assert results["summary"]["success_rate"] == 1.0

@@ -8,7 +8,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from shared.mpc import (
+from shared.control.mpc import (
     MPCConfig,
     MPCController,
     mpc_step_diagnostics,

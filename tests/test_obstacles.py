@@ -1,6 +1,6 @@
 import numpy as np
 
-from shared.obstacles import ObstacleField, reflect_in_box
+from shared.world.obstacles import ObstacleField, reflect_in_box
 
 
 def test_obstacle_reflects_at_the_wall_and_keeps_its_surface_inside():

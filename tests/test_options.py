@@ -4,9 +4,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from shared.agents import SMDPController
-from shared.env import ArmReachEnv, EnvConfig
-from shared.options import (
+from shared.control.options import (
     AVOID_OBSTACLE,
     MOVE_TO_WAYPOINT,
     OptionExecutor,
@@ -14,7 +12,9 @@ from shared.options import (
     OptionsWrapper,
     avoid_obstacle_target,
 )
-from shared.scenario import ObstacleSpec, Scenario
+from shared.runs.agents import SMDPController
+from shared.task.env import ArmReachEnv, EnvConfig
+from shared.task.scenario import ObstacleSpec, Scenario
 
 EE_START = np.array([0.4332, 0.7921])  # end effector at the 2D stage's default start joints
 OPEN = Scenario(name="open-test", stage="2d", goal=(0.0, 0.6))

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from shared.networks import ActorCritic, RunningMeanStd, gaussian_entropy, gaussian_log_prob
-from shared.ppo import PPOConfig, clipped_surrogate_loss, explained_variance, gae, ppo_losses
+from shared.rl.networks import ActorCritic, RunningMeanStd, gaussian_entropy, gaussian_log_prob
+from shared.rl.ppo import PPOConfig, clipped_surrogate_loss, explained_variance, gae, ppo_losses
 
 
 def test_gae_matches_hand_computed_case():

@@ -10,19 +10,19 @@ import numpy as np
 import pytest
 import torch
 
-from shared.agents import load_agent
-from shared.env import ArmReachEnv
 from shared.errors import ToolkitError
-from shared.observation import observation_labels
-from shared.promotion import (
+from shared.experiments.promotion import (
     embed_observation,
     new_observation_indices,
     observation_index_map,
     read_provenance,
     start_promoted_run,
 )
-from shared.suites import default_suite
-from shared.training import TrainConfig, make_preset, read_checkpoint, train
+from shared.runs.agents import load_agent
+from shared.runs.training import TrainConfig, make_preset, read_checkpoint, train
+from shared.task.env import ArmReachEnv
+from shared.task.observation import observation_labels
+from shared.task.suites import default_suite
 
 ARL = [sys.executable, "-m", "shared.cli"]
 
@@ -131,7 +131,7 @@ def test_from_scratch_has_the_same_config_and_seed_but_fresh_weights(runs_2d, tm
     assert not torch.equal(w_lifted["actor_body.0.weight"], w_scratch["actor_body.0.weight"])
     # fresh means exactly what `arl train` with this config would start from
     config = TrainConfig.from_dict(json.loads((scratch / "config.json").read_text()))
-    from shared.training import build_agent, make_env
+    from shared.runs.training import build_agent, make_env
 
     env = make_env(config)
     fresh = build_agent(config, env.observation_space, env.action_space)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 import torch
 
-from shared.networks import ActorCritic, OptionsActorCritic
-from shared.ppo import PPOAgent, PPOConfig, RolloutBuffer, gae, ppo_losses, ppo_update
-from shared.smdp import SMDPAgent, smdp_gae, smdp_return
+from shared.rl.networks import ActorCritic, OptionsActorCritic
+from shared.rl.ppo import PPOAgent, PPOConfig, RolloutBuffer, gae, ppo_losses, ppo_update
+from shared.rl.smdp import SMDPAgent, smdp_gae, smdp_return
 
 
 def test_smdp_return_is_eq6():

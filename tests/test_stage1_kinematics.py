@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from shared.env import ArmReachEnv
-from shared.scenario import Scenario
+from shared.task.env import ArmReachEnv
+from shared.task.scenario import Scenario
 from stage1_2d.kinematics import forward_kinematics, jacobian, link_points
 from stage1_2d.world import PlanarArmWorld
 

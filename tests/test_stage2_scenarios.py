@@ -5,14 +5,14 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from shared.controllers import make_controller
-from shared.env import ArmReachEnv, EnvConfig
+from shared.control.baselines import make_controller
 from shared.errors import ScenarioError
-from shared.geometry import points_to_polyline_distance
-from shared.observation import observation_labels, observation_size, unpack_observation
-from shared.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from shared.stages import get_stage
-from shared.suites import default_suite, generate_suite
+from shared.task.env import ArmReachEnv, EnvConfig
+from shared.task.observation import observation_labels, observation_size, unpack_observation
+from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
+from shared.task.suites import default_suite, generate_suite
+from shared.world.geometry import points_to_polyline_distance
+from shared.world.stages import get_stage
 from stage2_3d import kinematics
 
 SPEC = get_stage("3d")

@@ -2,12 +2,12 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from shared.controllers import make_controller
-from shared.env import ArmReachEnv, EnvConfig
+from shared.control.baselines import make_controller
 from shared.errors import ToolkitError
-from shared.obstacles import ObstacleField
-from shared.scenario import ObstacleSpec, Scenario
-from shared.world import World
+from shared.task.env import ArmReachEnv, EnvConfig
+from shared.task.scenario import ObstacleSpec, Scenario
+from shared.world.contract import World
+from shared.world.obstacles import ObstacleField
 from stage2_3d import STAGE
 from stage2_3d.kinematics import EE_LINK, HOME, forward_kinematics, jacobian, link_points, model
 from stage2_3d.world import KukaPhysicsConfig, KukaWorld

@@ -9,13 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from shared.agents import load_agent, make_policy_controller
-from shared.controllers import make_controller
-from shared.curriculum import CurriculumConfig
-from shared.curves import plot_learning_curves
-from shared.env import ArmReachEnv
+from shared.control.baselines import make_controller
 from shared.errors import ToolkitError
-from shared.training import (
+from shared.runs.agents import load_agent, make_policy_controller
+from shared.runs.training import (
     PROGRESS_COLUMNS,
     TrainConfig,
     make_preset,
@@ -23,6 +20,9 @@ from shared.training import (
     train,
     validation_suite,
 )
+from shared.task.curriculum import CurriculumConfig
+from shared.task.env import ArmReachEnv
+from shared.viz.curves import plot_learning_curves
 
 
 def tiny(algo="ppo", **over):

@@ -7,17 +7,17 @@ from dataclasses import replace
 
 import pytest
 
-from shared.agents import make_policy_controller
-from shared.controllers import make_controller
-from shared.curriculum import CurriculumConfig
-from shared.evaluation import evaluate
-from shared.training import (
+from shared.control.baselines import make_controller
+from shared.runs.agents import make_policy_controller
+from shared.runs.evaluation import evaluate
+from shared.runs.training import (
     QUICK_3D_TIMESTEPS,
     make_preset,
     read_checkpoint,
     train,
     validation_suite,
 )
+from shared.task.curriculum import CurriculumConfig
 
 ARL = [sys.executable, "-m", "shared.cli"]
 

@@ -1,9 +1,9 @@
 import numpy as np
 
-from shared.controllers import make_controller
-from shared.env import ArmReachEnv
-from shared.scenario import ObstacleSpec, Scenario
-from shared.world import World
+from shared.control.baselines import make_controller
+from shared.task.env import ArmReachEnv
+from shared.task.scenario import ObstacleSpec, Scenario
+from shared.world.contract import World
 from stage1_2d.world import PlanarArmWorld
 
 

@@ -19,11 +19,11 @@ import gymnasium as gym
 import numpy as np
 
 import shared  # noqa: F401  (registers ARL/PlanarArmReach-v0)
-from shared.controllers import make_controller
-from shared.evaluation import run_episode
-from shared.observation import observation_labels
-from shared.plotting import plot_trajectory
-from shared.suites import generate_suite
+from shared.control.baselines import make_controller
+from shared.runs.evaluation import run_episode
+from shared.task.observation import observation_labels
+from shared.task.suites import generate_suite
+from shared.viz.scenes import plot_trajectory
 
 
 def main(argv=None):

@@ -24,11 +24,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.controllers import make_controller  # noqa: E402
-from shared.env import REWARD_TERMS, ArmReachEnv, EnvConfig  # noqa: E402
-from shared.observation import unpack_observation  # noqa: E402
-from shared.reward import PAPER, TOOLKIT  # noqa: E402
-from shared.suites import generate_suite  # noqa: E402
+from shared.control.baselines import make_controller  # noqa: E402
+from shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig  # noqa: E402
+from shared.task.observation import unpack_observation  # noqa: E402
+from shared.task.reward import PAPER, TOOLKIT  # noqa: E402
+from shared.task.suites import generate_suite  # noqa: E402
 
 
 class CrashController:

@@ -32,14 +32,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.env import ArmReachEnv  # noqa: E402
-from shared.options import OPTION_NAMES, OptionExecutor, OptionsConfig, OptionsWrapper  # noqa: E402
-from shared.scenario import ObstacleSpec  # noqa: E402
-from shared.smdp import smdp_return  # noqa: E402
-from shared.stages import get_stage  # noqa: E402
-from shared.suites import generate_suite  # noqa: E402
+from shared.control.options import OPTION_NAMES, OptionExecutor, OptionsConfig, OptionsWrapper  # noqa: E402
+from shared.rl.smdp import smdp_return  # noqa: E402
+from shared.task.env import ArmReachEnv  # noqa: E402
+from shared.task.scenario import ObstacleSpec  # noqa: E402
+from shared.task.suites import generate_suite  # noqa: E402
+from shared.world.stages import get_stage  # noqa: E402
 
-GAMMA = 0.99  # PPO's gamma; training ties eq. (6)'s gamma to it (shared.training.options_for)
+GAMMA = 0.99  # PPO's gamma; training ties eq. (6)'s gamma to it (shared.runs.training.options_for)
 
 
 def run_macro_action(env: ArmReachEnv, executor: OptionExecutor, decision) -> dict:

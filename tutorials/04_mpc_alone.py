@@ -31,11 +31,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import shared.hybrid  # noqa: E402,F401  (registers the mpc controller)
-from shared.controllers import make_controller  # noqa: E402
-from shared.env import ArmReachEnv  # noqa: E402
-from shared.evaluation import evaluate, format_summary_table, run_episode  # noqa: E402
-from shared.suites import default_suite  # noqa: E402
+import shared.control.hybrid  # noqa: E402,F401  (registers the mpc controller)
+from shared.control.baselines import make_controller  # noqa: E402
+from shared.runs.evaluation import evaluate, format_summary_table, run_episode  # noqa: E402
+from shared.task.env import ArmReachEnv  # noqa: E402
+from shared.task.suites import default_suite  # noqa: E402
 
 
 def ee_clearance(env: ArmReachEnv) -> float:

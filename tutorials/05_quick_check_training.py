@@ -24,15 +24,15 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-import shared.hybrid  # noqa: F401  (registers the mpc controller)
-from shared.agents import make_policy_controller
-from shared.controllers import make_controller
-from shared.curves import plot_learning_curves, read_progress
-from shared.env import ArmReachEnv
-from shared.evaluation import evaluate, format_summary_table, run_episode
-from shared.plotting import plot_trajectory
-from shared.suites import default_suite
-from shared.training import make_preset, paper_preset, read_checkpoint, train
+import shared.control.hybrid  # noqa: F401  (registers the mpc controller)
+from shared.control.baselines import make_controller
+from shared.runs.agents import make_policy_controller
+from shared.runs.evaluation import evaluate, format_summary_table, run_episode
+from shared.runs.training import make_preset, paper_preset, read_checkpoint, train
+from shared.task.env import ArmReachEnv
+from shared.task.suites import default_suite
+from shared.viz.curves import plot_learning_curves, read_progress
+from shared.viz.scenes import plot_trajectory
 
 
 def prepare_run(run: Path, config) -> tuple[bool, str]:
@@ -72,7 +72,7 @@ def main(argv=None):
     cur = config.curriculum
     print(f"  curriculum (section VII-A): levels {list(cur.levels)} (0 open, 1 static obstacles); "
           f"promote when {cur.window} episodes at a level succeed >= {cur.promote_at:.0%}")
-    print("  The docstring of shared.training.quick_preset gives the measurement behind every choice.")
+    print("  The docstring of shared.runs.training.quick_preset gives the measurement behind every choice.")
 
     steps = 20_000 if args.quick else config.total_timesteps
     # evaluate every 5k steps so the short run still draws a validation curve

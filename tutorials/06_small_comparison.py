@@ -6,7 +6,7 @@ The paper's ablation trains PPO, PPO+SMDP and PPO+SMDP+MPC and reports
 success rate, average reward, episode length and the goal distance of failed
 episodes. A comparison only means something if the methods get the same
 budget, seeds, curriculum and test scenarios, and if something simpler is
-measured beside them. ``shared.compare`` (the engine of ``arl compare``) does
+measured beside them. ``shared.experiments.compare`` (the engine of ``arl compare``) does
 exactly that, adding three baselines the paper does not report: the MPC
 alone, greedy (straight line) and random.
 1. the comparison's settings;
@@ -29,7 +29,7 @@ import shutil
 import time
 from pathlib import Path
 
-from shared.compare import LABELS, CompareConfig, run_comparison
+from shared.experiments.compare import LABELS, CompareConfig, run_comparison
 
 
 def main(argv=None):

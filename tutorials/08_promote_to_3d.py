@@ -7,7 +7,7 @@ promoted unchanged". `arl promote RUN_2D --out DIR` does that for one run:
 1. take tutorial 05's 2D run (``OUT/run_05``; without it, train a small one here);
 2. lift its networks to 3D: every 2D vector of the state gets z = 0, and the new
    weights are set so the 3D network computes the 2D network's function on the
-   z = 0 plane (the table in ``shared.promotion``); check that, number by number;
+   z = 0 plane (the table in ``shared.experiments.promotion``); check that, number by number;
 3. watch the lifted agent act in 3D before any 3D training;
 4. train the promoted run on the 3D stage (the same ``train()``) and evaluate it.
 
@@ -26,19 +26,19 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from shared.agents import load_agent, make_policy_controller
-from shared.curves import plot_learning_curves, read_progress
-from shared.env import ArmReachEnv
-from shared.evaluation import evaluate, format_summary_table
-from shared.observation import observation_labels
-from shared.promotion import (
+from shared.experiments.promotion import (
     embed_observation,
     new_observation_indices,
     observation_index_map,
     start_promoted_run,
 )
-from shared.suites import default_suite
-from shared.training import TrainConfig, make_preset, read_checkpoint, train
+from shared.runs.agents import load_agent, make_policy_controller
+from shared.runs.evaluation import evaluate, format_summary_table
+from shared.runs.training import TrainConfig, make_preset, read_checkpoint, train
+from shared.task.env import ArmReachEnv
+from shared.task.observation import observation_labels
+from shared.task.suites import default_suite
+from shared.viz.curves import plot_learning_curves, read_progress
 
 
 def source_2d_run(out: Path, quick: bool) -> tuple[Path, str]:
@@ -86,7 +86,7 @@ def main(argv=None):
     config_2d = TrainConfig.from_dict(state_2d["config"])
     print(f"  {run_2d}: {what}; {config_2d.algo}, {state_2d['timesteps']:,} steps, seed {config_2d.seed}")
 
-    print("\nStep 2. Lift the networks from 2D to 3D (shared.promotion).")
+    print("\nStep 2. Lift the networks from 2D to 3D (shared.experiments.promotion).")
     index_map = observation_index_map()
     labels2, labels3 = observation_labels(2), observation_labels(3)
     print("  2D index -> 3D index of the same quantity (z entries are new):")
@@ -154,7 +154,7 @@ def main(argv=None):
     if after_s < before_s and config.algo != "ppo":
         print("  The stochastic policy improved, the deterministic one got worse: the mean policy stops")
         print("  0.1-0.2 m from the goal (its mean waypoint parameter is off the goal; sampled ones still get")
-        print("  there). shared.training.quick_preset_3d documents this; the hybrid (ppo-smdp-mpc) hands")
+        print("  there). shared.runs.training.quick_preset_3d documents this; the hybrid (ppo-smdp-mpc) hands")
         print("  the last 0.15 m to the MPC and does not suffer from it.")
     print(f"Picture: {curve}")
     print(f"Run directory (tutorial 09 compares it with a from-scratch run): {run.resolve()}")

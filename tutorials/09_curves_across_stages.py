@@ -11,7 +11,7 @@ tutorial measures it on one seed (``arl bench promote`` does it on several):
 2. one agent's curve across both stages: 2D training, then 3D training after
    the promotion point, on one timestep axis;
 3. promoted against from-scratch on the 3D stage: training return and
-   validation success, side by side (``shared.curves``), and the final
+   validation success, side by side (``shared.viz.curves``), and the final
    evaluation of both on the same seeded 3D suite.
 
 --quick: 10k steps per run (under a minute); without it, the 3D quick preset's
@@ -31,12 +31,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.agents import load_agent, make_policy_controller  # noqa: E402
-from shared.curves import plot_learning_curves, read_progress, smooth  # noqa: E402
-from shared.evaluation import evaluate, format_summary_table  # noqa: E402
-from shared.promotion import read_provenance, start_promoted_run  # noqa: E402
-from shared.suites import default_suite  # noqa: E402
-from shared.training import TrainConfig, evaluate_agent, make_preset, read_checkpoint, train  # noqa: E402
+from shared.experiments.promotion import read_provenance, start_promoted_run  # noqa: E402
+from shared.runs.agents import load_agent, make_policy_controller  # noqa: E402
+from shared.runs.evaluation import evaluate, format_summary_table  # noqa: E402
+from shared.runs.training import TrainConfig, evaluate_agent, make_preset, read_checkpoint, train  # noqa: E402
+from shared.task.suites import default_suite  # noqa: E402
+from shared.viz.curves import plot_learning_curves, read_progress, smooth  # noqa: E402
 
 
 def finished(run: Path, steps: int) -> bool:

@@ -51,8 +51,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shared.kinematics import clip_speed
-from shared.smdp import smdp_return
+from shared.rl.smdp import smdp_return
+from shared.world.kinematics import clip_speed
 
 OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle")
 MOVE_TO_WAYPOINT, AVOID_OBSTACLE = 0, 1

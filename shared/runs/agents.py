@@ -1,12 +1,12 @@
 """Trained agents as controllers, for ``arl evaluate --controller ppo|ppo-smdp --checkpoint PATH``.
 
-A controller acts one primitive step at a time (:mod:`shared.controllers`):
+A controller acts one primitive step at a time (:mod:`shared.control.baselines`):
 
 * :class:`PolicyController` - the flat PPO policy, deterministic (the Gaussian mean).
 * :class:`SMDPController` - the options agent: at each decision it takes the
   modes of option, parameter and duration, then runs the macro-action through
-  the same :class:`~shared.options.OptionExecutor` as training's
-  :class:`~shared.options.OptionsWrapper`; ``decisions`` counts macro-actions
+  the same :class:`~shared.control.options.OptionExecutor` as training's
+  :class:`~shared.control.options.OptionsWrapper`; ``decisions`` counts macro-actions
   and ``layer`` says which layer produced the last action.
 
 Both normalise observations with the statistics saved in the checkpoint.
@@ -19,9 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from shared.controllers import register_controller
+from shared.control.baselines import register_controller
 from shared.errors import ToolkitError
-from shared.options import OptionExecutor
+from shared.control.options import OptionExecutor
 
 
 def _check_obs(agent, obs: np.ndarray, name: str) -> None:
@@ -97,8 +97,8 @@ class SMDPController:
 
 def controller_for_agent(agent, config):
     """The controller of an in-memory agent (training's periodic evaluation uses this)."""
-    from shared.stages import get_stage
-    from shared.training import SMDP_ALGOS, options_for
+    from shared.world.stages import get_stage
+    from shared.runs.training import SMDP_ALGOS, options_for
 
     if config.algo in SMDP_ALGOS:
         controller = SMDPController(agent, options_for(config), get_stage(config.stage).dim)
@@ -113,7 +113,7 @@ def load_agent(path: str | Path):
     The agent's weights and observation-normaliser statistics are restored; it
     is ready for ``agent.act(agent.obs_rms.normalize(obs), deterministic=True)``.
     """
-    from shared.training import TrainConfig, build_agent, make_env, read_checkpoint
+    from shared.runs.training import TrainConfig, build_agent, make_env, read_checkpoint
 
     state = read_checkpoint(path)
     config = TrainConfig.from_dict(state["config"])

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from shared.errors import ScenarioError, ToolkitError
-from shared.stages import get_stage
+from shared.world.stages import get_stage
 
 #: the observation holds this many obstacle slots (paper: "up to three dynamic obstacles")
 MAX_OBSTACLES = 3

@@ -1,7 +1,7 @@
 """Training runs: configs and presets, the rollout loop, run directories, checkpoints, resume.
 
 One loop trains both agents (Spinning-Up shape): collect a rollout into a
-:class:`~shared.ppo.RolloutBuffer`, estimate advantages (GAE for PPO, SMDP GAE
+:class:`~shared.rl.ppo.RolloutBuffer`, estimate advantages (GAE for PPO, SMDP GAE
 for the options agent), run the PPO update, log, evaluate, checkpoint.
 
 A run directory holds::
@@ -36,13 +36,13 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from shared.curriculum import Curriculum, CurriculumConfig
+from shared.task.curriculum import Curriculum, CurriculumConfig
 from shared.errors import ToolkitError
-from shared.hybrid import HybridConfig, HybridLowLevel
-from shared.options import OptionsConfig, OptionsWrapper
-from shared.ppo import PPOAgent, PPOConfig, RewardScaler, RolloutBuffer
-from shared.reward import PAPER, TOOLKIT
-from shared.smdp import SMDPAgent
+from shared.control.hybrid import HybridConfig, HybridLowLevel
+from shared.control.options import OptionsConfig, OptionsWrapper
+from shared.rl.ppo import PPOAgent, PPOConfig, RewardScaler, RolloutBuffer
+from shared.task.reward import PAPER, TOOLKIT
+from shared.rl.smdp import SMDPAgent
 
 ALGOS = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 #: algorithms whose agent picks macro-actions (the options agent); the last adds the MPC layer
@@ -54,7 +54,7 @@ PROGRESS_COLUMNS = ["timesteps", "episodes", "updates", "level", "return_mean", 
 
 
 def _default_env() -> dict[str, Any]:
-    from shared.env import EnvConfig
+    from shared.task.env import EnvConfig
 
     return EnvConfig().to_dict()
 
@@ -131,7 +131,7 @@ class TrainConfig:
                    curriculum=CurriculumConfig(**curriculum), **data)
 
     def env_config(self):
-        from shared.env import EnvConfig
+        from shared.task.env import EnvConfig
 
         return EnvConfig.from_dict(self.env)
 
@@ -144,7 +144,7 @@ def paper_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     PPOConfig default. Difficulty 2 (two to three moving obstacles) stands in
     for the end of the paper's curriculum.
     """
-    from shared.env import EnvConfig
+    from shared.task.env import EnvConfig
 
     ppo = PPOConfig(batch_size=128 if algo in SMDP_ALGOS else 64)
     env = EnvConfig(reward=PAPER, difficulty=2).to_dict()
@@ -164,7 +164,7 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
       timid), so it cannot be a < 5 minute check; the options agent reached
       ~25-50 % there after 100k steps.
     * reward ``toolkit`` (w_dist 1, w_coll 500): with the paper's weights an
-      untrained agent learns that crashing early is cheapest (see shared.reward).
+      untrained agent learns that crashing early is cheapest (see shared.task.reward).
     * 100k timesteps, n_steps 1024 x 2 env copies (2048 per update, as usual
       for PPO; 512 decisions for the SMDP agent, whose decisions last several
       steps), 10 epochs: ~45 s of training plus ~5 s of evaluation.
@@ -179,7 +179,7 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     * max_steps 200 per episode: a reach takes 15-40 steps, and shorter failed
       episodes give more resets (more goals seen) per minute.
     """
-    from shared.env import EnvConfig
+    from shared.task.env import EnvConfig
 
     if stage == "3d":
         return quick_preset_3d(algo)
@@ -277,7 +277,7 @@ def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
             raise ToolkitError(f"{config.env_id} has a {type(env.action_space).__name__} action space; "
                                "this PPO needs a Box (continuous) action space")
         return env
-    from shared.env import ArmReachEnv
+    from shared.task.env import ArmReachEnv
 
     env = ArmReachEnv(config.stage, config.env_config(), scenarios=scenarios)
     if config.algo in SMDP_ALGOS:
@@ -449,7 +449,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     return state
 
 
-# -- evaluation (kept small; shared.evaluation is the full version) -----------------------
+# -- evaluation (kept small; shared.runs.evaluation is the full version) -----------------------
 def training_levels(config: TrainConfig) -> tuple[int, ...]:
     """Difficulty levels the run trains on: the curriculum's, or the env's one level without it."""
     if config.curriculum.enabled:
@@ -459,7 +459,7 @@ def training_levels(config: TrainConfig) -> tuple[int, ...]:
 
 def validation_suite(config: TrainConfig):
     """The fixed, seeded validation scenarios of the run (stage envs only): equal shares of every level trained on."""
-    from shared.suites import default_suite
+    from shared.task.suites import default_suite
 
     levels = training_levels(config)
     per_level = -(-config.eval_episodes // len(levels))
@@ -472,9 +472,9 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
     """Deterministic-policy evaluation: mean return, success rate and episode length (primitive steps).
 
     Stage envs run the validation suite through the same controllers as ``arl
-    evaluate`` (:mod:`shared.agents`); generic envs run ``eval_episodes`` seeded episodes.
+    evaluate`` (:mod:`shared.runs.agents`); generic envs run ``eval_episodes`` seeded episodes.
     """
-    from shared.agents import controller_for_agent
+    from shared.runs.agents import controller_for_agent
 
     returns, successes, lengths = [], [], []
     if config.env_id is not None:
@@ -492,7 +492,7 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
             successes.append(float(info.get("is_success", np.nan)))
         env.close()
     else:
-        from shared.evaluation import evaluate
+        from shared.runs.evaluation import evaluate
 
         results = evaluate(controller_for_agent(agent, config),
                            scenarios if scenarios is not None else validation_suite(config),
@@ -703,16 +703,16 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
 def write_eval_summary(out: Path, agent: PPOAgent, config: TrainConfig) -> dict[str, Any]:
     """Evaluate the final policy on the validation suite and write ``eval.json``.
 
-    Uses ``shared.evaluation.evaluate`` (the metrics of ``arl evaluate``) when it
+    Uses ``shared.runs.evaluation.evaluate`` (the metrics of ``arl evaluate``) when it
     exists, else this module's :func:`evaluate_agent`.
     """
     summary: dict[str, Any]
     try:
-        from shared.evaluation import evaluate  # the lead's full evaluation, when present
+        from shared.runs.evaluation import evaluate  # the lead's full evaluation, when present
     except ImportError:
         evaluate = None
     if evaluate is not None and config.env_id is None:
-        from shared.agents import controller_for_agent
+        from shared.runs.agents import controller_for_agent
 
         summary = evaluate(controller_for_agent(agent, config), validation_suite(config), config.env_config(),
                            config.stage)

@@ -21,8 +21,8 @@ from typing import Any, Callable, Protocol
 import numpy as np
 
 from shared.errors import ToolkitError
-from shared.kinematics import clip_speed
-from shared.observation import unpack_observation
+from shared.task.observation import unpack_observation
+from shared.world.kinematics import clip_speed
 
 
 class Controller(Protocol):

@@ -18,7 +18,7 @@ Every 2D vector block of the observation (``ee``, each obstacle slot, ``goal``,
 and obstacle velocity) becomes the 3D block with z = 0; the scalar blocks
 (``mask``, ``radii``) map one to one. :func:`observation_index_map` gives, for
 every 2D index, its 3D index (matched by the labels of
-:func:`shared.observation.observation_labels`), e.g. in the plain layout::
+:func:`shared.task.observation.observation_labels`), e.g. in the plain layout::
 
     2D  ee_x ee_y | o0_x o0_y | o1_x o1_y | o2_x o2_y | g_x g_y | v_x v_y | m0 m1 m2    (15)
     3D  ee_x ee_y ee_z | o0_x o0_y o0_z | ... | g_x g_y g_z | v_x v_y v_z | m0 m1 m2   (21)
@@ -43,9 +43,9 @@ duration head
 =============================  ==========================================================
 
 Inputs: "input layers" are ``actor_body.0`` and ``critic_body.0`` of
-:class:`~shared.networks.ActorCritic` (``backbone.0`` with a shared backbone)
+:class:`~shared.rl.networks.ActorCritic` (``backbone.0`` with a shared backbone)
 and ``backbone.0`` and ``selector.0`` of
-:class:`~shared.networks.OptionsActorCritic`. In the discrete options mode
+:class:`~shared.rl.networks.OptionsActorCritic`. In the discrete options mode
 the parameter heads have size 1 in both stages and are copied unchanged.
 
 So on a z = 0 observation the lifted agent's action mean (x, y), log-stds,
@@ -81,8 +81,8 @@ import numpy as np
 import torch
 
 from shared.errors import ToolkitError
-from shared.networks import OptionsActorCritic
-from shared.observation import observation_labels
+from shared.rl.networks import OptionsActorCritic
+from shared.task.observation import observation_labels
 
 AXES = "xyz"
 
@@ -194,7 +194,7 @@ def promoted_config(config_2d, timesteps: int | None = None):
     (``quick`` -> the 3D quick preset; ``quick`` when the 2D run names none) unless
     ``timesteps`` is given. ``env.world`` (the 2D world's physics kwargs) is dropped.
     """
-    from shared.training import PRESETS, make_preset
+    from shared.runs.training import PRESETS, make_preset
 
     preset = config_2d.preset if config_2d.preset in PRESETS else "quick"
     total = timesteps if timesteps is not None else make_preset(preset, config_2d.algo, "3d").total_timesteps
@@ -205,7 +205,7 @@ def promoted_config(config_2d, timesteps: int | None = None):
 
 
 def _check_source(state: dict[str, Any], source: Path):
-    from shared.training import TrainConfig
+    from shared.runs.training import TrainConfig
 
     config = TrainConfig.from_dict(state["config"])
     if config.env_id is not None:
@@ -222,10 +222,10 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
     """Create the 3D run directory ``out`` from the 2D run ``run_2d`` without training it.
 
     Writes ``config.json``, ``promotion.json`` and ``checkpoints/step_00000000.pt``
-    (= ``latest.pt``); ``shared.training.train(None, out, resume=True)`` then
+    (= ``latest.pt``); ``shared.runs.training.train(None, out, resume=True)`` then
     trains it. Returns ``(out, provenance)``.
     """
-    from shared.training import build_agent, make_env, read_checkpoint, save_checkpoint
+    from shared.runs.training import build_agent, make_env, read_checkpoint, save_checkpoint
 
     source = Path(run_2d)
     if not source.exists():
@@ -274,7 +274,7 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
         "algo": config.algo,
         "seed": config.seed,
         "from_scratch": bool(from_scratch),
-        "weights": "fresh (control run)" if from_scratch else "lifted from 2D with z = 0 (shared.promotion)",
+        "weights": "fresh (control run)" if from_scratch else "lifted from 2D with z = 0 (shared.experiments.promotion)",
         "observation_index_map": obs_map.tolist(),
         "new_observation_indices": new_observation_indices(extended).tolist(),
     }
@@ -291,7 +291,7 @@ def read_provenance(run: str | Path) -> dict[str, Any] | None:
 def promote(run_2d: str | Path, out: str | Path, timesteps: int | None = None, from_scratch: bool = False,
             progress: bool = True) -> Path:
     """:func:`start_promoted_run`, then train the 3D run to its timesteps; returns the run directory."""
-    from shared.training import train
+    from shared.runs.training import train
 
     run, _ = start_promoted_run(run_2d, out, timesteps, from_scratch)
     return train(None, run, resume=True, progress=progress)

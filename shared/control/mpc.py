@@ -92,7 +92,7 @@ import control
 import cvxpy as cp
 import numpy as np
 
-from shared.kinematics import clip_speed
+from shared.world.kinematics import clip_speed
 
 MODELS = ("double_integrator", "single_integrator")
 SOLVERS = ("OSQP", "CLARABEL")

@@ -29,9 +29,9 @@ from typing import Any
 
 import numpy as np
 
-from shared.controllers import register_controller
-from shared.mpc import MPCConfig, MPCController, MPCResult
-from shared.options import proportional_low_level
+from shared.control.baselines import register_controller
+from shared.control.mpc import MPCConfig, MPCController, MPCResult
+from shared.control.options import proportional_low_level
 
 OPTION, MPC_GOAL, MPC_AVOID, MPC = "option", "mpc-goal", "mpc-avoid", "mpc"
 
@@ -79,7 +79,7 @@ def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -
 
 
 class EnvMPC:
-    """An :class:`~shared.mpc.MPCController` fitted to an env: speed, period, workspace, link radius."""
+    """An :class:`~shared.control.mpc.MPCController` fitted to an env: speed, period, workspace, link radius."""
 
     def __init__(self, config: MPCConfig | None = None, use_side_hint: bool = True):
         self.base_config = config or arm_mpc_config()

@@ -19,9 +19,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from shared.errors import ToolkitError
-from shared.geometry import points_to_polyline_distance
-from shared.scenario import MAX_OBSTACLES, ObstacleSpec, Scenario
-from shared.stages import StageSpec, get_stage
+from shared.task.scenario import MAX_OBSTACLES, ObstacleSpec, Scenario
+from shared.world.geometry import points_to_polyline_distance
+from shared.world.stages import StageSpec, get_stage
 
 
 @dataclass(frozen=True)

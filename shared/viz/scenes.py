@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.world import ObstacleState  # noqa: E402
+from shared.world.contract import ObstacleState  # noqa: E402
 
 
 def _draw_scene(ax, link_points, obstacles: ObstacleState, goal, low, high, alpha=1.0):
@@ -42,7 +42,7 @@ def plot_trajectory(trajectory: dict, path: str | Path, title: str = "") -> Path
 
     ``trajectory`` holds ``links`` (T, k, dim), ``ee`` (T, dim), ``obstacles``
     (T, n, dim), ``radii`` (n,), ``goal``, ``low``, ``high`` as recorded by
-    :class:`shared.evaluation.TrajectoryRecorder`. 3D episodes are drawn from above (x, y).
+    :class:`shared.runs.evaluation.TrajectoryRecorder`. 3D episodes are drawn from above (x, y).
     """
     links = np.asarray(trajectory["links"])
     ee = np.asarray(trajectory["ee"])

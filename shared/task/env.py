@@ -1,6 +1,6 @@
 """The reaching environment, one gymnasium env for every stage.
 
-:class:`ArmReachEnv` composes a stage's :class:`~shared.world.World` (physics)
+:class:`ArmReachEnv` composes a stage's :class:`~shared.world.contract.World` (physics)
 with the stage-independent task: scenarios, the observation of section III-A,
 the reward of eq. (8) and the episode rules. It is registered as
 ``ARL/PlanarArmReach-v0`` (2D, pymunk) and, with stage 2, ``ARL/KukaReach-v0``.
@@ -15,12 +15,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shared.kinematics import clip_speed
-from shared.observation import build_observation, observation_size
-from shared.reward import TOOLKIT, RewardConfig, VisitCounter, reward_terms, total_reward
-from shared.scenario import Scenario
-from shared.stages import get_stage
-from shared.suites import sample_scenario
+from shared.task.observation import build_observation, observation_size
+from shared.task.reward import TOOLKIT, RewardConfig, VisitCounter, reward_terms, total_reward
+from shared.task.scenario import Scenario
+from shared.task.suites import sample_scenario
+from shared.world.kinematics import clip_speed
+from shared.world.stages import get_stage
 
 REWARD_TERMS = ("r_dist", "r_prog", "r_goal", "r_time", "r_coll", "r_move", "r_expl")
 
@@ -40,9 +40,9 @@ class EnvConfig:
     extended_obs: bool = False
     """Append relative vectors, obstacle velocities and radii to the observation."""
     difficulty: int = 2
-    """Level of the generated scenarios when no suite is given (see ``shared.suites.LEVELS``)."""
+    """Level of the generated scenarios when no suite is given (see ``shared.task.suites.LEVELS``)."""
     reward: RewardConfig = field(default_factory=lambda: TOOLKIT)
-    """Reward weights, eq. (8); ``shared.reward.PAPER`` holds the paper's."""
+    """Reward weights, eq. (8); ``shared.task.reward.PAPER`` holds the paper's."""
     world: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for the stage's world (physics settings)."""
 
@@ -74,7 +74,7 @@ class ArmReachEnv(gym.Env):
 
     With ``extended_obs`` another ``d + 6d + 3`` values follow: ``goal - ee``,
     ``obstacle_k - ee``, obstacle velocities and radii (see
-    :mod:`shared.observation`).
+    :mod:`shared.task.observation`).
 
     ## Action Space
 
@@ -89,7 +89,7 @@ class ArmReachEnv(gym.Env):
     ## Rewards
 
     Eq. (8): ``r_dist + r_prog + r_goal + r_time + r_coll + r_move + r_expl``
-    (:mod:`shared.reward`). ``info`` holds every term under its name.
+    (:mod:`shared.task.reward`). ``info`` holds every term under its name.
 
     ## Starting State
 

@@ -1,6 +1,6 @@
 """Curriculum learning (the paper's contribution 3, section VII-A).
 
-Training starts on the easiest level of :data:`shared.suites.LEVELS` (open
+Training starts on the easiest level of :data:`shared.task.suites.LEVELS` (open
 reaching) and moves up one level -- more, larger and faster obstacles, farther
 goals -- once the rolling success rate over the last ``window`` episodes at the
 current level reaches ``promote_at``. The paper gives no schedule; this rule
@@ -20,7 +20,7 @@ class CurriculumConfig:
     enabled: bool = True
     """Use the curriculum; False trains at the env config's ``difficulty`` throughout."""
     levels: tuple[int, ...] = (0, 1, 2, 3)
-    """Difficulty levels (indices into ``shared.suites.LEVELS``), easiest first."""
+    """Difficulty levels (indices into ``shared.task.suites.LEVELS``), easiest first."""
     promote_at: float = 0.6
     """Rolling success rate at which the next level starts."""
     window: int = 40
@@ -42,7 +42,7 @@ class Curriculum:
 
     @property
     def difficulty(self) -> int:
-        """The current difficulty level (an index into ``shared.suites.LEVELS``)."""
+        """The current difficulty level (an index into ``shared.task.suites.LEVELS``)."""
         return self.config.levels[self.stage_index]
 
     @property

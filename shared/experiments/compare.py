@@ -14,7 +14,7 @@ the same seeded suite, so a reader can see whether learning helped at all.
 Outputs of ``run_comparison(config, DIR)``::
 
     DIR/suite.json                     the evaluation suite actually used
-    DIR/runs/<algo>_s<seed>/           one training run each (see shared.training)
+    DIR/runs/<algo>_s<seed>/           one training run each (see shared.runs.training)
     DIR/evals/<algo>_s<seed>.json      that run's evaluation on the suite (cached)
     DIR/baselines/<name>_s<seed>.json  baseline evaluations (cached)
     DIR/results.json                   everything below, per seed and aggregated
@@ -135,7 +135,7 @@ class CompareConfig:
     stage: str = "2d"
     """Stage the agents train and are evaluated on."""
     preset: str = "quick"
-    """Training preset of every learned method (shared.training.PRESETS)."""
+    """Training preset of every learned method (shared.runs.training.PRESETS)."""
     seeds: tuple[int, ...] = (0, 1, 2)
     """Training seeds of the learned methods, controller seeds of ``random``."""
     timesteps: int | None = None
@@ -202,7 +202,7 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 def train_config(config: CompareConfig, algo: str, seed: int):
     """The TrainConfig of one learned method and seed: the preset, the budget, the curriculum switch."""
-    from shared.training import make_preset
+    from shared.runs.training import make_preset
 
     train_cfg = make_preset(config.preset, algo, config.stage, seed=seed, total_timesteps=config.timesteps)
     train_cfg = apply_overrides(train_cfg, config.train_overrides)
@@ -218,8 +218,8 @@ def evaluation_env_config(config: CompareConfig):
 
 def comparison_suite(config: CompareConfig) -> list:
     """The suite every method is evaluated on (``--suite FILE`` or the seeded default suite)."""
-    from shared.scenario import load_suite_for_stage
-    from shared.suites import default_suite
+    from shared.task.scenario import load_suite_for_stage
+    from shared.task.suites import default_suite
 
     if config.suite_file:
         return load_suite_for_stage(config.suite_file, config.stage)
@@ -274,9 +274,9 @@ def _emit(*event) -> None:
 
 
 def _evaluate_into(controller, payload: dict[str, Any], key: str, extra: dict[str, Any]) -> dict[str, Any]:
-    from shared.env import EnvConfig
-    from shared.evaluation import evaluate
-    from shared.scenario import load_suite
+    from shared.runs.evaluation import evaluate
+    from shared.task.env import EnvConfig
+    from shared.task.scenario import load_suite
 
     suite = load_suite(payload["suite_path"])
     n = len(suite)
@@ -293,8 +293,8 @@ def _evaluate_into(controller, payload: dict[str, Any], key: str, extra: dict[st
 
 def _train_and_evaluate(job: Job) -> str:
     """Worker: bring the run to its budget (reuse, resume or start) and evaluate it on the suite."""
-    from shared.agents import make_policy_controller
-    from shared.training import TrainConfig, read_checkpoint, train
+    from shared.runs.agents import make_policy_controller
+    from shared.runs.training import TrainConfig, read_checkpoint, train
 
     p = job.payload
     _emit(job.key, "start")
@@ -315,9 +315,9 @@ def _train_and_evaluate(job: Job) -> str:
 
 def _evaluate_baseline(job: Job) -> str:
     """Worker: evaluate one baseline controller on the suite."""
-    import shared.hybrid  # noqa: F401  (registers mpc)
-    from shared.controllers import make_controller
-    from shared.stages import get_stage
+    import shared.control.hybrid  # noqa: F401  (registers mpc)
+    from shared.control.baselines import make_controller
+    from shared.world.stages import get_stage
 
     _emit(job.key, "start")
     controller = make_controller(job.method, get_stage(job.payload["stage"]).dim, seed=job.seed)
@@ -335,7 +335,7 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 def _run_status(run: Path, train_cfg) -> tuple[str, int]:
     """``("new" | "resume" | "done", checkpoint timesteps)`` of a run directory for this config."""
-    from shared.training import read_checkpoint
+    from shared.runs.training import read_checkpoint
 
     if not (run / "checkpoints" / "latest.pt").exists():
         return "new", 0
@@ -512,7 +512,7 @@ def _run_jobs(jobs: list[Job], workers: int, progress: _Progress) -> None:
 # -- aggregation ----------------------------------------------------------------------------------
 def training_wall_clock(run_dir: str | Path) -> float | None:
     """Seconds of training from ``progress.csv``'s ``time_s``, summed over a resumed run's segments."""
-    from shared.curves import read_progress
+    from shared.viz.curves import read_progress
 
     t = read_progress(run_dir)["time_s"]
     t = t[~np.isnan(t)]
@@ -754,7 +754,7 @@ def plot_compare_curves(results: dict[str, Any], out: Path, path: Path, smoothin
     import matplotlib.colors as mcolors
     import matplotlib.pyplot as plt
 
-    from shared.curves import draw_level_changes, read_progress, smooth
+    from shared.viz.curves import draw_level_changes, read_progress, smooth
 
     learned = [k for k in LEARNED if k in results["methods"]]
     fig, axes = plt.subplots(2, len(learned), figsize=(5 * len(learned), 7), sharex=True, squeeze=False)
@@ -808,7 +808,7 @@ def plot_compare_curves(results: dict[str, Any], out: Path, path: Path, smoothin
 # -- the whole job -------------------------------------------------------------------------------------
 def run_comparison(config: CompareConfig, out_dir: str | Path, progress: bool = True) -> dict[str, Any]:
     """Train, evaluate and tabulate everything into ``out_dir``; returns the results.json content."""
-    from shared.scenario import save_suite
+    from shared.task.scenario import save_suite
 
     t0 = time.perf_counter()
     out = Path(out_dir)

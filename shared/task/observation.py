@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.scenario import MAX_OBSTACLES
-from shared.world import ObstacleState
+from shared.task.scenario import MAX_OBSTACLES
+from shared.world.contract import ObstacleState
 
 K = MAX_OBSTACLES
 

@@ -24,12 +24,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from shared.env import ArmReachEnv, EnvConfig
-from shared.scenario import Scenario
+from shared.task.env import ArmReachEnv, EnvConfig
+from shared.task.scenario import Scenario
 
 
 class TrajectoryRecorder:
-    """Collects what :func:`shared.plotting.plot_trajectory` draws, one entry per control step."""
+    """Collects what :func:`shared.viz.scenes.plot_trajectory` draws, one entry per control step."""
 
     def __init__(self, env: ArmReachEnv):
         self.env = env
@@ -120,7 +120,7 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
         episode, trajectory = run_episode(env, controller, scenario, record=record_dir is not None)
         episodes.append(episode)
         if trajectory is not None:
-            from shared.plotting import plot_trajectory
+            from shared.viz.scenes import plot_trajectory
 
             outcome = "success" if episode["success"] else ("collision" if episode["collided"] else "timeout")
             plot_trajectory(trajectory, Path(record_dir) / f"{i:03d}_{scenario.name}.png",

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from shared.world import ObstacleState
+from shared.world.contract import ObstacleState
 
 
 def reflect_in_box(

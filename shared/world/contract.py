@@ -9,7 +9,7 @@ obstacle states and distances.
 
 A world is driven by end-effector velocity commands (m/s), one control period
 per :meth:`World.step`; the stage turns them into joint motion (damped least
-squares, :func:`shared.kinematics.damped_least_squares`) and runs its physics
+squares, :func:`shared.world.kinematics.damped_least_squares`) and runs its physics
 substeps inside.
 """
 
@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 if TYPE_CHECKING:
-    from shared.scenario import Scenario
+    from shared.task.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ A stage package (``stage1_2d``, later ``stage2_3d``) exposes ``STAGE``, a
 without importing its simulator: the dimension, the joint count and limits,
 the reach used to validate goals, default start and workspace, a forward
 kinematics function for scenario generation, and how to build its
-:class:`~shared.world.World`.
+:class:`~shared.world.contract.World`.
 """
 
 from __future__ import annotations

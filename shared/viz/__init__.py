@@ -1,0 +1,1 @@
+"""Pictures: scenes and trajectories, learning curves, comparison figures. Reads results; runs nothing."""
