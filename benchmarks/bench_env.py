@@ -19,7 +19,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from shared.control.baselines import make_controller  # noqa: E402
+from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
 from shared.task.scenario import ObstacleSpec, Scenario  # noqa: E402
 from shared.world.stages import get_stage  # noqa: E402

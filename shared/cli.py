@@ -15,9 +15,9 @@ from dataclasses import replace
 from pathlib import Path
 
 from shared.errors import ToolkitError
+from shared.runs.registry import LEARNED
 
 EXIT_USAGE = 2
-LEARNED = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 
 
 def _set_threads() -> None:
@@ -48,8 +48,8 @@ def _progress_bar(total: int, desc: str):
 
 
 def cmd_evaluate(args) -> int:
-    from shared.control.baselines import controller_names, make_controller
     from shared.runs.evaluation import evaluate, format_summary_table, save_results
+    from shared.runs.registry import controller_names, make_controller
     from shared.task.env import EnvConfig
 
     env_config = EnvConfig()
@@ -66,11 +66,9 @@ def cmd_evaluate(args) -> int:
     elif args.controller in LEARNED:
         raise ToolkitError(f"--controller {args.controller} needs --checkpoint PATH (a run directory or .pt file)")
     else:
-        if args.controller == "mpc":
-            import shared.control.hybrid  # noqa: F401  (registers mpc; imported only when used: cvxpy is slow to load)
         if args.controller not in controller_names():
-            known = sorted(set(controller_names()) | {"mpc"})
-            raise ToolkitError(f"unknown controller {args.controller!r}; known: {', '.join(known)}, "
+            raise ToolkitError(f"unknown controller {args.controller!r}; known: "
+                               f"{', '.join(n for n in controller_names() if n not in LEARNED)}, "
                                f"and with --checkpoint: {', '.join(LEARNED)}")
         controller = make_controller(args.controller, _dim(args.stage), seed=args.seed)
     suite = _suite_from_args(args)
@@ -251,10 +249,9 @@ def cmd_demo(args) -> int:
     to stay under 5 minutes), then evaluates it beside the ``greedy`` and
     ``mpc`` baselines on the default seeded 2D suite, with pictures.
     """
-    import shared.control.hybrid  # noqa: F401  (registers mpc)
-    from shared.control.baselines import make_controller
     from shared.runs.agents import make_policy_controller
     from shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
+    from shared.runs.registry import make_controller
     from shared.runs.training import make_preset, train
     from shared.task.env import ArmReachEnv
     from shared.task.suites import default_suite

@@ -2,8 +2,8 @@ import json
 import subprocess
 import sys
 
-from shared.control.baselines import make_controller
 from shared.runs.evaluation import evaluate
+from shared.runs.registry import make_controller
 from shared.task.scenario import save_suite
 from shared.task.suites import default_suite, generate_suite
 

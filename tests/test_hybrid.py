@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from shared.control.baselines import make_controller
 from shared.control.hybrid import (
     MPC_AVOID,
     MPC_GOAL,
@@ -13,6 +12,7 @@ from shared.control.hybrid import (
 )
 from shared.control.options import OptionsConfig, OptionsWrapper
 from shared.runs.evaluation import evaluate, run_episode
+from shared.runs.registry import make_controller
 from shared.task.env import ArmReachEnv
 from shared.task.scenario import ObstacleSpec, Scenario
 
@@ -81,7 +81,6 @@ def test_hybrid_low_level_records_which_layer_acted():
 
 @pytest.mark.parametrize("name", ["mpc"])
 def test_mpc_controller_is_registered_and_reports_diagnostics(name):
-    import shared.control.hybrid  # noqa: F401  (registers "mpc")
     from shared.task.suites import generate_suite
 
     results = evaluate(make_controller(name, 2), generate_suite("2d", 0, 2, seed=0))

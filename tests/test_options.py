@@ -108,7 +108,7 @@ def test_avoid_obstacle_without_obstacles_steers_to_the_goal():
 def test_low_level_is_pluggable_and_every_step_records_its_layer():
     calls = []
 
-    def brake(env, option, waypoint):
+    def brake(env, option, waypoint, gain):
         calls.append(option)
         return np.zeros(2), "mpc"
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from shared.control.baselines import make_controller
 from shared.errors import ScenarioError
+from shared.runs.registry import make_controller
 from shared.task.env import ArmReachEnv, EnvConfig
 from shared.task.observation import observation_labels, observation_size, unpack_observation
 from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite

@@ -2,8 +2,8 @@ import numpy as np
 import pybullet as pb
 import pytest
 
-from shared.control.baselines import make_controller
 from shared.errors import ToolkitError
+from shared.runs.registry import make_controller
 from shared.task.env import ArmReachEnv, EnvConfig
 from shared.task.scenario import ObstacleSpec, Scenario
 from shared.world.contract import World

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from shared.control.baselines import make_controller
 from shared.errors import ToolkitError
 from shared.runs.agents import load_agent, make_policy_controller
+from shared.runs.registry import make_controller
 from shared.runs.training import (
     PROGRESS_COLUMNS,
     TrainConfig,

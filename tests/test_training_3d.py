@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import pytest
 
-from shared.control.baselines import make_controller
 from shared.runs.agents import make_policy_controller
 from shared.runs.evaluation import evaluate
+from shared.runs.registry import make_controller
 from shared.runs.training import (
     QUICK_3D_TIMESTEPS,
     make_preset,

@@ -1,6 +1,6 @@
 import numpy as np
 
-from shared.control.baselines import make_controller
+from shared.runs.registry import make_controller
 from shared.task.env import ArmReachEnv
 from shared.task.scenario import ObstacleSpec, Scenario
 from shared.world.contract import World

@@ -19,8 +19,8 @@ import gymnasium as gym
 import numpy as np
 
 import shared  # noqa: F401  (registers ARL/PlanarArmReach-v0)
-from shared.control.baselines import make_controller
 from shared.runs.evaluation import run_episode
+from shared.runs.registry import make_controller
 from shared.task.observation import observation_labels
 from shared.task.suites import generate_suite
 from shared.viz.scenes import plot_trajectory

@@ -24,7 +24,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.control.baselines import make_controller  # noqa: E402
+from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig  # noqa: E402
 from shared.task.observation import unpack_observation  # noqa: E402
 from shared.task.reward import PAPER, TOOLKIT  # noqa: E402

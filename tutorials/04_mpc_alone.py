@@ -31,9 +31,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-import shared.control.hybrid  # noqa: E402,F401  (registers the mpc controller)
-from shared.control.baselines import make_controller  # noqa: E402
 from shared.runs.evaluation import evaluate, format_summary_table, run_episode  # noqa: E402
+from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
 from shared.task.suites import default_suite  # noqa: E402
 

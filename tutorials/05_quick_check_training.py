@@ -24,10 +24,9 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
-import shared.control.hybrid  # noqa: F401  (registers the mpc controller)
-from shared.control.baselines import make_controller
 from shared.runs.agents import make_policy_controller
 from shared.runs.evaluation import evaluate, format_summary_table, run_episode
+from shared.runs.registry import make_controller
 from shared.runs.training import make_preset, paper_preset, read_checkpoint, train
 from shared.task.env import ArmReachEnv
 from shared.task.suites import default_suite

@@ -30,9 +30,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 import shared  # noqa: F401,E402  (registers ARL/KukaReach-v0)
-import shared.control.hybrid  # noqa: F401,E402  (registers the mpc controller)
-from shared.control.baselines import make_controller  # noqa: E402
 from shared.runs.evaluation import evaluate, format_summary_table, run_episode  # noqa: E402
+from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.observation import observation_labels  # noqa: E402
 from shared.task.suites import default_suite, generate_suite  # noqa: E402
 from shared.viz.scenes import plot_trajectory  # noqa: E402

@@ -10,19 +10,18 @@ A controller drives the env one primitive (control) step at a time::
 
 Baselines: ``hold`` (zero command: the sanity check of collision detection),
 ``random`` (uniform actions) and ``greedy`` (straight-line proportional control
-toward the goal, no avoidance). Learned agents and the MPC plug in through
-:func:`register_controller`.
+toward the goal, no avoidance). Controllers are built by name through
+:mod:`shared.runs.registry`.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
-from shared.errors import ToolkitError
 from shared.task.observation import unpack_observation
-from shared.world.kinematics import clip_speed
+from shared.world.kinematics import DEFAULT_GAIN, proportional_command
 
 
 class Controller(Protocol):
@@ -81,7 +80,7 @@ class GreedyController:
 
     name = "greedy"
 
-    def __init__(self, dim: int, seed: int = 0, gain: float = 4.0):
+    def __init__(self, dim: int, seed: int = 0, gain: float = DEFAULT_GAIN):
         self.dim = dim
         self.gain = gain
         self.speed_limit = 0.5
@@ -94,28 +93,5 @@ class GreedyController:
     def act(self, obs, info):
         self.decisions += 1
         parts = unpack_observation(obs, self.dim)
-        # cap the norm, not each axis, so the direction is kept
-        command = clip_speed(self.gain * (parts["goal"] - parts["ee"]), self.speed_limit)
+        command = proportional_command(parts["goal"], parts["ee"], self.gain, self.speed_limit)
         return (command / self.speed_limit).astype(np.float32)
-
-
-_FACTORIES: dict[str, Callable[..., Controller]] = {
-    "hold": HoldController,
-    "random": RandomController,
-    "greedy": GreedyController,
-}
-
-
-def register_controller(name: str, factory: Callable[..., Controller]) -> None:
-    """Make ``make_controller(name, dim, **kwargs)`` build ``factory(dim, **kwargs)``."""
-    _FACTORIES[name] = factory
-
-
-def controller_names() -> list[str]:
-    return sorted(_FACTORIES)
-
-
-def make_controller(name: str, dim: int, **kwargs) -> Controller:
-    if name not in _FACTORIES:
-        raise ToolkitError(f"unknown controller {name!r}; known: {', '.join(controller_names())}")
-    return _FACTORIES[name](dim, **kwargs)

@@ -24,49 +24,16 @@ links are the RL policy's job.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 
-from shared.control.baselines import register_controller
-from shared.control.mpc import MPCConfig, MPCController, MPCResult
+from shared.control.config import HybridConfig, MPCConfig, arm_mpc_config  # noqa: F401
+from shared.control.mpc import MPCController, MPCResult
 from shared.control.options import proportional_low_level
 
 OPTION, MPC_GOAL, MPC_AVOID, MPC = "option", "mpc-goal", "mpc-avoid", "mpc"
-
-
-def arm_mpc_config() -> MPCConfig:
-    """MPC settings for steering an arm's end effector: a wider obstacle margin (0.08 m).
-
-    The MPC plans for the end-effector point only; the links trailing behind it
-    cut corners around an obstacle. Measured on the default 2D suite and on an
-    obstacle placed on the straight line to the goal, 0.03 m let the wrist link
-    clip the obstacle and 0.08 m did not.
-    """
-    return MPCConfig(obstacle_margin=0.08)
-
-
-@dataclass
-class HybridConfig:
-    """When the MPC takes over from the option's low level."""
-
-    goal_radius: float = 0.15
-    """Goal distance (m) below which the MPC tracks the goal."""
-    obstacle_distance: float = 0.20
-    """Arm clearance (m) below which the MPC tracks the option's waypoint under obstacle constraints."""
-    mpc: MPCConfig = field(default_factory=arm_mpc_config)
-    """The MPC's own settings (horizon, weights, solver)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> HybridConfig:
-        data = dict(data)
-        if isinstance(data.get("mpc"), dict):
-            data["mpc"] = MPCConfig(**data["mpc"])
-        return cls(**data)
 
 
 def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -> str:
@@ -177,7 +144,7 @@ class HybridLowLevel:
         self.env_mpc: EnvMPC | None = None
         self._episode = None
 
-    def __call__(self, env, option: int, waypoint: np.ndarray):
+    def __call__(self, env, option: int, waypoint: np.ndarray, gain: float):
         if self.env_mpc is None:
             self.env_mpc = EnvMPC(self.config.mpc)
         if env.steps == 0 and env.scenario is not self._episode:
@@ -188,7 +155,7 @@ class HybridLowLevel:
             return self.env_mpc.command(env, env.goal), layer
         if layer == MPC_AVOID:
             return self.env_mpc.command(env, np.asarray(waypoint, dtype=float)), layer
-        return proportional_low_level(env, option, waypoint), layer
+        return proportional_low_level(env, option, waypoint, gain), layer
 
     def reset_diagnostics(self) -> None:
         if self.env_mpc is not None:
@@ -199,5 +166,3 @@ class HybridLowLevel:
             return {"mpc_steps": 0, "mpc_solve_ms_median": None, "mpc_fallbacks": 0}
         return self.env_mpc.diagnostics()
 
-
-register_controller("mpc", MPCBaselineController)

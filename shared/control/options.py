@@ -37,7 +37,7 @@ started inside it is not stopped for that, or the agent could never act there
 for more than one step). The transition records the duration actually run.
 
 The low level is pluggable: ``OptionsConfig.low_level(env_unwrapped,
-option_index, waypoint) -> action`` or ``-> (action, layer_name)``; the default
+option_index, waypoint, gain) -> action`` or ``-> (action, layer_name)``; the default
 is proportional EE-velocity control toward the waypoint (layer ``"option"``).
 The MPC layer and the hybrid switching rule plug in here.
 """
@@ -51,8 +51,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shared.rl.smdp import smdp_return
-from shared.world.kinematics import clip_speed
+from shared.task.reward import smdp_return
+from shared.world.kinematics import DEFAULT_GAIN, proportional_command
 
 OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle")
 MOVE_TO_WAYPOINT, AVOID_OBSTACLE = 0, 1
@@ -76,8 +76,9 @@ class OptionsConfig:
     """Avoid Obstacle's detour radius beyond the obstacle's radius (m)."""
     safety_radius: float = 0.05
     """Clearance (m) whose crossing ends an option early (rolling-horizon re-evaluation)."""
-    gain: float = 4.0
-    """Proportional gain (1/s) of the default low level: v = gain * (waypoint - ee), capped."""
+    gain: float = DEFAULT_GAIN
+    """Proportional gain (1/s) of every P-controller steering to a waypoint (the default low level and
+    the hybrid's option layer): v = gain * (waypoint - ee), capped."""
     low_level: Callable[..., Any] | None = field(default=None, repr=False, compare=False)
     """Optional low level ``(env_unwrapped, option, waypoint) -> action | (action, layer)``; not saved."""
 
@@ -143,9 +144,9 @@ def avoid_obstacle_target(ee: np.ndarray, goal: np.ndarray, centre: np.ndarray, 
     return centre + (radius + cfg.avoid_margin) * u
 
 
-def proportional_low_level(env, option: int, waypoint: np.ndarray, gain: float = 4.0) -> np.ndarray:
+def proportional_low_level(env, option: int, waypoint: np.ndarray, gain: float) -> np.ndarray:
     """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action."""
-    command = clip_speed(gain * (waypoint - env.world.ee_position), env.config.speed_limit)
+    command = proportional_command(waypoint, env.world.ee_position, gain, env.config.speed_limit)
     return env.action_from_command(command)
 
 
@@ -225,7 +226,7 @@ class OptionExecutor:
         if self.config.low_level is None:
             self.layer = "option"
             return proportional_low_level(env, self.option, self.waypoint, self.config.gain)
-        out = self.config.low_level(env, self.option, self.waypoint)
+        out = self.config.low_level(env, self.option, self.waypoint, self.config.gain)
         if isinstance(out, tuple):
             out, self.layer = out
         else:

@@ -315,8 +315,7 @@ def _train_and_evaluate(job: Job) -> str:
 
 def _evaluate_baseline(job: Job) -> str:
     """Worker: evaluate one baseline controller on the suite."""
-    import shared.control.hybrid  # noqa: F401  (registers mpc)
-    from shared.control.baselines import make_controller
+    from shared.runs.registry import make_controller
     from shared.world.stages import get_stage
 
     _emit(job.key, "start")

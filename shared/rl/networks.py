@@ -245,6 +245,17 @@ class NumpyActorCritic:
 
 
 # -- the paper's hierarchical options network ----------------------------------------------
+def factorised_log_prob(option_logp: torch.Tensor, action_logp: torch.Tensor,
+                        duration_logp: torch.Tensor) -> torch.Tensor:
+    """Eq. (5): ``log pi(o, a, d | s) = log pi_o(o|s) + log pi_a(a|s, o) + log pi_d(d|s, o)``.
+
+    The paper factorises the policy into an action and a duration policy,
+    ``pi(a, d | s) = pi_a(a|s) pi_d(d|s)``; with options the action policy is
+    itself the option choice times that option's parameter policy. All ``(B,)``.
+    """
+    return option_logp + action_logp + duration_logp
+
+
 class OptionsActorCritic(nn.Module):
     """The paper's hierarchical actor-critic (section V) with the duration policy of eq. (5).
 
@@ -320,16 +331,15 @@ class OptionsActorCritic(nn.Module):
     def _decision_log_prob(self, means, option_logp, duration_logits, option, param, duration_index):
         """Eq. (5) with the option choice; returns ``logp`` and the entropy, both ``(B,)``."""
         rows = torch.arange(option.shape[0])
-        logp = option_logp[rows, option]
         entropy = -(torch.exp(option_logp) * option_logp).sum(-1)
         d_logp = torch.log_softmax(duration_logits[rows, option], -1)                 # (B, D)
-        logp = logp + d_logp[rows, duration_index]
         entropy = entropy - (torch.exp(d_logp) * d_logp).sum(-1)
+        param_logp = torch.zeros_like(entropy)
         if self.continuous:
             log_std = self.log_stds[option]
-            logp = logp + gaussian_log_prob(param, means[rows, option], log_std)
+            param_logp = gaussian_log_prob(param, means[rows, option], log_std)
             entropy = entropy + gaussian_entropy(log_std)
-        return logp, entropy
+        return factorised_log_prob(option_logp[rows, option], param_logp, d_logp[rows, duration_index]), entropy
 
     def act(self, obs: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
         """Sample a decision (or take the modes): returns ``decision (B, action_size), logp, value``."""

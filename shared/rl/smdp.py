@@ -38,12 +38,7 @@ import torch
 
 from shared.rl.networks import OptionsActorCritic
 from shared.rl.ppo import PPOAgent, PPOConfig, RolloutBuffer
-
-
-def smdp_return(rewards, gamma: float) -> float:
-    """Eq. (6): ``R = sum_{i<d} gamma^i r_i`` over the primitive rewards of one macro-action."""
-    r = np.asarray(rewards, dtype=np.float64)
-    return float((gamma ** np.arange(r.shape[0]) * r).sum())
+from shared.task.reward import smdp_return  # noqa: F401  (eq. 6 lives with the task's reward)
 
 
 def smdp_gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, durations: np.ndarray,

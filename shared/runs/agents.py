@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from shared.control.baselines import register_controller
 from shared.errors import ToolkitError
 from shared.control.options import OptionExecutor
 
@@ -145,14 +144,8 @@ def make_policy_controller(path: str | Path, algo: str | None = None):
     return controller_for_agent(agent, config)
 
 
-def _factory(algo: str):
-    def build(dim: int, checkpoint: str | Path | None = None, seed: int = 0, **_: Any):
-        if checkpoint is None:
-            raise ToolkitError(f"--controller {algo} needs --checkpoint PATH (a run directory or .pt file)")
-        return make_policy_controller(checkpoint, algo)
-    return build
-
-
-register_controller("ppo", _factory("ppo"))
-register_controller("ppo-smdp", _factory("ppo-smdp"))
-register_controller("ppo-smdp-mpc", _factory("ppo-smdp-mpc"))
+def checkpoint_controller(dim: int, algo: str, checkpoint: str | Path | None = None, **_: Any):
+    """Registry factory of the learned controllers (:mod:`shared.runs.registry`): needs ``checkpoint``."""
+    if checkpoint is None:
+        raise ToolkitError(f"--controller {algo} needs --checkpoint PATH (a run directory or .pt file)")
+    return make_policy_controller(checkpoint, algo)

@@ -145,3 +145,13 @@ def reward_preset(name: str) -> RewardConfig:
     if name not in REWARD_PRESETS:
         raise ToolkitError(f"unknown reward preset {name!r}; known: {', '.join(REWARD_PRESETS)}")
     return REWARD_PRESETS[name]
+
+
+def smdp_return(rewards, gamma: float) -> float:
+    """Eq. (6): ``R(s, a, d, s') = sum_{i<d} gamma^i r(s_i, a)``, the reward of one macro-action.
+
+    The SMDP's reward is built from eq. (8)'s primitive rewards, so it lives
+    here with them (the options wrapper calls it without importing torch).
+    """
+    r = np.asarray(rewards, dtype=np.float64)
+    return float((gamma ** np.arange(r.shape[0]) * r).sum())

@@ -30,3 +30,17 @@ def scale_to_limits(joint_rates: np.ndarray, limits: np.ndarray) -> np.ndarray:
     """Scale all joint rates by one factor so none exceeds its limit (keeps the Cartesian direction)."""
     ratio = np.max(np.abs(joint_rates) / limits)
     return joint_rates / ratio if ratio > 1.0 else joint_rates
+
+
+#: proportional gain (1/s) of straight-line control: full speed beyond ``speed_limit / gain`` metres
+DEFAULT_GAIN = 4.0
+
+
+def proportional_command(target: np.ndarray, position: np.ndarray, gain: float, speed_limit: float) -> np.ndarray:
+    """Straight-line P-control ``v = gain * (target - position)``, its norm capped at ``speed_limit``.
+
+    The one proportional controller of the toolkit: greedy, the options' low
+    level and the hybrid's option layer all call it (capping the norm, not each
+    axis, keeps the direction).
+    """
+    return clip_speed(gain * (np.asarray(target, dtype=float) - position), speed_limit)
