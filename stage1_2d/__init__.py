@@ -1,15 +1,24 @@
 """Stage 1: a top-down planar 3-link arm simulated with pymunk.
 
 Only what is specific to pymunk lives here; the env, reward, options,
-controllers and agents are in :mod:`shared`.
+controllers and agents are in :mod:`shared`. The arm's constants (link lengths
+and radius, joint limits, workspace) are defined once, in
+:mod:`stage1_2d.kinematics`.
 """
 
 from __future__ import annotations
 
 from shared.world.stages import StageSpec
-from stage1_2d.kinematics import LINK_LENGTHS, link_points
-
-JOINT_LIMIT = 2.8
+from stage1_2d.kinematics import (
+    HOME,
+    JOINT_HIGH,
+    JOINT_LOW,
+    LINK_LENGTHS,
+    LINK_RADIUS,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    link_points,
+)
 
 
 def _make_world(**kwargs):
@@ -25,13 +34,13 @@ STAGE = StageSpec(
     n_joints=3,
     reach=float(sum(LINK_LENGTHS)),
     base=(0.0, 0.0),
-    joint_low=(-float("inf"), -JOINT_LIMIT, -JOINT_LIMIT),
-    joint_high=(float("inf"), JOINT_LIMIT, JOINT_LIMIT),
-    default_start_joints=(0.3, 1.0, 0.8),
-    workspace_low=(-1.3, -1.3),
-    workspace_high=(1.3, 1.3),
+    joint_low=JOINT_LOW,
+    joint_high=JOINT_HIGH,
+    default_start_joints=HOME,
+    workspace_low=WORKSPACE_LOW,
+    workspace_high=WORKSPACE_HIGH,
     env_id="ARL/PlanarArmReach-v0",
     make_world=_make_world,
     link_points=link_points,
-    link_radius=0.02,
+    link_radius=LINK_RADIUS,
 )

@@ -7,6 +7,10 @@ link i-1, counter-clockwise positive. With cumulative angles
     p_0 = 0,   p_i = p_{i-1} + L_i (cos phi_i, sin phi_i)
 
 and the end effector is ``p_3``.
+
+The arm's constants live here, once: the world (:mod:`stage1_2d.world`), the
+stage spec (:data:`stage1_2d.STAGE`, through which the scenario generator and
+the controllers see them) all read them.
 """
 
 from __future__ import annotations
@@ -15,7 +19,22 @@ import math
 
 import numpy as np
 
+#: link lengths (m), base to tip
 LINK_LENGTHS = (0.5, 0.4, 0.3)
+#: half-thickness (m) of every link: each is a segment of this radius (a rounded bar)
+LINK_RADIUS = 0.02
+#: limit (rad) of joints 2 and 3, both ways; joint 1 turns freely
+JOINT_LIMIT = 2.8
+#: joint position limits (rad)
+JOINT_LOW = (-float("inf"), -JOINT_LIMIT, -JOINT_LIMIT)
+JOINT_HIGH = (float("inf"), JOINT_LIMIT, JOINT_LIMIT)
+#: joint-rate limit (rad/s) of every joint
+MAX_JOINT_RATE = 4.0
+#: default start pose (rad) when a scenario gives none
+HOME = (0.3, 1.0, 0.8)
+#: default workspace box (m), centred on the base: the obstacles reflect off its walls
+WORKSPACE_LOW = (-1.3, -1.3)
+WORKSPACE_HIGH = (1.3, 1.3)
 
 
 def link_points(q: np.ndarray, lengths=LINK_LENGTHS) -> np.ndarray:

@@ -3,28 +3,48 @@
 * Links are pymunk bodies with segment shapes, joined by pivot joints and
   driven by ``SimpleMotor`` s (one per joint); joints 2 and 3 are limited to
   +-2.8 rad by ``RotaryLimitJoint`` s. No gravity by default (top-down view).
+  The arm's constants come from :mod:`stage1_2d.kinematics`.
 * An end-effector velocity command becomes joint rates by damped least squares
   on the analytic 2x3 Jacobian (:func:`shared.world.kinematics.damped_least_squares`),
   scaled to the joint-rate limit, and is held for one control period of
-  ``substeps`` physics steps.
+  ``substeps`` physics steps. A joint-rate command (``step(..., joint_rates=)``)
+  goes to the motors directly, each rate clipped to its limit and to what keeps
+  the joint inside its limits (:func:`shared.world.contract.limit_joint_rates`);
+  the limit joints stay as the physical backstop of both paths. pymunk moves
+  the bodies before it solves the motors, so a new rate takes effect one
+  substep late: the first control step after a change covers
+  ``(substeps - 1) / substeps`` of the commanded motion, the following ones all of it.
 * Obstacles are kinematic circles: pymunk moves them at the velocity the shared
   motion model (:mod:`shared.world.obstacles`) gives and contact never pushes them.
   Contact between a link and an obstacle is seen by a ``space.on_collision``
   callback (pymunk 7 API); clearance is exact segment-to-circle distance.
+* :meth:`PlanarArmWorld.link_distances` gives, per link x obstacle, the same
+  segment-to-circle geometry with the normal and the closest point's planar
+  Jacobian (:mod:`shared.world.geometry`), from the link points measured after
+  the last step, so it never touches pymunk and its minimum is ``clearance()``.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 
-from shared.world.contract import ObstacleState
-from shared.world.geometry import points_to_segments_distance
+from shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
+from shared.world.geometry import PosedCapsules, revolute_point_jacobians, spheres_to_capsules
 from shared.world.kinematics import damped_least_squares, scale_to_limits
 from shared.world.obstacles import ObstacleField
-from stage1_2d.kinematics import LINK_LENGTHS, jacobian
+from stage1_2d.kinematics import (
+    JOINT_LIMIT,
+    LINK_LENGTHS,
+    LINK_RADIUS,
+    MAX_JOINT_RATE,
+    WORKSPACE_HIGH,
+    WORKSPACE_LOW,
+    jacobian,
+)
 
 ARM, OBSTACLE = 1, 2
 
@@ -35,13 +55,13 @@ class PlanarArmConfig:
 
     link_lengths: tuple[float, float, float] = LINK_LENGTHS
     """Link lengths (m), base to tip."""
-    link_radius: float = 0.02
+    link_radius: float = LINK_RADIUS
     """Half-thickness of each link's segment shape (m)."""
     link_mass: float = 1.0
     """Mass of each link (kg)."""
     gravity: tuple[float, float] = (0.0, 0.0)
     """Gravity (m/s^2); zero for the top-down arm."""
-    joint_limit: float = 2.8
+    joint_limit: float = JOINT_LIMIT
     """Limit (rad) of joints 2 and 3."""
     control_period: float = 0.05
     """Seconds per control step."""
@@ -49,7 +69,7 @@ class PlanarArmConfig:
     """Physics steps per control step."""
     dls_damping: float = 0.05
     """Damping lambda of the damped-least-squares inverse."""
-    max_joint_rate: float = 4.0
+    max_joint_rate: float = MAX_JOINT_RATE
     """Joint-rate limit (rad/s)."""
     motor_max_force: float = 500.0
     """Torque limit (N m) of each joint motor."""
@@ -69,12 +89,18 @@ class PlanarArmWorld:
         self.render_mode = render_mode
         self.lengths = np.asarray(cfg.link_lengths, dtype=float)
         self._rate_limits = np.full(3, cfg.max_joint_rate)
+        self._joint_low = np.array([-np.inf, -cfg.joint_limit, -cfg.joint_limit])
+        self._joint_high = -self._joint_low
         self._dt = cfg.control_period / cfg.substeps
-        self.field = ObstacleField(2, np.array([-1.3, -1.3]), np.array([1.3, 1.3]))
+        self.field = ObstacleField(2, np.array(WORKSPACE_LOW), np.array(WORKSPACE_HIGH))
+        # link k is moved by joints 0..k: rows of link_distances need that count per link
+        self._n_moving = np.arange(1, 4)
         self.goal = np.zeros(2)
         self._touched = False
+        self._link_radii = np.full(3, cfg.link_radius)
+        self.last_joint_rates = np.zeros(3)
         self._build(np.zeros(3))  # a valid arm before the first reset, so every property answers
-        self._clearance = float("inf")
+        self._clearance = self._compute_clearance()
 
     # -- construction ----------------------------------------------------------------------
     def _build(self, q: np.ndarray) -> None:
@@ -128,13 +154,21 @@ class PlanarArmWorld:
         self.goal = np.asarray(scenario.goal, dtype=float)
         self._build(np.asarray(scenario.start_joints, dtype=float))
         self._touched = False
+        self.last_joint_rates = np.zeros(3)
         self._clearance = self._compute_clearance()
 
-    def step(self, ee_velocity_command: np.ndarray) -> None:
+    def step(self, ee_velocity_command: np.ndarray, joint_rates: np.ndarray | None = None) -> None:
         q = self.joint_positions
-        rates = damped_least_squares(jacobian(q, self.lengths), np.asarray(ee_velocity_command, dtype=float),
-                                     self.config.dls_damping)
-        rates = scale_to_limits(rates, self._rate_limits)
+        if joint_rates is not None:
+            # pymunk integrates positions before it solves the motors, so the first substep still
+            # moves at the current rates: the limits apply to where that leaves the joints
+            rates = limit_joint_rates(joint_rates, q + self._dt * self.joint_velocities, self._joint_low,
+                                      self._joint_high, self._rate_limits, self.control_period - self._dt)
+        else:
+            rates = damped_least_squares(jacobian(q, self.lengths), np.asarray(ee_velocity_command, dtype=float),
+                                         self.config.dls_damping)
+            rates = scale_to_limits(rates, self._rate_limits)
+        self.last_joint_rates = rates
         for motor, rate in zip(self.motors, rates):
             motor.rate = -float(rate)  # pymunk's SimpleMotor drives b.w - a.w = -rate
         T = self.control_period
@@ -168,6 +202,47 @@ class PlanarArmWorld:
         return np.array([w[0], w[1] - w[0], w[2] - w[1]])
 
     @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(-inf, -joint_limit, -joint_limit)`` and ``(inf, joint_limit, joint_limit)`` (rad)."""
+        return self._joint_low.copy(), self._joint_high.copy()
+
+    @property
+    def joint_rate_limits(self) -> np.ndarray:
+        return self._rate_limits.copy()
+
+    def ee_jacobian(self) -> np.ndarray:
+        """The analytic 2x3 Jacobian at the current joint angles, the one the end-effector path inverts."""
+        return jacobian(self.joint_positions, self.lengths)
+
+    def link_distances(self, obstacles: ObstacleState | None = None) -> LinkDistances:
+        """Every link (a segment of half-thickness ``link_radius``) against every obstacle disc.
+
+        With ``p`` the closest point of link ``k``'s axis ``a_k b_k`` to the
+        centre ``c`` (:func:`shared.world.geometry.spheres_to_capsules`):
+        ``distance = |c - p| - r - link_radius``, ``normal = (p - c) / |p - c|``
+        and ``jacobian[:, j] = z x (p - o_j)`` for the joints ``j <= k`` that
+        move the link (``o_j`` the joint points), shape ``(2, 3)`` per row.
+        Rows: obstacle-major, ``3 n`` of them. The arm is the one measured
+        after the last step, as for :meth:`clearance` (the minimum distance):
+        the polyline through the bodies' joint points, which pymunk's own
+        segments match up to the give of its pivot joints (a few 0.1 mm in
+        free motion at 0.5 m/s); ``obstacles`` only replaces the discs.
+        """
+        obs = self.field if obstacles is None else obstacles
+        centres = np.asarray(obs.positions, dtype=float).reshape(-1, 2)
+        radii = np.asarray(obs.radii, dtype=float).reshape(-1)
+        if self._posed is None:  # once per step: what depends on the joints
+            pts = self._points
+            self._posed = PosedCapsules(pts[:-1], pts[1:], self._link_radii,
+                                        revolute_point_jacobians(pts[:-1], self._n_moving, pts[:-1]),
+                                        revolute_point_jacobians(pts[1:], self._n_moving, pts[:-1]))
+        distance, normal, point, jac = self._posed.to_spheres(centres, radii)
+        link, obstacle = _row_index(3, radii.shape[0])
+        return LinkDistances(distance=distance.reshape(-1), normal=normal.reshape(-1, 2),
+                             point=point.reshape(-1, 2), jacobian=jac.reshape(-1, 2, 3),
+                             link=link, obstacle=obstacle)
+
+    @property
     def obstacles(self) -> ObstacleState:
         return self.field.state()
 
@@ -176,11 +251,14 @@ class PlanarArmWorld:
         return np.array(pts + [tuple(self.links[-1].local_to_world((self.lengths[-1], 0.0)))])
 
     def _compute_clearance(self) -> float:
+        # the link points are kept: link_distances measures the same arm without asking pymunk again
+        self._points = pts = self.link_points()
+        self._posed = None
         if self.field.radii.size == 0:
             return float("inf")
-        pts = self.link_points()
-        d = points_to_segments_distance(self.field.positions, pts[:-1], pts[1:])
-        return float((d.min(axis=1) - self.field.radii).min() - self.config.link_radius)
+        distance, _, _ = spheres_to_capsules(self.field.positions, self.field.radii, pts[:-1], pts[1:],
+                                             self._link_radii)
+        return float(distance.min())
 
     def clearance(self) -> float:
         return self._clearance
@@ -196,3 +274,13 @@ class PlanarArmWorld:
 
     def close(self) -> None:
         self.space = None
+
+
+
+@functools.lru_cache(maxsize=16)
+def _row_index(n_links: int, n_obstacles: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``link`` and ``obstacle`` columns of obstacle-major rows (read-only: shared between calls)."""
+    link = np.tile(np.arange(n_links), n_obstacles)
+    obstacle = np.repeat(np.arange(n_obstacles), n_links)
+    link.flags.writeable = obstacle.flags.writeable = False
+    return link, obstacle

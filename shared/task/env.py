@@ -144,6 +144,7 @@ class ArmReachEnv(gym.Env):
         self.steps = 0
         self.prev_action = np.zeros(self.dim)
         self.goal_distance = 0.0
+        self._joint_rates: np.ndarray | None = None
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -160,6 +161,7 @@ class ArmReachEnv(gym.Env):
         self.goal = np.asarray(self.scenario.goal, dtype=float)
         self.max_steps = self.config.max_steps or self.scenario.max_steps
         self.world.reset(self.scenario)
+        self._joint_rates = None
         self.steps = 0
         self.prev_action = np.zeros(self.dim)
         self.visits.reset()
@@ -172,7 +174,11 @@ class ArmReachEnv(gym.Env):
     def step(self, action):
         action = np.clip(np.asarray(action, dtype=float).reshape(self.dim), -1.0, 1.0)
         command = self.command_from_action(action)
-        self.world.step(command)
+        if self._joint_rates is None:
+            self.world.step(command)
+        else:  # one step of joint rates from command_joint_rates; the action still feeds reward and observation
+            joint_rates, self._joint_rates = self._joint_rates, None
+            self.world.step(command, joint_rates=joint_rates)
         self.steps += 1
         ee = self.world.ee_position
         d_prev, d_curr = self.goal_distance, float(np.linalg.norm(ee - self.goal))
@@ -203,6 +209,22 @@ class ArmReachEnv(gym.Env):
     def set_difficulty(self, level: int) -> None:
         """Generate the following episodes' scenarios at ``level`` (used by the curriculum)."""
         self.config.difficulty = int(level)
+
+    def command_joint_rates(self, qdot: np.ndarray) -> None:
+        """Drive the world by joint rates ``qdot`` (rad/s, shape ``(n_joints,)``) in the next :meth:`step` only.
+
+        For a whole-arm controller: the world tracks ``qdot`` (clipped to its
+        rate and position limits, :func:`shared.world.contract.limit_joint_rates`)
+        instead of the end-effector command. The caller still passes ``step``
+        the normalised end-effector action that ``qdot`` implies (e.g.
+        ``action_from_command(J qdot)``): it is what the reward's ``r_move``
+        and the next observation's previous action see.
+        """
+        qdot = np.asarray(qdot, dtype=float)
+        if qdot.shape != (self.world.n_joints,):
+            raise ValueError(f"qdot must have shape ({self.world.n_joints},) (rad/s, one per joint), "
+                             f"got {qdot.shape}")
+        self._joint_rates = qdot.copy()
 
     def command_from_action(self, action: np.ndarray) -> np.ndarray:
         """Scale a normalised action to an EE velocity (m/s) with its norm capped at the speed limit."""
