@@ -93,8 +93,8 @@ class PlanarArmWorld:
         self._joint_high = -self._joint_low
         self._dt = cfg.control_period / cfg.substeps
         self.field = ObstacleField(2, np.array(WORKSPACE_LOW), np.array(WORKSPACE_HIGH))
-        # link k is moved by joints 0..k: rows of link_distances need that count per link
-        self._n_moving = np.arange(1, 4)
+        # link k is moved by joints 0..k: the Jacobians of its two ends need that count
+        self._n_moving_ends = np.tile(np.arange(1, 4), 2)
         self.goal = np.zeros(2)
         self._touched = False
         self._link_radii = np.full(3, cfg.link_radius)
@@ -233,9 +233,9 @@ class PlanarArmWorld:
         radii = np.asarray(obs.radii, dtype=float).reshape(-1)
         if self._posed is None:  # once per step: what depends on the joints
             pts = self._points
-            self._posed = PosedCapsules(pts[:-1], pts[1:], self._link_radii,
-                                        revolute_point_jacobians(pts[:-1], self._n_moving, pts[:-1]),
-                                        revolute_point_jacobians(pts[1:], self._n_moving, pts[:-1]))
+            # both ends of link k as points of link k: the joint points 0..2, then 1..3
+            ends = revolute_point_jacobians(np.vstack([pts[:-1], pts[1:]]), self._n_moving_ends, pts[:-1])
+            self._posed = PosedCapsules(pts[:-1], pts[1:], self._link_radii, ends[:3], ends[3:])
         distance, normal, point, jac = self._posed.to_spheres(centres, radii)
         link, obstacle = _row_index(3, radii.shape[0])
         return LinkDistances(distance=distance.reshape(-1), normal=normal.reshape(-1, 2),

@@ -38,10 +38,8 @@ _import_pybullet_quietly()
 
 from shared.world.stages import StageSpec  # noqa: E402
 from stage2_3d import kinematics  # noqa: E402
+from stage2_3d.kinematics import FLOOR  # noqa: E402
 from stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available  # noqa: E402
-
-#: height (m) of the floor plane
-FLOOR = 0.0
 
 _shoulder, _reach = kinematics.shoulder_and_reach()
 _min_reach = kinematics.min_reach()

@@ -30,10 +30,18 @@ velocity, by contrast, is that of the link's centre of mass, 0.02 m further
 along link 6's z axis (``localInertialFramePosition``): the world computes the
 end-effector velocity as ``J(q) qdot`` instead (``tests/test_stage2_world.py``
 checks all three against each other).
+
+Capsules. For whole-arm distances every link is also modelled as one capsule
+(a segment thickened by a radius) fixed in the link's frame: the
+minimum-volume capsule that encloses the link's collision mesh
+(:func:`link_capsules`). Enclosing makes its distance to an obstacle a lower
+bound of PyBullet's; minimum volume keeps that bound tight
+(``tests/test_link_geometry.py`` measures how tight).
 """
 
 from __future__ import annotations
 
+import functools
 import os
 
 import numpy as np
@@ -51,6 +59,8 @@ JOINTS = list(range(N_JOINTS))
 JACOBIAN_POINT = (0.0, 0.0, 0.0)
 #: default start pose: shoulder leaning forward, elbow bent ~86 deg, end effector at (0.61, 0, 0.49)
 HOME = (0.0, 0.5, 0.0, -1.5, 0.0, 0.6, 0.0)
+#: height (m) of the floor: the top face of pybullet_data's ``plane.urdf``
+FLOOR = 0.0
 
 
 def connect(mode: int = pb.DIRECT) -> int:
@@ -209,6 +219,78 @@ def link_radii() -> list[float]:
         t = np.clip(((vertices - a) @ ab) / max(ab @ ab, 1e-12), 0.0, 1.0)
         radii.append(float(np.linalg.norm(vertices - a - t[:, None] * ab, axis=1).max()))
     return radii
+
+
+@functools.lru_cache(maxsize=1)
+def link_capsules() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The minimum-volume capsule enclosing each link's collision mesh, in that link's own frame.
+
+    Returns end points ``a``, ``b`` ``(8, 3)`` (m) and radii ``(8,)``, base
+    first (PyBullet link -1, the base frame), then links 0..6 (each link's
+    URDF frame, the one ``getLinkState(...)[4:6]`` reports). The fit runs once
+    per process (about 0.3 s) on the meshes PyBullet loaded
+    (:func:`_min_volume_capsule`).
+    """
+    m = model()
+    q = np.zeros(N_JOINTS)
+    hulls = m.link_hull_points(q)
+    states = pb.getLinkStates(m.arm, JOINTS, computeForwardKinematics=True, physicsClientId=m.client)
+    frames = [((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))] + [(s[4], s[5]) for s in states]
+    a, b, radii = [], [], []
+    for vertices, (origin, orientation) in zip(hulls, frames):
+        rot = np.array(pb.getMatrixFromQuaternion(orientation)).reshape(3, 3)
+        local = np.unique(np.round((vertices - np.asarray(origin)) @ rot, 9), axis=0)  # R^T (v - o), row-wise
+        end_a, end_b, radius = _min_volume_capsule(local)
+        a.append(end_a)
+        b.append(end_b)
+        radii.append(radius)
+    return np.array(a), np.array(b), np.array(radii)
+
+
+def _enclosing_capsule(points: np.ndarray, axis: np.ndarray, centre: np.ndarray):
+    """The smallest capsule around ``points`` whose axis is the line through ``centre`` along unit ``axis``.
+
+    Its radius is the largest distance ``rho_v`` of a point from the line; a
+    point at axial position ``s_v`` is inside if the segment ``[s_a, s_b]``
+    comes within ``h_v = sqrt(r^2 - rho_v^2)`` of it, so
+    ``s_a = min(s_v + h_v)`` and ``s_b = max(s_v - h_v)``.
+    """
+    s = (points - centre) @ axis
+    rho = np.linalg.norm(points - centre - s[:, None] * axis, axis=1)
+    radius = rho.max()
+    h = np.sqrt(np.maximum(radius * radius - rho * rho, 0.0))
+    s_a, s_b = (s + h).min(), (s - h).max()
+    if s_a > s_b:  # every point fits in the ball of radius r: a sphere
+        s_a = s_b = 0.5 * (s_a + s_b)
+    return centre + s_a * axis, centre + s_b * axis, float(radius)
+
+
+def _min_volume_capsule(points: np.ndarray):
+    """End points and radius of the enclosing capsule of least volume ``pi r^2 L + 4/3 pi r^3``.
+
+    Starts from the points' principal axis through their mean and lets
+    Nelder-Mead tilt the axis and shift the line (4 parameters); the radius
+    and end points follow from :func:`_enclosing_capsule`, so every candidate
+    encloses the points.
+    """
+    from scipy.optimize import minimize  # scipy comes with cvxpy and python-control
+
+    mean = points.mean(axis=0)
+    axis0 = np.linalg.eigh(np.cov((points - mean).T))[1][:, -1]
+    e1 = np.cross(axis0, (1.0, 0.0, 0.0) if abs(axis0[0]) < 0.9 else (0.0, 1.0, 0.0))
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(axis0, e1)
+
+    def capsule(x):
+        axis = axis0 + x[0] * e1 + x[1] * e2
+        return _enclosing_capsule(points, axis / np.linalg.norm(axis), mean + x[2] * e1 + x[3] * e2)
+
+    def volume(x):
+        a, b, r = capsule(x)
+        return np.pi * r * r * np.linalg.norm(b - a) + 4.0 / 3.0 * np.pi * r**3
+
+    best = minimize(volume, np.zeros(4), method="Nelder-Mead", options={"xatol": 1e-5, "fatol": 1e-9})
+    return capsule(best.x)
 
 
 def link_radius() -> float:

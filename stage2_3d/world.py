@@ -10,7 +10,10 @@
   (:func:`stage2_3d.kinematics.rates_within_limits`), and is sent as
   VELOCITY_CONTROL motor targets held for one control period of
   ``control_period / time_step`` physics substeps (12 by default). With gravity
-  on, the velocity motors (300 N m each) hold the arm up.
+  on, the velocity motors (300 N m each) hold the arm up. A joint-rate command
+  (``step(..., joint_rates=)``) becomes the motor targets directly, each rate
+  clipped to its limit and to what keeps the joint inside the same inset
+  limits (:func:`shared.world.contract.limit_joint_rates`).
 * Obstacles are static (mass-0) sphere bodies moved by
   ``resetBasePositionAndOrientation`` along the shared motion model
   (:class:`shared.world.obstacles.ObstacleField`), so contact never moves them. By
@@ -28,10 +31,15 @@
   position, the Jacobian (reused for the EE velocity and the next command),
   the exact clearance (``getClosestPoints``, one query per sphere over all
   links, see :meth:`KukaWorld._measure_clearance`) and the floor contacts.
+* Whole-arm distances (:meth:`KukaWorld.link_distances`) come from a capsule
+  per link (:func:`stage2_3d.kinematics.link_capsules`), posed once per step
+  from ``getLinkStates``, with the closest points' Jacobians from the joint
+  axes; measuring obstacles against it never touches PyBullet.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
@@ -41,15 +49,18 @@ import numpy as np
 import pybullet as pb
 
 from shared.errors import ToolkitError
-from shared.world.contract import ObstacleState
+from shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
+from shared.world.geometry import PosedCapsules, revolute_point_jacobians
 from shared.world.obstacles import ObstacleField
 from stage2_3d.kinematics import (
     EE_LINK,
+    FLOOR,
     HOME,
     JACOBIAN_POINT,
     JOINTS,
     N_JOINTS,
     connect,
+    link_capsules,
     load_arm,
     rates_within_limits,
     read_joint_limits,
@@ -159,6 +170,10 @@ class KukaWorld:
                                          physicsClientId=c)
             self._goal_marker = pb.createMultiBody(0.0, -1, shape, (0.0, 0.0, -1.0), physicsClientId=c)
         self.field = ObstacleField(3, np.array(WORKSPACE_LOW), np.array(WORKSPACE_HIGH))
+        info = [pb.getJointInfo(self.arm, j, physicsClientId=c) for j in JOINTS]
+        self._joint_axes = np.array([i[13] for i in info])  # in each child link's frame
+        self._capsules = None  # link_capsules() arranged for posing, on the first link_distances
+        self._posed = None  # the capsules at the current joints, built once per step when asked
         # exact-size spheres only where their size shows: in pictures and in physical contact
         self._exact_spheres = cfg.physical_contact or render_mode is not None
         self._spheres: list[int] = []  # one body per obstacle slot, parked when unused
@@ -253,11 +268,14 @@ class KukaWorld:
         """Where unused sphere ``slot`` waits: far below the floor, apart from the others."""
         return (0.0, 10.0 * (slot + 1), -100.0)
 
-    def step(self, ee_velocity_command: np.ndarray) -> None:
+    def step(self, ee_velocity_command: np.ndarray, joint_rates: np.ndarray | None = None) -> None:
         c, cfg = self.client, self.config
         T = self.control_period
-        rates = rates_within_limits(self._jacobian, np.asarray(ee_velocity_command, dtype=float), self._q,
-                                    self._low, self._high, self._rate_limits, cfg.dls_damping, T)
+        if joint_rates is not None:
+            rates = limit_joint_rates(joint_rates, self._q, self._low, self._high, self._rate_limits, T)
+        else:
+            rates = rates_within_limits(self._jacobian, np.asarray(ee_velocity_command, dtype=float), self._q,
+                                        self._low, self._high, self._rate_limits, cfg.dls_damping, T)
         pb.setJointMotorControlArray(self.arm, JOINTS, pb.VELOCITY_CONTROL, targetVelocities=rates.tolist(),
                                      forces=self._forces, physicsClientId=c)
         next_p, next_v = self.field.peek(T)
@@ -307,6 +325,57 @@ class KukaWorld:
         return self._jacobian.copy()
 
     @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """The URDF limits inset by ``joint_limit_margin`` (rad): where both command paths stop a joint."""
+        return self._low.copy(), self._high.copy()
+
+    @property
+    def joint_rate_limits(self) -> np.ndarray:
+        return self._rate_limits.copy()
+
+    def ee_jacobian(self) -> np.ndarray:
+        """The 3x7 linear Jacobian of the end-effector point (``calculateJacobian``, read after every step)."""
+        return self._jacobian.copy()
+
+    def link_distances(self, obstacles: ObstacleState | None = None) -> LinkDistances:
+        """Every link's capsule against every obstacle sphere, then every moving link against the floor.
+
+        Link ``k`` (PyBullet's index: -1 the base, 0..6 the moving links) is
+        the capsule of :func:`stage2_3d.kinematics.link_capsules`, segment
+        ``a_k b_k`` of radius ``rho_k`` fixed in the link's frame. Against a
+        sphere ``(c, r)``, with ``p`` the point of the segment closest to ``c``:
+        ``distance = |c - p| - r - rho_k``, ``normal = (p - c) / |p - c|``;
+        against the floor (``obstacle = -1``, links 0..6 only, as for
+        ``floor_collision``): the lower end point ``p``,
+        ``distance = p_z - rho_k - FLOOR``, ``normal = +z``. In both,
+        ``jacobian[:, j] = z_j x (p - o_j)`` for the joints ``j <= k`` that move
+        the link (axis ``z_j`` through ``o_j``), ``(3, 7)`` per row; it equals
+        ``calculateJacobian`` at ``p``. Rows: obstacle-major (8 per sphere),
+        then the 7 floor rows.
+
+        The capsules enclose the collision meshes, so each distance is at most
+        PyBullet's (``getClosestPoints``; up to the 1 mm collision margin it
+        adds to the meshes) and the obstacle rows' minimum at most
+        :meth:`clearance`: lower by 0.8 cm in the median and at most 8 cm
+        where a capsule stands off its mesh most (``tests/test_link_geometry.py``). ``obstacles`` only replaces the
+        spheres: the arm is the one read after the last step, and no PyBullet
+        call is made after the first call of a step.
+        """
+        obs = self.field if obstacles is None else obstacles
+        centres = np.asarray(obs.positions, dtype=float).reshape(-1, 3)
+        radii = np.asarray(obs.radii, dtype=float).reshape(-1)
+        if self._posed is None:
+            self._posed = self._pose_capsules()
+        posed, floor = self._posed
+        distance, normal, point, jac = posed.to_spheres(centres, radii)
+        link, obstacle = _row_index(radii.shape[0])
+        return LinkDistances(distance=np.concatenate([distance.reshape(-1), floor.distance]),
+                             normal=np.concatenate([normal.reshape(-1, 3), floor.normal]),
+                             point=np.concatenate([point.reshape(-1, 3), floor.point]),
+                             jacobian=np.concatenate([jac.reshape(-1, 3, N_JOINTS), floor.jacobian]),
+                             link=link, obstacle=obstacle)
+
+    @property
     def obstacles(self) -> ObstacleState:
         return self.field.state()
 
@@ -354,6 +423,32 @@ class KukaWorld:
         pb.setJointMotorControlArray(self.arm, JOINTS, pb.VELOCITY_CONTROL, targetVelocities=self._zeros,
                                      forces=self._forces, physicsClientId=c)
 
+    def _pose_capsules(self) -> tuple[PosedCapsules, LinkDistances]:
+        """The link capsules at the current joints, and the floor rows (which depend on nothing else)."""
+        if self._capsules is None:
+            local_a, local_b, radii = link_capsules()
+            # per moving link, the columns (a, b, joint axis) in its frame: one product rotates all three
+            self._capsules = (local_a[0], local_b[0], radii,
+                              np.stack([local_a[1:], local_b[1:], self._joint_axes], axis=-1))
+        base_a, base_b, radii, local = self._capsules
+        states = pb.getLinkStates(self.arm, JOINTS, computeForwardKinematics=True, physicsClientId=self.client)
+        origins = np.array([s[4] for s in states])  # (7, 3): joint j lies at link j's frame origin
+        rot = np.array([pb.getMatrixFromQuaternion(s[5]) for s in states]).reshape(-1, 3, 3)
+        world = rot @ local                         # (7, 3, 3): columns a, b, axis in the world frame
+        # the base frame is the world frame (load_arm fixes it at the origin, unrotated)
+        seg_a = np.vstack([base_a, origins + world[:, :, 0]])
+        seg_b = np.vstack([base_b, origins + world[:, :, 1]])
+        jac = revolute_point_jacobians(np.vstack([seg_a, seg_b]), _N_MOVING_ENDS, origins, world[:, :, 2])
+        jac_a, jac_b = jac[:N_JOINTS + 1], jac[N_JOINTS + 1:]
+        posed = PosedCapsules(seg_a, seg_b, radii, jac_a, jac_b)
+        # floor: the lower end point of each moving link's segment is its point nearest the plane
+        lower_a = seg_a[1:, 2] <= seg_b[1:, 2]
+        point = np.where(lower_a[:, None], seg_a[1:], seg_b[1:])
+        floor = LinkDistances(distance=point[:, 2] - radii[1:] - FLOOR, normal=_UP, point=point,
+                              jacobian=np.where(lower_a[:, None, None], jac_a[1:], jac_b[1:]),
+                              link=_FLOOR_ROWS[0], obstacle=_FLOOR_ROWS[1])
+        return posed, floor
+
     def _place_obstacles(self, positions: np.ndarray) -> None:
         c, orn = self.client, self._identity
         for body, p in zip(self.obstacle_bodies, positions.tolist()):
@@ -370,6 +465,7 @@ class KukaWorld:
         linear, _ = pb.calculateJacobian(arm, EE_LINK, self.jacobian_point, q, self._zeros, self._zeros,
                                          physicsClientId=c)
         self._jacobian = np.array(linear)
+        self._posed = None
         self._clearance = self._measure_clearance(search)
         self.touching_obstacle = self._clearance <= 0.0
         self.touching_floor = False
@@ -409,3 +505,22 @@ class KukaWorld:
                     best, nearest = point[8] - error, i
         self._nearest = nearest
         return best
+
+
+#: capsule k (PyBullet link k - 1) is moved by the joints before it: none for the base, k for link k - 1;
+#: twice, for the segments' a and b ends
+_N_MOVING_ENDS = np.tile(np.arange(N_JOINTS + 1), 2)
+#: the floor rows' normal (+z), link (0..6) and obstacle (-1) columns; read-only, concatenated into each answer
+_UP = np.tile((0.0, 0.0, 1.0), (N_JOINTS, 1))
+_FLOOR_ROWS = (np.arange(N_JOINTS), np.full(N_JOINTS, -1))
+for _array in (_N_MOVING_ENDS, _UP, *_FLOOR_ROWS):
+    _array.flags.writeable = False
+
+
+@functools.lru_cache(maxsize=16)
+def _row_index(n_obstacles: int) -> tuple[np.ndarray, np.ndarray]:
+    """``link`` and ``obstacle`` of the rows of :meth:`KukaWorld.link_distances` (read-only: shared)."""
+    link = np.concatenate([np.tile(np.arange(-1, N_JOINTS), n_obstacles), np.arange(N_JOINTS)])
+    obstacle = np.concatenate([np.repeat(np.arange(n_obstacles), N_JOINTS + 1), np.full(N_JOINTS, -1)])
+    link.flags.writeable = obstacle.flags.writeable = False
+    return link, obstacle

@@ -181,3 +181,230 @@ def test_env_joint_rates_drive_only_the_next_step():
     np.testing.assert_allclose(env.world.last_joint_rates, 0.0, atol=1e-12)
     with pytest.raises(ValueError, match=r"shape \(3,\)"):
         env.command_joint_rates(np.zeros(7))
+
+
+# -- 3D: the KUKA iiwa's capsules against PyBullet -------------------------------------------------
+
+#: PyBullet's convex hulls carry a 1 mm collision margin that getClosestPoints counts as link: the
+#: capsules (which enclose the bare mesh vertices) may read up to that much farther, plus float32 noise
+MARGIN = 1.5e-3
+#: how much closer than PyBullet a capsule may read: the most its surface stands off the mesh where an
+#: obstacle can touch it (measured on 150 random poses x 6 spheres: 7.3 cm on the moving links, 7.9 cm
+#: on the base; median 0.8 cm, p95 3 cm)
+CAPSULE_EXCESS = 0.08
+
+
+@pytest.fixture(scope="module")
+def kuka():
+    from stage2_3d.world import KukaWorld
+
+    world = KukaWorld()
+    yield world
+    world.close()
+
+
+@pytest.fixture(scope="module")
+def probe():
+    """A private PyBullet client with the arm, the floor and one sphere per radius, for per-link queries."""
+    import pybullet as pb
+
+    from stage2_3d.kinematics import connect, load_arm
+
+    client = connect()
+    arm, plane = load_arm(client), pb.loadURDF("plane.urdf", physicsClientId=client)
+    spheres = {}
+
+    def sphere(radius):
+        if radius not in spheres:
+            shape = pb.createCollisionShape(pb.GEOM_SPHERE, radius=radius, physicsClientId=client)
+            spheres[radius] = pb.createMultiBody(0.0, shape, -1, (0.0, 0.0, -50.0), physicsClientId=client)
+        return spheres[radius]
+
+    def closest(q, other, link, where=None):
+        for j, angle in enumerate(q):
+            pb.resetJointState(arm, j, float(angle), 0.0, physicsClientId=client)
+        if where is not None:
+            pb.resetBasePositionAndOrientation(other, tuple(where), (0.0, 0.0, 0.0, 1.0), physicsClientId=client)
+        return min(p[8] for p in pb.getClosestPoints(arm, other, 5.0, linkIndexA=int(link), physicsClientId=client))
+
+    yield {"client": client, "arm": arm, "plane": plane, "sphere": sphere, "closest": closest}
+    pb.disconnect(physicsClientId=client)
+
+
+def _kuka_scenario(q, obstacles=()):
+    return Scenario("g", "3d", (0.5, 0.0, 0.6), start_joints=tuple(q), obstacles=tuple(obstacles)).resolved()
+
+
+def _kuka_cases(n):
+    """Random poses inside 90 % of the joint ranges, each with spheres placed around its links."""
+    from stage2_3d.kinematics import link_points, model
+
+    rng = np.random.default_rng(11)
+    cases = []
+    for _ in range(n):
+        q = rng.uniform(0.9 * model().joint_low, 0.9 * model().joint_high)
+        pts = link_points(q)
+        obstacles = []
+        for _ in range(3):
+            k = int(rng.integers(0, 7))
+            centre = pts[k] + rng.uniform() * (pts[k + 1] - pts[k]) + rng.normal(size=3) * 0.12
+            obstacles.append(ObstacleSpec(tuple(centre), float(rng.choice([0.03, 0.06, 0.1])), (0.0, 0.1, 0.0)))
+        cases.append((q, obstacles))
+    return cases
+
+
+KUKA_CASES = _kuka_cases(12)
+
+
+def test_kuka_capsule_distances_bound_pybullet_closest_points_per_link(kuka, probe):
+    gaps = []
+    for q, obstacles in KUKA_CASES:
+        kuka.reset(_kuka_scenario(q, obstacles))
+        ld = kuka.link_distances()
+        assert ld.count == 8 * 3 + 7
+        np.testing.assert_allclose(np.linalg.norm(ld.normal, axis=1), 1.0)
+        for row in range(ld.count):
+            if ld.obstacle[row] >= 0:
+                o = obstacles[ld.obstacle[row]]
+                true = probe["closest"](q, probe["sphere"](o.radius), ld.link[row], o.position)
+            else:
+                true = probe["closest"](q, probe["plane"], ld.link[row])
+            gaps.append(true - ld.distance[row])
+    gaps = np.array(gaps)
+    # the capsules enclose the meshes: never farther than PyBullet (up to its margin), and not much closer
+    assert gaps.min() >= -MARGIN and gaps.max() <= CAPSULE_EXCESS
+    assert np.median(gaps) < 0.015
+
+
+def test_kuka_min_obstacle_distance_is_the_clearance_within_the_capsule_tolerance(kuka):
+    for q, obstacles in KUKA_CASES:
+        kuka.reset(_kuka_scenario(q, obstacles))
+        for _ in range(2):
+            ld = kuka.link_distances()
+            gap = kuka.clearance() - ld.distance[ld.obstacle >= 0].min()
+            assert -MARGIN <= gap <= CAPSULE_EXCESS
+            kuka.step(np.array([0.1, -0.1, 0.05]))
+
+
+def test_kuka_point_jacobians_are_pybullets_and_match_finite_differences(kuka):
+    import pybullet as pb
+
+    from stage2_3d.world import KukaWorld
+
+    q, obstacles = KUKA_CASES[0]
+    kuka.reset(_kuka_scenario(q, obstacles))
+    ld = kuka.link_distances()
+    zeros = [0.0] * 7
+    moving = np.flatnonzero(ld.link >= 0)
+    local = []
+    for row in moving:  # calculateJacobian takes the point in the link's own frame
+        state = pb.getLinkState(kuka.arm, int(ld.link[row]), computeForwardKinematics=True,
+                                physicsClientId=kuka.client)
+        rot = np.array(pb.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+        local.append(rot.T @ (ld.point[row] - np.array(state[4])))
+        linear, _ = pb.calculateJacobian(kuka.arm, int(ld.link[row]), local[-1].tolist(), list(q), zeros, zeros,
+                                         physicsClientId=kuka.client)
+        np.testing.assert_allclose(ld.jacobian[row], linear, atol=1e-6)
+    np.testing.assert_array_equal(ld.jacobian[ld.link == -1], 0.0)  # nothing moves the base
+    # finite differences of the same link points and of the distances (PyBullet poses in float32)
+    eps = 1e-3
+    other = KukaWorld()
+    fd_point, fd_distance = [], []
+    for e in np.eye(7):
+        ends = []
+        for sign in (1.0, -1.0):
+            other.reset(_kuka_scenario(q + sign * eps * e, obstacles))
+            states = pb.getLinkStates(other.arm, list(range(7)), computeForwardKinematics=True,
+                                      physicsClientId=other.client)
+            points = [np.array(states[ld.link[row]][4])
+                      + np.array(pb.getMatrixFromQuaternion(states[ld.link[row]][5])).reshape(3, 3) @ p
+                      for row, p in zip(moving, local)]
+            ends.append((np.array(points), other.link_distances().distance))
+        fd_point.append((ends[0][0] - ends[1][0]) / (2 * eps))
+        fd_distance.append((ends[0][1] - ends[1][1]) / (2 * eps))
+    other.close()
+    np.testing.assert_allclose(ld.jacobian[moving], np.stack(fd_point, axis=-1), atol=1e-4)
+    np.testing.assert_allclose(ld.distance_jacobian(), np.stack(fd_distance, axis=-1), atol=1e-3)
+
+
+def test_kuka_floor_rows_point_up_from_the_lowest_capsule_point(kuka):
+    from stage2_3d.kinematics import FLOOR, link_capsules
+
+    kuka.reset(_kuka_scenario((0.0, 1.6, 0.0, -0.4, 0.0, 0.4, 0.0)))  # the hand leaning toward the floor
+    ld = kuka.link_distances()
+    floor = ld.obstacle == -1
+    np.testing.assert_array_equal(ld.link[floor], np.arange(7))
+    np.testing.assert_array_equal(ld.normal[floor], np.tile([0.0, 0.0, 1.0], (7, 1)))
+    np.testing.assert_allclose(ld.distance[floor], ld.point[floor, 2] - link_capsules()[2][1:] - FLOOR)
+    assert ld.distance[floor].argmin() >= 4  # the wrist and hand are the lowest
+
+
+def test_kuka_given_obstacles_are_measured_without_touching_pybullet(kuka):
+    import pybullet as pb
+
+    q, obstacles = KUKA_CASES[1]
+    kuka.reset(_kuka_scenario(q, obstacles))
+    ld_now = kuka.link_distances()
+
+    def sim_state():
+        bodies = [pb.getBasePositionAndOrientation(b, physicsClientId=kuka.client)[0] for b in kuka.obstacle_bodies]
+        joints = [s[:2] for s in pb.getJointStates(kuka.arm, list(range(7)), physicsClientId=kuka.client)]
+        return bodies, joints, kuka.clearance()
+
+    before = sim_state()
+    ahead = ObstacleState(kuka.obstacles.positions + 0.2, kuka.obstacles.velocities, np.array([0.05, 0.1, 0.15]))
+    ld = kuka.link_distances(ahead)
+    assert sim_state() == before
+    np.testing.assert_array_equal(kuka.link_distances().distance, ld_now.distance)
+    moved = [ObstacleSpec(tuple(p), float(r), (0.0, 0.0, 0.0)) for p, r in zip(ahead.positions, ahead.radii)]
+    kuka.reset(_kuka_scenario(q, moved))
+    there = kuka.link_distances()
+    np.testing.assert_allclose(ld.distance, there.distance, atol=1e-9)
+    np.testing.assert_allclose(ld.jacobian, there.jacobian, atol=1e-9)
+    empty = kuka.link_distances(ObstacleState(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0)))
+    assert empty.count == 7 and set(empty.obstacle) == {-1}
+
+
+def test_kuka_joint_rate_path_moves_the_joints_at_the_commanded_rates(kuka):
+    from stage2_3d.kinematics import HOME
+
+    kuka.reset(_kuka_scenario(HOME))
+    qdot = np.array([0.3, -0.2, 0.4, 0.3, -0.5, 0.6, -0.8])
+    for k in range(4):
+        q0 = kuka.joint_positions
+        kuka.step(np.array([1.0, 0.0, 0.0]), joint_rates=qdot)  # the end-effector command is ignored
+        np.testing.assert_array_equal(kuka.last_joint_rates, qdot)
+        if k > 0:  # after the first period's acceleration from rest
+            np.testing.assert_allclose((kuka.joint_positions - q0) / kuka.control_period, qdot, atol=0.01)
+    np.testing.assert_allclose(kuka.joint_velocities, qdot, atol=0.01)
+    np.testing.assert_allclose(kuka.ee_velocity, kuka.ee_jacobian() @ kuka.joint_velocities, atol=1e-12)
+    with pytest.raises(ValueError, match=r"shape \(7,\)"):
+        kuka.step(np.zeros(3), joint_rates=np.zeros(3))
+
+
+def test_kuka_joint_rate_path_clips_to_rate_and_position_limits(kuka):
+    kuka.reset(_kuka_scenario((0.0, 0.6, 0.0, -1.95, 0.0, 0.5, 0.0)))  # elbow near its -2.09 rad limit
+    low, high = kuka.joint_limits
+    np.testing.assert_allclose(low, kuka.joint_low + kuka.config.joint_limit_margin)
+    np.testing.assert_allclose(high, kuka.joint_high - kuka.config.joint_limit_margin)
+    kuka.step(np.zeros(3), joint_rates=np.full(7, 10.0))
+    np.testing.assert_array_equal(kuka.last_joint_rates, kuka.joint_rate_limits)  # each clipped on its own
+    kuka.reset(_kuka_scenario((0.0, 0.6, 0.0, -1.95, 0.0, 0.5, 0.0)))
+    for _ in range(8):
+        kuka.step(np.zeros(3), joint_rates=np.array([0.0, 0.0, 0.0, -1.3, 0.0, 0.0, 0.0]))
+        assert kuka.joint_positions[3] >= low[3] - 1e-4
+    assert kuka.joint_positions[3] < low[3] + 1e-3 and abs(kuka.last_joint_rates[3]) < 1e-3
+
+
+def test_kuka_env_joint_rates_drive_only_the_next_step():
+    from stage2_3d.kinematics import HOME
+
+    env = ArmReachEnv("3d")
+    env.reset(seed=0, options={"scenario": _kuka_scenario(HOME)})
+    qdot = np.array([0.0, 0.2, 0.0, -0.3, 0.0, 0.3, 0.5])
+    env.command_joint_rates(qdot)
+    env.step(env.action_from_command(env.world.ee_jacobian() @ qdot))
+    np.testing.assert_array_equal(env.world.last_joint_rates, qdot)
+    env.step(np.zeros(3))
+    np.testing.assert_allclose(env.world.last_joint_rates, 0.0, atol=1e-12)
+    env.close()
