@@ -3,9 +3,12 @@
     arl bench hybrid --stage 2d [--steps 8000] [--repeats 2]
 
 Both train from scratch with the ``quick`` preset (no evaluation, no
-checkpoints but the last) for the same number of env steps; the two are
-alternated so the machine's noise hits both alike. The figure is env steps/s
-of the whole training loop (rollout with the MPC in it, plus PPO updates).
+checkpoints but the last) for the same requested number of env steps; the two
+are alternated so the machine's noise hits both alike. The figure is env steps
+*trained* (the run's progress.csv, last ``timesteps``) per second of the whole
+training loop (rollout with the MPC in it, plus PPO updates), so a loop that
+overshoots or stops short of the request is not credited for steps it did not
+train.
 """
 
 from __future__ import annotations
@@ -17,22 +20,29 @@ import tempfile
 import time
 from dataclasses import replace
 
-from shared.runs.training import make_preset, train
+from shared.runs.config import make_preset
+from shared.runs.training import train
+from shared.viz.curves import read_progress
 
 
 def run(stage: str = "2d", steps: int = 8000, repeats: int = 2) -> dict:
-    times: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
+    rates: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
+    trained: dict[str, list[int]] = {algo: [] for algo in rates}
     for r in range(repeats):
-        for algo in times:
+        for algo in rates:
             cfg = replace(make_preset("quick", algo, stage), total_timesteps=steps, eval_episodes=0,
                           checkpoint_every=10**12, seed=r)
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
                 train(cfg, f"{tmp}/run", progress=False)
-                times[algo].append(time.perf_counter() - t0)
+                elapsed = time.perf_counter() - t0
+                n = int(read_progress(f"{tmp}/run")["timesteps"][-1])  # counted, not requested
+            trained[algo].append(n)
+            rates[algo].append(n / elapsed)
     out = {"stage": stage, "steps": steps, "repeats": repeats}
-    for algo, ts in times.items():
-        out[f"{algo}_steps_per_s"] = steps / statistics.median(ts)
+    for algo, rs in rates.items():
+        out[f"{algo}_steps_trained"] = trained[algo]
+        out[f"{algo}_steps_per_s"] = statistics.median(rs)
     out["ratio_hybrid_over_smdp"] = out["ppo-smdp-mpc_steps_per_s"] / out["ppo-smdp_steps_per_s"]
     return out
 
@@ -45,10 +55,12 @@ def main(argv=None) -> dict:
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     out = run(args.stage, args.steps, args.repeats)
-    print(f"stage {out['stage']}, {out['steps']} steps x {out['repeats']} (median):")
-    print(f"  ppo-smdp      {out['ppo-smdp_steps_per_s']:8.0f} env steps/s")
+    print(f"stage {out['stage']}, {out['steps']} steps requested x {out['repeats']} (median):")
+    print(f"  ppo-smdp      {out['ppo-smdp_steps_per_s']:8.0f} env steps/s  "
+          f"(trained {', '.join(map(str, out['ppo-smdp_steps_trained']))} steps)")
     print(f"  ppo-smdp-mpc  {out['ppo-smdp-mpc_steps_per_s']:8.0f} env steps/s  "
-          f"({out['ratio_hybrid_over_smdp']:.2f}x of ppo-smdp)")
+          f"(trained {', '.join(map(str, out['ppo-smdp-mpc_steps_trained']))} steps; "
+          f"{out['ratio_hybrid_over_smdp']:.2f}x of ppo-smdp)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(out, fh, indent=1)

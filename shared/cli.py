@@ -164,10 +164,13 @@ def cmd_plot(args) -> int:
 def cmd_compare(args) -> int:
     from shared.experiments.compare import run_compare
 
+    if args.override:
+        print("arl: warning: --override is deprecated; use --set KEY=VALUE ... (the syntax of arl train)",
+              file=sys.stderr)
     out = Path(args.out)
     results = run_compare(args)
     print((out / "table.md").read_text())
-    print(f"jobs run {results['jobs_run']}, reused {results['jobs_reused']}; "
+    print(f"jobs run {results['jobs_run']} on the {results['backend']} backend, reused {results['jobs_reused']}; "
           f"wall clock {results['wall_clock_s']:.0f} s")
     print(f"outputs in {out}/: table.md, table.csv, results.json, comparison.png, learning_curves.png, "
           "suite.json, runs/, evals/, baselines/")
@@ -177,20 +180,29 @@ def cmd_compare(args) -> int:
 def _add_compare_parser(sub) -> None:
     co = sub.add_parser("compare", help="train and compare PPO, PPO+SMDP, PPO+SMDP+MPC and baselines",
                         description="Train PPO, PPO+SMDP and PPO+SMDP+MPC with identical budgets, seeds, "
-                                    "curriculum and suite, evaluate them and the mpc, greedy and random "
-                                    "baselines, and write the paper's Table I and Figs. 5-9 (resumable).")
+                                    "curriculum and suite, evaluate them and the baselines (mpc, greedy, "
+                                    "random), and write the paper's Table I with 95 %% bootstrap intervals "
+                                    "and Figs. 5-9 (resumable, on a local process pool or on Ray).")
     co.add_argument("--stage", default="2d")
     co.add_argument("--preset", default="quick", choices=("quick", "paper"))
-    co.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    co.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    co.add_argument("--methods", nargs="+", metavar="NAME",
+                    help="rows to run (default: ppo ppo-smdp ppo-smdp-mpc and every registered baseline)")
     co.add_argument("--suite", help="JSON suite file to evaluate on (default: the built-in seeded suite)")
     co.add_argument("--per-level", type=int, default=10, help="scenarios per level of the built-in suite")
     co.add_argument("--suite-seed", type=int, default=0, help="seed of the built-in suite")
     co.add_argument("--timesteps", type=int, help="override the preset's training steps")
     co.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
-    co.add_argument("--workers", type=int, default=2, help="processes running jobs at once (default 2)")
-    co.add_argument("--override", action="append", metavar="KEY=VALUE",
-                    help="set a TrainConfig field for every learned method, e.g. n_steps=256 or ppo.n_epochs=4 "
-                         "(repeatable)")
+    co.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
+                    help="set a TrainConfig field for every learned method, e.g. n_steps=256 ppo.n_epochs=4 "
+                         "env.difficulty=2 (the syntax of arl train --set)")
+    co.add_argument("--override", action="append", metavar="KEY=VALUE", help=argparse.SUPPRESS)  # old --set
+    co.add_argument("--backend", default="local", choices=("local", "ray"),
+                    help="local: a process pool here (default); ray: one Ray task per method and seed")
+    co.add_argument("--address", help="with --backend ray: the cluster to join (HOST:PORT, ray://HOST:PORT "
+                                      "or auto; default: start a local Ray instance)")
+    co.add_argument("--workers", type=int, default=2,
+                    help="jobs at once: local processes, or the CPUs of a local Ray instance (default 2)")
     co.add_argument("--out", required=True)
     co.set_defaults(func=cmd_compare)
 # == end arl compare ==========================================================================

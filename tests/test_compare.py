@@ -1,8 +1,10 @@
-"""Tests of shared/compare.py: ``arl compare`` end to end on a tiny budget, resuming, its errors."""
+"""Tests of shared/experiments/compare.py and scheduler.py: ``arl compare`` end to end on a tiny budget,
+equal trained steps, resuming, the Ray backend against the local one, and one-line errors."""
 
 import csv
 import json
 import shutil
+import socket
 import subprocess
 import sys
 
@@ -10,73 +12,142 @@ import pytest
 import torch
 
 from shared.errors import ToolkitError
+from shared.experiments import compare as compare_module
 from shared.experiments.compare import (
     LABELS,
-    METHODS,
-    METRICS,
+    LEARNED,
     CompareConfig,
-    apply_overrides,
+    plan_jobs,
+    run_comparison,
     train_config,
-    training_wall_clock,
-    verdict,
 )
+from shared.experiments.scheduler import Job, run_local
 from shared.task.scenario import save_suite
 from shared.task.suites import default_suite
 
-#: a few updates per method; intermediate checkpoints so an interruption can be simulated
-TINY = ["--seeds", "0", "1", "--timesteps", "1000", "--override", "n_steps=64",
-        "--override", "eval_episodes=2", "--override", "checkpoint_every=256"]
+TIMESTEPS = 512
+#: a few updates per method; an intermediate checkpoint so an interruption can be simulated
+TINY = ["--seeds", "0", "1", "--timesteps", str(TIMESTEPS),
+        "--set", "n_steps=64", "eval_episodes=2", "checkpoint_every=256"]
+TINY_CONFIG = dict(seeds=(0, 1), timesteps=TIMESTEPS, overrides=("n_steps=64", "eval_episodes=2",
+                                                                  "checkpoint_every=256"))
 
 
-def arl(*args, cwd):
+def arl(*args, cwd, env=None):
     return subprocess.run([sys.executable, "-m", "shared.cli", *args], capture_output=True, text=True,
-                          timeout=300, cwd=cwd)
+                          timeout=300, cwd=cwd, env=env)
+
+
+def error_lines(stderr: str) -> list[str]:
+    # pybullet's C module prints its build banner when the 3D stage loads; that line is not ours
+    return [x for x in stderr.strip().splitlines()
+            if not x.startswith("pybullet build time") and "Started a local Ray instance" not in x]
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("compare")
-    save_suite(default_suite("2d", per_level=1, seed=3), root / "suite4.json")  # one scenario per level
+    save_suite(default_suite("2d", per_level=1, seed=3), root / "suite4.json")  # one scenario per scene kind
     proc = arl("compare", "--suite", str(root / "suite4.json"), "--out", str(root / "out"), *TINY, cwd=root)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return root, proc
 
 
-def test_compare_writes_every_file_with_every_row_and_column(tiny):
+def test_compare_writes_every_file_with_every_row_and_interval(tiny):
     root, proc = tiny
     out = root / "out"
     for name in ("table.md", "table.csv", "results.json", "comparison.png", "learning_curves.png", "suite.json"):
         assert (out / name).exists(), name
+    assert not list(out.glob(".*partial*"))
     for png in ("comparison.png", "learning_curves.png"):
         assert (out / png).stat().st_size > 10_000
+    rows = CompareConfig().rows()
     with (out / "table.csv").open() as f:
-        rows = list(csv.DictReader(f))
-    assert [r["method"] for r in rows] == list(METHODS)
-    for metric in METRICS:
-        assert f"{metric.key}_mean" in rows[0] and f"{metric.key}_std" in rows[0]
-    by_method = {r["method"]: r for r in rows}
-    for name in ("ppo", "ppo-smdp", "ppo-smdp-mpc", "mpc", "greedy", "random"):
-        assert by_method[name]["success_rate_mean"] != ""
-    assert by_method["mpc"]["mpc_solve_ms_median_mean"] != ""
-    assert by_method["ppo-smdp-mpc"]["mpc_solve_ms_median_mean"] != ""
-    assert by_method["ppo"]["train_time_s_mean"] != "" and by_method["greedy"]["train_time_s_mean"] == ""
+        table = {r["method"]: r for r in csv.DictReader(f)}
+    assert list(table) == list(rows)
+    for name in rows:
+        for metric in ("success_rate", "average_reward", "episode_length"):
+            lo, mean, hi = (float(table[name][f"{metric}_{s}"]) for s in ("mean_lo", "mean", "mean_hi"))
+            assert lo <= mean <= hi, (name, metric)
+            assert table[name][f"{metric}_iqm"] != ""
 
     results = json.loads((out / "results.json").read_text())
     methods = results["methods"]
-    assert [methods[m]["n"] for m in METHODS] == [2, 2, 2, 1, 1, 2]  # deterministic baselines run once
-    assert methods["greedy"]["std"]["success_rate"] == 0.0
-    for algo in ("ppo", "ppo-smdp", "ppo-smdp-mpc"):
+    assert [methods[m]["n"] for m in rows] == [2 if m not in ("mpc", "greedy") else 1 for m in rows]
+    assert methods["mpc"]["runs"][0]["mpc_solve_ms_median"] is not None
+    for algo in LEARNED:
         for run in methods[algo]["runs"]:
-            assert run["timesteps"] >= 1000 and run["train_time_s"] > 0
-            assert (out / run["run_dir"] / "eval.json").exists()
-    assert results["suite"]["scenarios"] == 4
+            assert run["train_time_s"] > 0 and (out / run["run_dir"] / "eval.json").exists()
+        assert set(methods[algo]["kinds"]) == {"open", "static", "moving", "fast"}
+    assert results["suite"]["scenarios"] == 4 and results["verdict"]["text"]
 
-    table = (out / "table.md").read_text()
-    for label in LABELS.values():
-        assert f"| {label} |" in table
-    for paper_value in ("| 42 |", "| 61 |", "| 83 |", "| 67.2 |", "| 98.7 |", "| 156.3 |", "| 312 |", "| 258 |", "| 213 |"):
-        assert paper_value in table
-    assert "Best success rate:" in table and "Best success rate:" in proc.stdout
+    text = (out / "table.md").read_text()
+    for name in rows:
+        assert f"| {LABELS[name]} |" in text
+    for heading in ("## Verdict", "## Success rate (%) per scene kind", "## Interquartile mean",
+                    "## Paper Table I beside ours", "## Budget: steps trained and wall-clock"):
+        assert heading in text and heading in proc.stdout
+    for paper_value in ("| 42 |", "| 61 |", "| 83 |", "| 67.2 |", "| 98.7 |", "| 156.3 |", "| 312 |", "| 258 |"):
+        assert paper_value in text
+    assert "not distinguishable" in text or "better" in text
+
+
+def test_all_learners_trained_the_same_number_of_steps(tiny):
+    root, _ = tiny
+    results = json.loads((root / "out" / "results.json").read_text())
+    steps = {(algo, run["seed"]): run["steps_trained"] for algo in LEARNED for run in results["methods"][algo]["runs"]}
+    assert set(steps.values()) == {TIMESTEPS}, steps
+    for (algo, seed), n in steps.items():  # progress.csv and the checkpoint agree
+        run = results["methods"][algo]["runs"][results["seeds"].index(seed)]
+        assert run["checkpoint_timesteps"] == n
+    assert f"| {TIMESTEPS} each |" in (root / "out" / "table.md").read_text()
+
+
+# -- Ray ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def local_ray():
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+    yield ray
+    ray.shutdown()
+
+
+def _without_budget(table_md: str) -> str:
+    return table_md.split("## Budget")[0]
+
+
+def test_ray_backend_gives_the_local_table_and_resumes_a_local_sweep(tiny, local_ray, tmp_path):
+    root, _ = tiny
+    local = json.loads((root / "out" / "results.json").read_text())
+    methods = ("ppo", "greedy", "random")
+    config = CompareConfig(suite_file=str(root / "suite4.json"), methods=methods, backend="ray", **TINY_CONFIG)
+    results = run_comparison(config, tmp_path / "ray", progress=False)
+    assert results["backend"] == "ray" and results["jobs_run"] == 5
+    for name in methods:  # identical inputs, identical numbers (the bootstrap is seeded per method)
+        assert results["methods"][name]["estimates"] == local["methods"][name]["estimates"], name
+        assert results["methods"][name]["kinds"] == local["methods"][name]["kinds"], name
+        for ours, theirs in zip(results["methods"][name]["runs"], local["methods"][name]["runs"]):
+            assert ours["summary"] == theirs["summary"]
+    ray_rows = [x for x in _without_budget((tmp_path / "ray" / "table.md").read_text()).splitlines()
+                if x.startswith("| ") and any(f"| {LABELS[m]} |" in x for m in methods)]
+    local_text = (root / "out" / "table.md").read_text()
+    assert ray_rows and all(row in local_text for row in ray_rows)
+
+    # a sweep interrupted on the local backend resumes on Ray: only the interrupted run is redone
+    resumed = tmp_path / "resumed"
+    shutil.copytree(root / "out", resumed)
+    _interrupt(resumed / "runs" / "ppo-smdp_s0")
+    config = CompareConfig(suite_file=str(root / "suite4.json"), backend="ray", **TINY_CONFIG)
+    results = run_comparison(config, resumed, progress=False)
+    assert (results["jobs_run"], results["jobs_reused"]) == (1, 9)
+    assert results["methods"]["ppo-smdp"]["runs"][0]["steps_trained"] == TIMESTEPS
+
+
+def _interrupt(run):
+    """Make ``run`` look interrupted after its first checkpoint: latest.pt is the 256-step one, no eval.json."""
+    shutil.copy(run / "checkpoints" / "step_00000256.pt", run / "checkpoints" / "latest.pt")
+    (run / "eval.json").unlink()
 
 
 def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(tiny):
@@ -85,28 +156,88 @@ def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(t
     latest = {p.parent.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/checkpoints/latest.pt")}
     baselines = {p.name: p.stat().st_mtime_ns for p in out.glob("baselines/*.json")}
     assert len(latest) == 6 and len(baselines) == 4
-    # interrupt ppo_s1 after its first checkpoint: latest.pt is the 256-step one and there is no eval.json
     run = out / "runs" / "ppo_s1"
-    shutil.copy(run / "checkpoints" / "step_00000256.pt", run / "checkpoints" / "latest.pt")
-    (run / "eval.json").unlink()
+    _interrupt(run)
     first_checkpoint = (run / "checkpoints" / "step_00000256.pt").stat().st_mtime_ns
 
     proc = arl("compare", "--suite", str(root / "suite4.json"), "--out", str(out), "--workers", "1", *TINY,
                cwd=root)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    assert "jobs run 1, reused 9" in proc.stdout
+    assert "jobs run 1 on the local backend, reused 9" in proc.stdout
     for key, mtime in latest.items():
         if key != "ppo_s1":
             assert (out / "runs" / key / "checkpoints" / "latest.pt").stat().st_mtime_ns == mtime, key
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("baselines/*.json")} == baselines
     # resumed, not restarted: the 256-step checkpoint is untouched and progress.csv has no repeated rows
     assert (run / "checkpoints" / "step_00000256.pt").stat().st_mtime_ns == first_checkpoint
-    assert torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["timesteps"] >= 1000
+    assert torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["timesteps"] == TIMESTEPS
     with (run / "progress.csv").open() as f:
         steps = [int(r["timesteps"]) for r in csv.DictReader(f)]
-    assert steps == sorted(set(steps)) and steps[-1] >= 1000 and (run / "eval.json").exists()
+    assert steps == sorted(set(steps)) and steps[-1] == TIMESTEPS and (run / "eval.json").exists()
 
 
+#: a real job function with a payload it cannot use: it raises KeyError inside the worker
+BROKEN = Job("ppo_s3", "random", 3, compare_module.evaluate_baseline, 1.0, 0.0, {})
+SAYS = r"compare job ppo_s3 \(random, seed 3\) failed: KeyError: 'suite_path'"
+
+
+def test_a_worker_exception_in_a_spawned_process_is_one_toolkit_error_naming_the_job():
+    with pytest.raises(ToolkitError, match=SAYS):
+        run_local([BROKEN, BROKEN], 2, lambda e: None, lambda: None)  # the error is pickled back
+
+
+def test_a_worker_exception_in_a_ray_task_is_one_toolkit_error_naming_the_job(local_ray):
+    from shared.experiments.scheduler import RaySession, run_ray
+
+    with pytest.raises(ToolkitError, match=SAYS) as err:
+        run_ray([BROKEN], RaySession(None, 1), lambda e: None, lambda: None)
+    assert "\n" not in str(err.value)
+
+
+def test_a_worker_exception_ends_arl_compare_in_one_line_with_nothing_written(tmp_path, monkeypatch, capsys):
+    from shared.cli import main
+    from shared.control.baselines import GreedyController
+
+    def fail(self, obs, info):
+        raise ValueError("greedy cannot act")
+
+    monkeypatch.setattr(GreedyController, "act", fail)  # --workers 1 runs the jobs in this process
+    save_suite(default_suite("2d", per_level=1, seed=3), tmp_path / "suite4.json")
+    code = main(["compare", "--suite", str(tmp_path / "suite4.json"), "--out", str(tmp_path / "out"),
+                 "--methods", "greedy", "random", "--seeds", "0", "--workers", "1"])
+    err = error_lines(capsys.readouterr().err)
+    assert code == 2 and len(err) == 1, err
+    assert err[0].startswith("arl: error: compare job greedy_s0 (greedy, seed 0) failed: ValueError: greedy cannot act")
+    for name in ("results.json", "table.md", "table.csv", "comparison.png", "learning_curves.png"):
+        assert not (tmp_path / "out" / name).exists()
+    assert not (tmp_path / "out" / "baselines" / "greedy_s0.json").exists()
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_ray_backend_errors_are_one_line_and_write_nothing(tmp_path):
+    save_suite(default_suite("2d", per_level=1, seed=3), tmp_path / "suite4.json")
+    common = ["compare", "--suite", str(tmp_path / "suite4.json"), "--out", str(tmp_path / "o"), "--backend", "ray"]
+    # a cluster address nobody answers at (loopback only)
+    proc = arl(*common, "--address", f"127.0.0.1:{_free_port()}", cwd=tmp_path)
+    lines = error_lines(proc.stderr)
+    assert proc.returncode == 2 and len(lines) == 1 and "no Ray cluster answers there" in lines[0], proc.stderr
+    # Ray not installed: a package named ray that cannot be imported shadows the real one
+    (tmp_path / "noray" / "ray").mkdir(parents=True)
+    (tmp_path / "noray" / "ray" / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'ray'\", name='ray')\n")
+    env = {**__import__("os").environ, "PYTHONPATH": str(tmp_path / "noray")}
+    proc = arl(*common, cwd=tmp_path, env=env)
+    lines = error_lines(proc.stderr)
+    assert proc.returncode == 2 and len(lines) == 1 and "--backend ray needs Ray" in lines[0], proc.stderr
+    assert not (tmp_path / "o").exists()
+
+
+# -- errors and configuration ------------------------------------------------------------------------------
 def test_a_bad_suite_is_one_line_and_exit_status_2(tmp_path):
     bad = default_suite("2d", per_level=1, seed=0, levels=(1,))[0].to_dict()
     bad["obstacles"][0]["radius"] = -0.1
@@ -115,45 +246,46 @@ def test_a_bad_suite_is_one_line_and_exit_status_2(tmp_path):
     for suite, says in (("bad.json", "radius"), ("kuka.json", "--stage is 2d"), ("missing.json", "cannot read")):
         proc = arl("compare", "--stage", "2d", "--suite", str(tmp_path / suite), "--out", str(tmp_path / "o"),
                    cwd=tmp_path)
+        lines = error_lines(proc.stderr)
         assert proc.returncode == 2, proc.stderr
-        # pybullet's C module prints its build banner when the 3D stage loads; that line is not ours
-        lines = [x for x in proc.stderr.strip().splitlines() if not x.startswith("pybullet build time")]
         assert len(lines) == 1 and lines[0].startswith("arl: error:") and says in lines[0], proc.stderr
     assert not (tmp_path / "o" / "runs").exists()  # nothing was trained
 
 
-def test_training_wall_clock_sums_the_segments_of_a_resumed_run(tmp_path):
-    (tmp_path / "config.json").write_text("{}")
-    # time_s restarts from 0 where the run was resumed (after the 3 s row)
-    (tmp_path / "progress.csv").write_text("timesteps,time_s\n100,1.0\n200,3.0\n300,0.5\n400,2.0\n")
-    assert training_wall_clock(tmp_path) == pytest.approx(5.0)
-
-
-def _method(rate, std=0.0, kind="learned"):
-    return {"mean": {"success_rate": rate}, "std": {"success_rate": std}, "kind": kind}
-
-
-def test_verdict_says_when_a_baseline_beats_the_hybrid():
-    methods = {"ppo": _method(0.3), "ppo-smdp": _method(0.5), "ppo-smdp-mpc": _method(0.6, 0.05),
-               "mpc": _method(0.7, kind="baseline"), "greedy": _method(0.6, kind="baseline"),
-               "random": _method(0.0, kind="baseline")}
-    v = verdict(methods)
-    assert v["best_success"] == ["mpc"]
-    assert "beaten on success rate by MPC alone" in v["text"] and "a baseline" in v["text"]
-    assert v["paper_order_reproduced"] is True and "holds here" in v["text"]
-    methods["mpc"] = _method(0.5, kind="baseline")
-    v = verdict(methods)
-    assert "tied for the best success rate with greedy" in v["text"]
-
-
-def test_overrides_reach_every_learned_config_and_unknown_fields_are_clear_errors():
-    config = CompareConfig(seeds=(4,), timesteps=2000, train_overrides={"n_steps": 32, "ppo.n_epochs": 2})
-    for algo in ("ppo", "ppo-smdp", "ppo-smdp-mpc"):
+def test_set_reaches_every_learned_config_and_bad_keys_are_clear_errors():
+    config = CompareConfig(seeds=(4,), timesteps=2000, overrides=("n_steps=32", "ppo.n_epochs=2", "env.difficulty=2"))
+    for algo in LEARNED:
         cfg = train_config(config, algo, 4)
-        assert (cfg.seed, cfg.total_timesteps, cfg.n_steps, cfg.ppo.n_epochs) == (4, 2000, 32, 2)
-    with pytest.raises(ToolkitError, match="no field 'n_step'"):
-        apply_overrides(cfg, {"n_step": 3})
-    with pytest.raises(ToolkitError, match="ppo has no field 'lr'"):
-        apply_overrides(cfg, {"ppo.lr": 3})
+        assert (cfg.seed, cfg.total_timesteps, cfg.n_steps, cfg.ppo.n_epochs, cfg.env.difficulty) == (4, 2000, 32, 2, 2)
+    with pytest.raises(ToolkitError, match="unknown field 'n_step'"):
+        train_config(CompareConfig(overrides=("n_step=3",)), "ppo", 0)
+    with pytest.raises(ToolkitError, match="unknown field 'ppo.lr'"):
+        train_config(CompareConfig(overrides=("ppo.lr=3",)), "ppo", 0)
+    with pytest.raises(ToolkitError, match="use --seeds"):
+        CompareConfig(overrides=("seed=3",))
     with pytest.raises(ToolkitError, match="duplicates"):
         CompareConfig(seeds=(1, 1))
+    with pytest.raises(ToolkitError, match="--address needs --backend ray"):
+        CompareConfig(address="127.0.0.1:6379")
+
+
+def test_the_deprecated_override_flag_still_sets_fields(tmp_path):
+    from shared.cli import build_parser
+
+    args = build_parser().parse_args(["compare", "--out", str(tmp_path), "--override", "n_steps=32",
+                                      "--set", "ppo.n_epochs=2", "eval_episodes=0"])
+    config = compare_module.config_from_args(args)
+    assert config.overrides == ("ppo.n_epochs=2", "eval_episodes=0", "n_steps=32")
+
+
+def test_a_registered_planner_gets_its_row_one_job_per_seed(tmp_path, monkeypatch):
+    from shared.runs import registry
+
+    assert "planner" not in CompareConfig().rows()  # not registered yet: no row, no error
+    monkeypatch.setitem(registry.CONTROLLERS, "planner", "shared.control.baselines:GreedyController")
+    config = CompareConfig(seeds=(0, 1), methods=("planner", "greedy"))
+    assert config.rows() == ("planner", "greedy")
+    assert CompareConfig().rows().index("planner") == len(LEARNED)  # the first baseline row
+    save_suite(default_suite("2d", per_level=1, seed=3), tmp_path / "suite.json")
+    jobs, _ = plan_jobs(config, tmp_path, tmp_path / "suite.json", "digest")
+    assert sorted(j.key for j in jobs) == ["greedy_s0", "planner_s0", "planner_s1"]

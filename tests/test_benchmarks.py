@@ -1,0 +1,50 @@
+"""Tests of benchmarks/bench_throughput.py and bench_hybrid.py: they measure what they say."""
+
+import gymnasium as gym
+import pytest
+
+import shared  # noqa: F401 - registers the env ids
+from benchmarks import bench_hybrid, bench_throughput
+from shared.config import config_to_dict
+
+
+def test_throughput_benchmark_trains_both_sides_on_the_same_task_and_settings():
+    ours = bench_throughput.our_config(8192)
+    env = bench_throughput.make_sb3_env()
+    assert bench_throughput.our_settings(ours) == bench_throughput.sb3_settings(bench_throughput.sb3_kwargs(), env)
+    # the task is the registered env's own: difficulty 2 (moving obstacles), no curriculum on our side
+    registered = gym.make("ARL/PlanarArmReach-v0").unwrapped
+    assert config_to_dict(ours.env) == config_to_dict(env.config) == config_to_dict(registered.config)
+    assert ours.env.difficulty == 2 and not ours.curriculum.enabled
+    assert (ours.num_envs, ours.n_steps, ours.ppo.batch_size, ours.ppo.n_epochs) == (1, 2048, 64, 10)
+    env.close()
+
+
+def test_the_sb3_side_builds_the_network_the_settings_claim():
+    sb3 = pytest.importorskip("stable_baselines3")
+    import torch
+
+    env = bench_throughput.make_sb3_env()
+    model = sb3.PPO("MlpPolicy", env, **bench_throughput.sb3_kwargs())
+    linear = [m.out_features for m in model.policy.mlp_extractor.policy_net if isinstance(m, torch.nn.Linear)]
+    assert linear == list(bench_throughput.HIDDEN)
+    assert isinstance(model.policy.mlp_extractor.policy_net[1], torch.nn.Tanh)
+    assert torch.all(model.policy.log_std == 0.0)
+    assert (model.n_steps, model.batch_size, model.n_epochs) == (2048, 64, 10)
+    env.close()
+
+
+def test_the_hybrid_benchmark_divides_trained_steps_not_requested_ones(monkeypatch):
+    def fake_train(config, out, progress):
+        from pathlib import Path
+
+        Path(out).mkdir(parents=True)
+        (Path(out) / "config.json").write_text("{}")
+        (Path(out) / "progress.csv").write_text("timesteps,time_s\n300,0.1\n700,0.2\n")  # stopped short
+        return Path(out)
+
+    clock = iter(range(100))
+    monkeypatch.setattr(bench_hybrid, "train", fake_train)
+    monkeypatch.setattr(bench_hybrid.time, "perf_counter", lambda: float(next(clock)))  # each call takes 1 s
+    out = bench_hybrid.run("2d", steps=8000, repeats=1)
+    assert out["ppo-smdp_steps_trained"] == [700] and out["ppo-smdp_steps_per_s"] == pytest.approx(700.0)
