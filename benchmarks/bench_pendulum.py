@@ -27,7 +27,8 @@ def run_seed(args: tuple[int, int, str]) -> dict[int, float]:
     import torch
 
     from shared.rl.ppo import PPOConfig
-    from shared.runs.training import TrainConfig, train
+    from shared.runs.config import TrainConfig
+    from shared.runs.training import train
 
     torch.set_num_threads(1)
     ppo = PPOConfig(learning_rate=1e-3, batch_size=64, n_epochs=10, gamma=0.9, gae_lambda=0.95, ent_coef=0.0,

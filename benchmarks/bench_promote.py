@@ -35,7 +35,7 @@ import numpy as np
 
 
 def _finished(run: Path, steps: int) -> bool:
-    from shared.runs.training import read_checkpoint
+    from shared.runs.checkpoints import read_checkpoint
 
     latest = run / "checkpoints" / "latest.pt"
     return latest.exists() and read_checkpoint(latest)["timesteps"] >= steps
@@ -43,7 +43,8 @@ def _finished(run: Path, steps: int) -> bool:
 
 def training_speed(steps: int = 3000, rounds: int = 2) -> dict[str, float]:
     """3D training steps/s of ppo-smdp and ppo-smdp-mpc, fresh policies, interleaved round by round."""
-    from shared.runs.training import make_preset, train
+    from shared.runs.config import make_preset
+    from shared.runs.training import train
 
     speeds: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -62,7 +63,9 @@ def training_speed(steps: int = 3000, rounds: int = 2) -> dict[str, float]:
 def run_seed(algo: str, seed: int, steps_2d: int, steps_3d: int, out: Path) -> dict[str, Path]:
     """The 2D run and its promoted and from-scratch 3D runs for one seed (reused when finished)."""
     from shared.experiments.promotion import start_promoted_run
-    from shared.runs.training import TrainConfig, make_preset, read_checkpoint, train
+    from shared.runs.checkpoints import read_checkpoint
+    from shared.runs.config import TrainConfig, make_preset
+    from shared.runs.training import train
 
     run_2d = out / f"2d_s{seed}"
     if not _finished(run_2d, steps_2d):
@@ -93,13 +96,14 @@ def start_success(run: Path) -> float:
 def held_out_success(run: Path, per_level: int = 10) -> float:
     """Success of the run's final policy on a held-out seeded 3D suite of its training levels."""
     from shared.runs.agents import make_policy_controller
+    from shared.runs.checkpoints import read_checkpoint
+    from shared.runs.config import TrainConfig
     from shared.runs.evaluation import evaluate
-    from shared.runs.training import TrainConfig, read_checkpoint
     from shared.task.suites import default_suite
 
     config = TrainConfig.from_dict(read_checkpoint(run)["config"])
     suite = default_suite("3d", per_level=per_level, seed=0, levels=tuple(config.curriculum.levels))
-    env_config = replace(config.env_config(), max_steps=None)
+    env_config = replace(config.env, max_steps=None)
     return float(evaluate(make_policy_controller(run), suite, env_config, "3d")["summary"]["success_rate"])
 
 

@@ -21,14 +21,9 @@ EXIT_USAGE = 2
 
 
 def _set_threads() -> None:
-    # Small networks and simulators: one thread is faster on this class of machine (ANCHORS.md).
+    # Small networks and simulators: one thread is as fast as two for a 2048-sample PPO epoch here
+    # (python -m benchmarks.bench_throughput measures it) and leaves the other core to a second env or job.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
-    try:
-        import torch
-
-        torch.set_num_threads(1)
-    except ImportError:  # pragma: no cover - torch is a dependency
-        pass
 
 
 def _suite_from_args(args) -> list:
@@ -48,6 +43,9 @@ def _progress_bar(total: int, desc: str):
 
 
 def cmd_evaluate(args) -> int:
+    _check_record_and_render(args)
+    if args.episodes < 1:
+        raise ToolkitError(f"--episodes must be >= 1, got {args.episodes}")
     from shared.runs.evaluation import evaluate, format_summary_table, save_results
     from shared.runs.registry import controller_names, make_controller
     from shared.task.env import EnvConfig
@@ -62,7 +60,7 @@ def cmd_evaluate(args) -> int:
             raise ToolkitError(f"{args.checkpoint} was trained on stage {train_config.stage}; "
                                f"use --stage {train_config.stage}")
         # the trained env's settings (observation layout, reward, speed), each scenario's own max_steps
-        env_config = replace(train_config.env_config(), max_steps=None)
+        env_config = replace(train_config.env, max_steps=None)
     elif args.controller in LEARNED:
         raise ToolkitError(f"--controller {args.controller} needs --checkpoint PATH (a run directory or .pt file)")
     else:
@@ -74,12 +72,13 @@ def cmd_evaluate(args) -> int:
     suite = _suite_from_args(args)
     with _progress_bar(len(suite), f"evaluate {args.controller}") as bar:
         results = evaluate(controller, suite, env_config, args.stage, record_dir=args.record,
-                           progress=lambda i: bar.update(1))
+                           progress=lambda i: bar.update(1), replay=_replay_options(args) if args.record else None,
+                           render_mode=args.render, source=_evaluation_source(args))
     print(format_summary_table(results, f"{args.controller} on {len(suite)} scenarios (stage {args.stage})"))
     if args.out:
         print(f"results written to {save_results(results, args.out)}")
     if args.record:
-        print(f"trajectory pictures in {args.record}/")
+        print(f"trajectory pictures and replays in {args.record}/")
     return 0
 
 
@@ -104,9 +103,16 @@ def cmd_suite(args) -> int:
 
 
 def _train_config(args):
-    from shared.runs.training import TrainConfig, make_preset
+    """The run's TrainConfig: --config FILE or the preset, then the named options, then --set KEY=VALUE."""
+    from shared.config import apply_overrides, load_config_file
+    from shared.runs.config import TrainConfig, make_preset
 
-    if args.env:
+    for name, value in (("--timesteps", args.timesteps), ("--num-envs", args.num_envs)):
+        if value is not None and value < 1:
+            raise ToolkitError(f"{name} must be >= 1, got {value}")
+    if args.config:
+        config = load_config_file(TrainConfig, args.config)
+    elif args.env:
         if args.algo != "ppo":
             raise ToolkitError(f"--env trains flat PPO only; {args.algo} needs a reaching stage (--stage)")
         base = make_preset(args.preset, "ppo", "2d")
@@ -121,18 +127,19 @@ def _train_config(args):
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
     if args.no_curriculum:
         config = replace(config, curriculum=replace(config.curriculum, enabled=False))
-    for name, value in (("--timesteps", config.total_timesteps), ("--num-envs", config.num_envs)):
-        if value < 1:
-            raise ToolkitError(f"{name} must be >= 1, got {value}")
-    return config
+    return apply_overrides(config, args.set)
 
 
 def cmd_train(args) -> int:
     from shared.runs.training import train
 
-    out = Path(args.out or f"runs/{args.env.replace('/', '_') if args.env else args.stage}_{args.algo}_s{args.seed or 0}")
-    config = None if (args.resume and args.timesteps is None and not args.env) else _train_config(args)
-    run = train(config, out, resume=args.resume, progress=True)
+    out = Path(args.out or f"runs/{args.env.replace('/', '_') if args.env else args.stage or '2d'}_{args.algo}_s{args.seed or 0}")
+    fresh = args.timesteps is not None or args.env or args.set or args.config
+    given_stage, args.stage = args.stage, args.stage or "2d"
+    config = _train_config(args) if (not args.resume or fresh) else None
+    tensorboard = None if args.tensorboard is None else (args.tensorboard or out / "tensorboard")
+    run = train(config, out, resume=args.resume, progress=True, tensorboard=tensorboard,
+                stage=given_stage if args.resume else None)
     _report_run(run)
     return 0
 
@@ -160,7 +167,6 @@ def cmd_plot(args) -> int:
     return 0
 
 
-# == arl compare (owned by the issue-5 work; keep edits inside this block) ====================
 def cmd_compare(args) -> int:
     from shared.experiments.compare import run_compare
 
@@ -205,10 +211,8 @@ def _add_compare_parser(sub) -> None:
                     help="jobs at once: local processes, or the CPUs of a local Ray instance (default 2)")
     co.add_argument("--out", required=True)
     co.set_defaults(func=cmd_compare)
-# == end arl compare ==========================================================================
 
 
-# == arl promote (owned by the issue-6 work; keep edits inside this block) ====================
 def cmd_promote(args) -> int:
     from shared.experiments.promotion import start_promoted_run
     from shared.runs.training import train
@@ -232,7 +236,159 @@ def _add_promote_parser(sub) -> None:
     pr.add_argument("--timesteps", type=int, help="3D training steps (default: the 3D preset's)")
     pr.add_argument("--from-scratch", action="store_true", help="the control run: same config and seed, fresh weights")
     pr.set_defaults(func=cmd_promote)
-# == end arl promote ==========================================================================
+
+
+# == arl replay, and evaluate's --record/--render (owned by the issue-14 replay work; keep edits inside
+# this block) =================================================================================
+def _add_replay_options(parser, record: bool = False) -> None:
+    """The animation options of ``arl replay`` and ``arl evaluate --record`` (:class:`ReplayOptions`)."""
+    group = parser.add_argument_group("replay animation" + (" (with --record)" if record else ""))
+    group.add_argument("--fps", type=int, default=20, help="frames per second (default 20: real time at stride 1)")
+    group.add_argument("--size", default="480x480", help="frame size WIDTHxHEIGHT in px (default 480x480)")
+    group.add_argument("--stride", type=int, default=1, help="draw every N-th control step (default 1)")
+    group.add_argument("--length", type=float, metavar="SECONDS",
+                       help="longest animation; the stride grows to fit (default: the whole episode)")
+    if record:
+        group.add_argument("--record-format", default="auto", choices=("auto", "gif", "mp4", "none"),
+                           help="animation beside each PNG: auto (MP4 where ffmpeg is on PATH, else GIF), "
+                                "gif, mp4 or none")
+
+
+def _replay_options(args):
+    from shared.viz.replay import ReplayOptions, parse_size
+
+    return ReplayOptions(fps=args.fps, size=parse_size(args.size), stride=args.stride, length=args.length,
+                         format=getattr(args, "record_format", "auto"))
+
+
+def _check_record_and_render(args) -> None:
+    """Refuse a bad --render or replay option before anything is loaded or run."""
+    if args.record:
+        options = _replay_options(args)
+        if options.format == "mp4":
+            from shared.viz.replay import ffmpeg_available
+
+            if not ffmpeg_available():
+                raise ToolkitError("--record-format mp4 needs ffmpeg on PATH (e.g. apt-get install ffmpeg); "
+                                   "use --record-format gif")
+    if args.render == "human":
+        if args.stage != "3d":
+            raise ToolkitError(f"--render human opens PyBullet's GUI of the 3D stage; stage {args.stage} has "
+                               "no window: use --record DIR for replays")
+        from stage2_3d import display_available
+
+        if not display_available():
+            raise ToolkitError("--render human opens PyBullet's GUI, which needs a display (DISPLAY is not "
+                               "set); use --record DIR to save replays instead")
+
+
+def _evaluation_source(args) -> dict:
+    """What ``arl replay RESULTS.json`` needs to build the same controller again."""
+    return {"controller": args.controller,
+            "checkpoint": str(Path(args.checkpoint).resolve()) if args.checkpoint else None,
+            "suite": str(Path(args.suite).resolve()) if args.suite else None,
+            "episodes": args.episodes, "seed": args.seed}
+
+
+def _run_env_config(config):
+    # a run's env settings; TrainConfig.env became the EnvConfig itself (it was a dict behind env_config())
+    env = config.env_config() if callable(getattr(config, "env_config", None)) else config.env
+    return replace(env, max_steps=None)  # each scenario's own max_steps, as arl evaluate
+
+
+def _replay_from_run(path: Path, args):
+    from shared.runs.agents import controller_for_agent, load_agent
+    from shared.runs.training import validation_suite
+    from shared.task.scenario import load_suite_for_stage
+
+    agent, config = load_agent(path)
+    if config.env_id is not None:
+        raise ToolkitError(f"{path} was trained on {config.env_id}, not a reaching stage; "
+                           "arl replay shows reaching episodes only")
+    controller = controller_for_agent(agent, config)
+    if args.suite:
+        scenarios, where = load_suite_for_stage(args.suite, config.stage), args.suite
+    else:
+        scenarios, where = validation_suite(config), f"the validation suite of {path}"
+    out = (path / "replays" / f"{args.scenario}.gif" if path.is_dir()
+           else path.parent / f"{path.stem}_{args.scenario}.gif")
+    return controller, _run_env_config(config), config.stage, scenarios, where, out
+
+
+def _replay_from_results(path: Path, args):
+    from shared.runs.agents import make_policy_controller
+    from shared.runs.registry import make_controller
+    from shared.task.env import EnvConfig
+    from shared.task.scenario import parse_suite
+
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ToolkitError(f"cannot read {path} as results JSON ({err.__class__.__name__}: {err})") from None
+    source = results.get("source") if isinstance(results, dict) else None
+    if not isinstance(source, dict) or "scenarios" not in source:
+        raise ToolkitError(f"{path} has no 'source' section (what arl evaluate --out writes since replays "
+                           "exist); evaluate again with --out, or replay the run directory")
+    if args.suite:
+        raise ToolkitError("--suite applies to a run directory; a results JSON replays its own scenarios")
+    stage = source.get("stage", "2d")
+    if source.get("checkpoint"):
+        controller = make_policy_controller(source["checkpoint"], algo=source.get("controller"))
+    else:
+        controller = make_controller(source["controller"], _dim(stage), seed=source.get("seed", 0))
+    env_config = EnvConfig.from_dict(source["env_config"]) if source.get("env_config") else EnvConfig()
+    scenarios = parse_suite(source["scenarios"], f"{path} (source.scenarios)")
+    out = path.parent / f"{path.stem}_{args.scenario}.gif"
+    return controller, env_config, stage, scenarios, str(path), out
+
+
+def cmd_replay(args) -> int:
+    from shared.runs.evaluation import run_episode
+    from shared.task.env import ArmReachEnv
+    from shared.viz.replay import replay_suffix, save_replay
+
+    options = _replay_options(args)
+    if args.out:
+        replay_suffix(args.out)  # a bad file name fails now, not after the episode
+    path = Path(args.source)
+    if not path.exists():
+        raise ToolkitError(f"{path} does not exist; pass a run directory, a checkpoint .pt or a results "
+                           "JSON written by arl evaluate --out")
+    load = _replay_from_results if path.suffix.lower() == ".json" else _replay_from_run
+    controller, env_config, stage, scenarios, where, default_out = load(path, args)
+    by_name = {s.name: s for s in scenarios}
+    if args.scenario not in by_name:
+        names = list(by_name)
+        shown = ", ".join(names[:12]) + (f", ... ({len(names)} in all)" if len(names) > 12 else "")
+        raise ToolkitError(f"no scenario {args.scenario!r} in {where}; its scenarios: {shown}")
+    scenario = by_name[args.scenario]
+    env = ArmReachEnv(stage, env_config)
+    try:
+        episode, trajectory = run_episode(env, controller, scenario, record=True)
+    finally:
+        env.close()
+    name = getattr(controller, "name", "controller")
+    out = save_replay(trajectory, args.out or default_out, options, title=f"{name} on {scenario.name}")
+    print(f"{name} on {scenario.name}: {trajectory['outcome']} after {episode['steps']} steps; "
+          f"replay written to {out}")
+    return 0
+
+
+def _add_replay_parser(sub) -> None:
+    re_ = sub.add_parser("replay", help="animate one episode of a run or of evaluation results (GIF/MP4)",
+                         description="Run one scenario again and write its replay: the arm coloured by the "
+                                     "acting layer, obstacles with trails, goal, the option's waypoint, the "
+                                     "MPC's plan and a caption. From a run directory (or .pt): its checkpoint "
+                                     "on its validation suite (or --suite); from a results JSON of arl "
+                                     "evaluate --out: the controller and scenarios recorded there.")
+    re_.add_argument("source", metavar="RESULTS_OR_RUN",
+                     help="a run directory, a checkpoint .pt, or a results JSON written by arl evaluate --out")
+    re_.add_argument("--scenario", required=True, help="scenario name, e.g. static-02")
+    re_.add_argument("--out", help="the .gif or .mp4 to write (default: RUN/replays/NAME.gif or beside the JSON)")
+    re_.add_argument("--suite", help="with a run: take the scenario from this suite file instead")
+    _add_replay_options(re_)
+    re_.set_defaults(func=cmd_replay)
+# == end arl replay ===========================================================================
 
 
 def cmd_bench(args, rest: list[str]) -> int:
@@ -262,9 +418,10 @@ def cmd_demo(args) -> int:
     ``mpc`` baselines on the default seeded 2D suite, with pictures.
     """
     from shared.runs.agents import make_policy_controller
+    from shared.runs.config import make_preset
     from shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
     from shared.runs.registry import make_controller
-    from shared.runs.training import make_preset, train
+    from shared.runs.training import train
     from shared.task.env import ArmReachEnv
     from shared.task.suites import default_suite
     from shared.viz.curves import plot_learning_curves
@@ -314,11 +471,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=20, help="episodes of the built-in suite")
     ev.add_argument("--seed", type=int, default=0)
     ev.add_argument("--out", help="write results JSON here")
-    ev.add_argument("--record", help="write one trajectory PNG per episode into this directory")
+    ev.add_argument("--record", metavar="DIR",
+                    help="write per episode a trajectory PNG and its replay animation into this directory")
+    ev.add_argument("--render", choices=("human",),
+                    help="human: watch the 3D episodes in PyBullet's GUI (needs a display)")
+    _add_replay_options(ev, record=True)
     ev.set_defaults(func=cmd_evaluate)
 
     tr = sub.add_parser("train", help="train PPO, PPO+SMDP or PPO+SMDP+MPC")
-    tr.add_argument("--stage", default="2d")
+    tr.add_argument("--stage", default=None, help="2d (default) or 3d")
     tr.add_argument("--env", help="train flat PPO on any gymnasium env with a Box action space instead")
     tr.add_argument("--algo", default="ppo", choices=LEARNED)
     tr.add_argument("--preset", default="quick", choices=("quick", "paper"))
@@ -329,6 +490,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
     tr.add_argument("--out", help="run directory (default runs/<stage>_<algo>_s<seed>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
+    tr.add_argument("--config", help="start from this TrainConfig JSON (e.g. a run's config.json) instead of --preset")
+    tr.add_argument("--set", nargs="+", metavar="KEY=VALUE",
+                    help="override any config field, dotted, e.g. --set ppo.learning_rate=1e-3 env.difficulty=2")
+    tr.add_argument("--tensorboard", nargs="?", const="", metavar="DIR",
+                    help="also log the progress.csv scalars to TensorBoard (default DIR: <run>/tensorboard)")
     tr.set_defaults(func=cmd_train)
 
     pl = sub.add_parser("plot", help="learning curves of one or more runs")
@@ -340,6 +506,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     _add_compare_parser(sub)
     _add_promote_parser(sub)
+    _add_replay_parser(sub)
 
     su = sub.add_parser("suite", help="write a seeded scenario suite to JSON")
     su.add_argument("--stage", default="2d")

@@ -34,11 +34,12 @@ def test_mixed_stream_below_threshold_does_not_promote():
 def test_disabled_curriculum_trains_at_the_env_difficulty():
     from dataclasses import replace
 
-    from shared.runs.training import make_preset, training_levels, validation_suite
+    from shared.runs.config import make_preset, training_levels
+    from shared.runs.training import validation_suite
 
     cfg = make_preset("quick", "ppo")
     assert training_levels(cfg) == (0, 1)
-    off = replace(cfg, curriculum=CurriculumConfig(enabled=False), env={**cfg.env, "difficulty": 2})
+    off = replace(cfg, curriculum=CurriculumConfig(enabled=False), env=replace(cfg.env, difficulty=2))
     assert training_levels(off) == (2,)
     assert {s.group for s in validation_suite(off)} == {"moving"}
     assert {s.group for s in validation_suite(cfg)} == {"open", "static"}

@@ -19,7 +19,9 @@ from shared.experiments.promotion import (
     start_promoted_run,
 )
 from shared.runs.agents import load_agent
-from shared.runs.training import TrainConfig, make_preset, read_checkpoint, train
+from shared.runs.checkpoints import read_checkpoint
+from shared.runs.config import TrainConfig, make_preset
+from shared.runs.training import train
 from shared.task.env import ArmReachEnv
 from shared.task.observation import observation_labels
 from shared.task.suites import default_suite
@@ -131,7 +133,8 @@ def test_from_scratch_has_the_same_config_and_seed_but_fresh_weights(runs_2d, tm
     assert not torch.equal(w_lifted["actor_body.0.weight"], w_scratch["actor_body.0.weight"])
     # fresh means exactly what `arl train` with this config would start from
     config = TrainConfig.from_dict(json.loads((scratch / "config.json").read_text()))
-    from shared.runs.training import build_agent, make_env
+    from shared.runs.agents import build_agent
+    from shared.runs.vector_env import make_env
 
     env = make_env(config)
     fresh = build_agent(config, env.observation_space, env.action_space)

@@ -11,15 +11,10 @@ import torch
 
 from shared.errors import ToolkitError
 from shared.runs.agents import load_agent, make_policy_controller
+from shared.runs.checkpoints import read_checkpoint
+from shared.runs.config import TrainConfig, make_preset
 from shared.runs.registry import make_controller
-from shared.runs.training import (
-    PROGRESS_COLUMNS,
-    TrainConfig,
-    make_preset,
-    read_checkpoint,
-    train,
-    validation_suite,
-)
+from shared.runs.training import PROGRESS_COLUMNS, train, validation_suite
 from shared.task.curriculum import CurriculumConfig
 from shared.task.env import ArmReachEnv
 from shared.viz.curves import plot_learning_curves
@@ -114,7 +109,7 @@ def test_smdp_agent_trains_and_evaluates_through_the_option_executor(tmp_path):
     table = rows(run)
     assert int(table[-1]["timesteps"]) >= 512
     controller = make_policy_controller(run, algo="ppo-smdp")
-    env = ArmReachEnv("2d", TrainConfig.from_dict(json.loads((run / "config.json").read_text())).env_config())
+    env = ArmReachEnv("2d", TrainConfig.from_dict(json.loads((run / "config.json").read_text())).env)
     obs, info = env.reset(seed=1)
     controller.reset(env)
     for _ in range(20):
@@ -151,7 +146,7 @@ def test_short_training_run_beats_random_and_hold(tmp_path):
     cfg = replace(make_preset("quick", "ppo"), total_timesteps=30_000, eval_every=0, eval_episodes=20,
                   curriculum=CurriculumConfig(enabled=False, levels=(0,)))
     run = train(cfg, tmp_path / "learn", progress=False)
-    scenarios, env_config = validation_suite(cfg), cfg.env_config()
+    scenarios, env_config = validation_suite(cfg), cfg.env
     learned = _success(make_policy_controller(run), scenarios, env_config)
     random_ = _success(make_controller("random", 2), scenarios, env_config)
     hold = _success(make_controller("hold", 2), scenarios, env_config)

@@ -8,15 +8,11 @@ from dataclasses import replace
 import pytest
 
 from shared.runs.agents import make_policy_controller
+from shared.runs.checkpoints import read_checkpoint
+from shared.runs.config import QUICK_3D_TIMESTEPS, make_preset
 from shared.runs.evaluation import evaluate
 from shared.runs.registry import make_controller
-from shared.runs.training import (
-    QUICK_3D_TIMESTEPS,
-    make_preset,
-    read_checkpoint,
-    train,
-    validation_suite,
-)
+from shared.runs.training import train, validation_suite
 from shared.task.curriculum import CurriculumConfig
 
 ARL = [sys.executable, "-m", "shared.cli"]
@@ -40,7 +36,7 @@ def test_short_3d_training_run_beats_random(tmp_path):
     cfg = replace(cfg, total_timesteps=50_000, eval_every=0, eval_episodes=20, checkpoint_every=0,
                   curriculum=CurriculumConfig(enabled=False, levels=(0,)), ppo=replace(cfg.ppo, learning_rate=1e-3))
     run = train(cfg, tmp_path / "learn3d", progress=False)
-    suite, env_config = validation_suite(cfg), cfg.env_config()
+    suite, env_config = validation_suite(cfg), cfg.env
     assert {s.stage for s in suite} == {"3d"}
     learned = evaluate(make_policy_controller(run), suite, env_config, "3d")["summary"]["success_rate"]
     random_ = evaluate(make_controller("random", 3), suite, env_config, "3d")["summary"]["success_rate"]
@@ -72,7 +68,7 @@ def test_options_agents_train_and_evaluate_on_3d(tmp_path, algo):
     if algo == "ppo-smdp-mpc":
         assert summary["mpc_steps"] > 0  # the MPC layer acted in 3D
     controller = make_policy_controller(run, algo=algo)
-    assert evaluate(controller, validation_suite(cfg)[:1], cfg.env_config(), "3d")["summary"]["episodes"] == 1
+    assert evaluate(controller, validation_suite(cfg)[:1], cfg.env, "3d")["summary"]["episodes"] == 1
 
 
 def test_arl_evaluate_mpc_on_3d_end_to_end(tmp_path):

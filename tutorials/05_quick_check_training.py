@@ -25,9 +25,11 @@ from dataclasses import replace
 from pathlib import Path
 
 from shared.runs.agents import make_policy_controller
+from shared.runs.checkpoints import read_checkpoint
+from shared.runs.config import make_preset, paper_preset
 from shared.runs.evaluation import evaluate, format_summary_table, run_episode
 from shared.runs.registry import make_controller
-from shared.runs.training import make_preset, paper_preset, read_checkpoint, train
+from shared.runs.training import train
 from shared.task.env import ArmReachEnv
 from shared.task.suites import default_suite
 from shared.viz.curves import plot_learning_curves, read_progress
@@ -66,8 +68,8 @@ def main(argv=None):
                  "normalize_reward"):
         print(f"  {name:<17} paper {str(getattr(paper.ppo, name)):<8} quick {getattr(config.ppo, name)}")
     print(f"  {'total_timesteps':<17} paper {paper.total_timesteps:<8,} quick {config.total_timesteps:,}")
-    print(f"  reward weights: paper {paper.env['reward']['w_coll']:g} per collision, "
-          f"quick {config.env['reward']['w_coll']:g} (tutorial 02 shows why)")
+    print(f"  reward weights: paper {paper.env.reward.w_coll:g} per collision, "
+          f"quick {config.env.reward.w_coll:g} (tutorial 02 shows why)")
     cur = config.curriculum
     print(f"  curriculum (section VII-A): levels {list(cur.levels)} (0 open, 1 static obstacles); "
           f"promote when {cur.window} episodes at a level succeed >= {cur.promote_at:.0%}")
@@ -111,7 +113,7 @@ def main(argv=None):
 
     print("\nStep 4. Evaluate on a held-out suite of the trained levels, beside the baselines.")
     suite = default_suite("2d", per_level=10, seed=0, levels=tuple(cur.levels))
-    env_config = replace(config.env_config(), max_steps=None)  # the trained settings, each scenario's own limit
+    env_config = replace(config.env, max_steps=None)  # the trained settings, each scenario's own limit
     print(f"  {len(suite)} scenarios (seed 0, not the training or validation seeds), every controller with the")
     print("  run's env settings (reward weights, speed), so the average rewards compare.")
     agent = make_policy_controller(run, args.algo)

@@ -33,8 +33,10 @@ from shared.experiments.promotion import (
     start_promoted_run,
 )
 from shared.runs.agents import load_agent, make_policy_controller
+from shared.runs.checkpoints import read_checkpoint
+from shared.runs.config import TrainConfig, make_preset
 from shared.runs.evaluation import evaluate, format_summary_table
-from shared.runs.training import TrainConfig, make_preset, read_checkpoint, train
+from shared.runs.training import train
 from shared.task.env import ArmReachEnv
 from shared.task.observation import observation_labels
 from shared.task.suites import default_suite
@@ -106,7 +108,7 @@ def main(argv=None):
     # the equal-output check on real 2D states, embedded with z = 0
     agent_2d, _ = load_agent(run_2d)
     lifted = load_agent(run / "checkpoints" / "step_00000000.pt")[0]
-    env_2d = ArmReachEnv("2d", config_2d.env_config())
+    env_2d = ArmReachEnv("2d", config_2d.env)
     obs2 = np.array([env_2d.reset(options={"scenario": s})[0] for s in default_suite("2d", 2, seed=1)])
     env_2d.close()
     before = outputs(agent_2d, agent_2d.obs_rms.normalize(obs2))
@@ -122,7 +124,7 @@ def main(argv=None):
     print("\nStep 3. The lifted agent in 3D, before any 3D training.")
     config = TrainConfig.from_dict(read_checkpoint(run)["config"])
     suite = default_suite("3d", per_level=2 if args.quick else 5, seed=0, levels=tuple(config.curriculum.levels))
-    env_config = replace(config.env_config(), max_steps=None)
+    env_config = replace(config.env, max_steps=None)
     zero_shot = evaluate(make_policy_controller(run / "checkpoints" / "step_00000000.pt"), suite, env_config, "3d")
     print(format_summary_table(zero_shot, f"  lifted {config.algo}, no 3D training ({len(suite)} 3D scenarios)"))
     if config.algo == "ppo":

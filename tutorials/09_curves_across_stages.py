@@ -33,8 +33,10 @@ import numpy as np  # noqa: E402
 
 from shared.experiments.promotion import read_provenance, start_promoted_run  # noqa: E402
 from shared.runs.agents import load_agent, make_policy_controller  # noqa: E402
+from shared.runs.checkpoints import read_checkpoint  # noqa: E402
+from shared.runs.config import TrainConfig, make_preset  # noqa: E402
 from shared.runs.evaluation import evaluate, format_summary_table  # noqa: E402
-from shared.runs.training import TrainConfig, evaluate_agent, make_preset, read_checkpoint, train  # noqa: E402
+from shared.runs.training import evaluate_agent, train  # noqa: E402
 from shared.task.suites import default_suite  # noqa: E402
 from shared.viz.curves import plot_learning_curves, read_progress, smooth  # noqa: E402
 
@@ -145,7 +147,7 @@ def main(argv=None):
                                     ("eval_success_rate", "validation success (deterministic)"))]
     config = TrainConfig.from_dict(read_checkpoint(promoted)["config"])
     suite = default_suite("3d", per_level=3 if args.quick else 10, seed=0, levels=tuple(config.curriculum.levels))
-    env_config = replace(config.env_config(), max_steps=None)
+    env_config = replace(config.env, max_steps=None)
     finals = {}
     for label, run in zip(labels, (promoted, scratch)):
         results = evaluate(make_policy_controller(run), suite, env_config, "3d")

@@ -44,13 +44,14 @@ The MPC layer and the hybrid switching rule plug in here.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from shared.config import Section
 from shared.task.reward import smdp_return
 from shared.world.kinematics import DEFAULT_GAIN, proportional_command
 
@@ -59,7 +60,7 @@ MOVE_TO_WAYPOINT, AVOID_OBSTACLE = 0, 1
 
 
 @dataclass
-class OptionsConfig:
+class OptionsConfig(Section):
     """Macro-action settings of the SMDP agent."""
 
     mode: str = "continuous"
@@ -79,17 +80,9 @@ class OptionsConfig:
     gain: float = DEFAULT_GAIN
     """Proportional gain (1/s) of every P-controller steering to a waypoint (the default low level and
     the hybrid's option layer): v = gain * (waypoint - ee), capped."""
-    low_level: Callable[..., Any] | None = field(default=None, repr=False, compare=False)
-    """Optional low level ``(env_unwrapped, option, waypoint) -> action | (action, layer)``; not saved."""
-
-    def to_dict(self) -> dict[str, Any]:
-        data = asdict(self)
-        data.pop("low_level")
-        return data
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> OptionsConfig:
-        return cls(**{k: v for k, v in data.items() if k != "low_level"})
+    low_level: Callable[..., Any] | None = field(default=None, repr=False, compare=False,
+                                                 metadata={"save": False})
+    """Optional low level ``(env_unwrapped, option, waypoint, gain) -> action | (action, layer)``; not saved."""
 
     @property
     def num_options(self) -> int:
@@ -259,7 +252,7 @@ class OptionsWrapper(gym.Wrapper):
     are rounded to integers. A Box keeps vector envs and PPO's buffer unchanged.
 
     ``step`` returns the eq. (6) reward and adds to ``info``: ``duration`` (steps
-    run), ``primitive_steps`` (env steps so far this episode),
+    run), ``chosen_duration`` (the decision's d), ``primitive_steps`` (env steps so far this episode),
     ``undiscounted_reward`` (plain sum, for episode returns), ``option``,
     ``waypoint``, ``ended_by`` and ``layers`` (which layer acted at each
     primitive step; ``layer`` is the last one).
@@ -270,11 +263,17 @@ class OptionsWrapper(gym.Wrapper):
         self.config = config or OptionsConfig()
         self.executor = OptionExecutor(self.config, env.unwrapped.dim)
         self.action_space = self.executor.action_space()
+        #: the most primitive steps the next macro-action may run (training sets it so that a run
+        #: stops at exactly its step budget; the option then ends as if its duration were shorter)
+        self.duration_cap: int | None = None
 
     def step(self, action):
         env = self.env.unwrapped
         ex = self.executor
         ex.begin(env, action)
+        chosen = ex.duration
+        if self.duration_cap is not None:
+            ex.duration = max(1, min(ex.duration, self.duration_cap))
         rewards, layers = [], []
         while True:
             obs, reward, terminated, truncated, info = self.env.step(ex.action(env))
@@ -283,7 +282,7 @@ class OptionsWrapper(gym.Wrapper):
             if ex.advance(info, terminated, truncated):
                 break
         info = dict(info)
-        info.update(duration=len(rewards), primitive_steps=env.steps, undiscounted_reward=float(sum(rewards)),
+        info.update(duration=len(rewards), chosen_duration=chosen, primitive_steps=env.steps, undiscounted_reward=float(sum(rewards)),
                     option=ex.option, waypoint=ex.waypoint.copy(), ended_by=ex.ended_by, layers=layers,
                     layer=layers[-1])
         return obs, smdp_return(rewards, self.config.gamma), terminated, truncated, info

@@ -188,26 +188,29 @@ def action_index_map(algo: str, continuous: bool = True) -> np.ndarray:
 
 # -- a promoted run -----------------------------------------------------------------------------
 def promoted_config(config_2d, timesteps: int | None = None):
-    """The 3D run's TrainConfig: the 2D run's, with the stage switched and the 3D preset's timesteps.
+    """The 3D run's TrainConfig: the 2D run's, with the stage switched and the 3D preset's settings.
 
-    The timesteps are those of the 3D preset of the same name as the 2D run's
-    (``quick`` -> the 3D quick preset; ``quick`` when the 2D run names none) unless
-    ``timesteps`` is given. ``env.world`` (the 2D world's physics kwargs) is dropped.
+    The 3D preset of the same name as the 2D run's (``quick`` -> the 3D quick
+    preset; ``quick`` when the 2D run names none) supplies the timesteps (unless
+    ``timesteps`` is given) and the learning rate: the 3D quick preset's notes
+    measure that the 2D rate (1e-3) makes flat PPO collapse in 3D.
+    ``env.world`` (the 2D world's physics kwargs) is dropped.
     """
-    from shared.runs.training import PRESETS, make_preset
+    from shared.runs.config import PRESETS, make_preset
 
     preset = config_2d.preset if config_2d.preset in PRESETS else "quick"
-    total = timesteps if timesteps is not None else make_preset(preset, config_2d.algo, "3d").total_timesteps
+    preset_3d = make_preset(preset, config_2d.algo, "3d")
+    total = timesteps if timesteps is not None else preset_3d.total_timesteps
     if total < 1:
         raise ToolkitError(f"--timesteps must be >= 1, got {total}")
-    env = {**config_2d.env, "world": {}}
-    return replace(config_2d, stage="3d", total_timesteps=int(total), env=env)
+    return replace(config_2d, stage="3d", total_timesteps=int(total), env=replace(config_2d.env, world={}),
+                   ppo=replace(config_2d.ppo, learning_rate=preset_3d.ppo.learning_rate))
 
 
 def _check_source(state: dict[str, Any], source: Path):
-    from shared.runs.training import TrainConfig
+    from shared.runs.config import TrainConfig
 
-    config = TrainConfig.from_dict(state["config"])
+    config = TrainConfig.from_dict(state["config"], f"{source} (config)")
     if config.env_id is not None:
         raise ToolkitError(f"{source} was trained on {config.env_id}, not on the 2D reaching stage; "
                            "promote a run made with `arl train --stage 2d`")
@@ -225,7 +228,9 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
     (= ``latest.pt``); ``shared.runs.training.train(None, out, resume=True)`` then
     trains it. Returns ``(out, provenance)``.
     """
-    from shared.runs.training import build_agent, make_env, read_checkpoint, save_checkpoint
+    from shared.runs.agents import build_agent
+    from shared.runs.checkpoints import read_checkpoint, save_checkpoint
+    from shared.runs.vector_env import make_env
 
     source = Path(run_2d)
     if not source.exists():
@@ -249,7 +254,7 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
         agent = build_agent(config, env.observation_space, env.action_space)
     finally:
         env.close()
-    extended = bool(config.env.get("extended_obs", False))
+    extended = bool(config.env.extended_obs)
     obs_map = observation_index_map(extended)
     extra: dict[str, Any] = {}
     if not from_scratch:

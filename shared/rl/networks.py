@@ -33,6 +33,11 @@ ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
 
 # -- observation normaliser ---------------------------------------------------------------
+def _numpy(x) -> np.ndarray:
+    """A float64 array from a saved statistic (checkpoints store arrays as tensors)."""
+    return (x.numpy() if isinstance(x, torch.Tensor) else np.asarray(x)).astype(np.float64)
+
+
 class RunningMeanStd:
     """Running mean and variance of a stream of vectors (parallel Welford update).
 
@@ -67,8 +72,8 @@ class RunningMeanStd:
                 "clip": self.clip, "eps": self.eps}
 
     def load_state_dict(self, state: dict) -> None:
-        self.mean = np.array(state["mean"], dtype=np.float64)
-        self.var = np.array(state["var"], dtype=np.float64)
+        self.mean = _numpy(state["mean"])
+        self.var = _numpy(state["var"])
         self.count = float(state["count"])
         self.clip = float(state.get("clip", self.clip))
         self.eps = float(state.get("eps", self.eps))
@@ -186,7 +191,7 @@ class NumpyActorCritic:
     """The same forward pass as :class:`ActorCritic` in numpy, for the rollout loop.
 
     A batch-1 MLP forward costs ~36 us in torch and ~8 us in numpy on this
-    machine (docs ANCHORS), and the rollout needs no gradients; the update
+    machine (timeit of one 128-128 forward, batch 1), and the rollout needs no gradients; the update
     still runs in torch. Refresh the snapshot after every update.
     """
 

@@ -44,11 +44,12 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from shared.config import Section
 from shared.rl.networks import ActorCritic, IdentityNormalizer, RunningMeanStd
 
 
 @dataclass
-class PPOConfig:
+class PPOConfig(Section):
     """PPO hyperparameters; defaults are the paper's (section V, "Training Configuration")."""
 
     learning_rate: float = 3e-4
@@ -146,7 +147,9 @@ class RolloutBuffer:
     """Preallocated numpy storage for one rollout of ``n_steps`` x ``num_envs`` decisions.
 
     ``durations`` holds how many primitive steps each decision lasted (all 1
-    for flat PPO; the SMDP agent's tau).
+    for flat PPO; the SMDP agent's tau). ``valid`` marks the entries collected
+    (False after a copy has used its step budget: the last rollout of a run can
+    be shorter); the update uses valid entries only.
     """
 
     def __init__(self, n_steps: int, num_envs: int, obs_dim: int, act_dim: int):
@@ -158,13 +161,16 @@ class RolloutBuffer:
         self.dones = np.zeros(shape, dtype=np.float64)
         self.values = np.zeros(shape, dtype=np.float64)
         self.durations = np.ones(shape, dtype=np.float64)
+        self.valid = np.ones(shape, dtype=bool)
         self.advantages = np.zeros(shape, dtype=np.float64)
         self.returns = np.zeros(shape, dtype=np.float64)
 
     def batch(self) -> dict[str, torch.Tensor]:
-        """The rollout flattened to ``(n_steps * num_envs, ...)`` torch tensors for the update."""
+        """The valid entries of the rollout flattened to ``(N, ...)`` torch tensors for the update."""
+        keep = self.valid.reshape(-1)
+
         def flat(x, dtype=torch.float32):
-            return torch.as_tensor(x.reshape(-1, *x.shape[2:]), dtype=dtype)
+            return torch.as_tensor(x.reshape(-1, *x.shape[2:])[keep], dtype=dtype)
         return {"obs": flat(self.obs), "actions": flat(self.actions), "logprobs": flat(self.logprobs),
                 "advantages": flat(self.advantages), "returns": flat(self.returns),
                 "values": flat(self.values)}

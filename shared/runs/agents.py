@@ -1,4 +1,4 @@
-"""Trained agents as controllers, for ``arl evaluate --controller ppo|ppo-smdp --checkpoint PATH``.
+"""Agents: building one for a config, loading one from a checkpoint, and trained agents as controllers, for ``arl evaluate --controller ppo|ppo-smdp --checkpoint PATH``.
 
 A controller acts one primitive step at a time (:mod:`shared.control.baselines`):
 
@@ -21,6 +21,12 @@ import numpy as np
 
 from shared.errors import ToolkitError
 from shared.control.options import OptionExecutor
+from shared.rl.ppo import PPOAgent
+from shared.rl.smdp import SMDPAgent
+from shared.runs.checkpoints import read_checkpoint
+from shared.runs.config import ALGOS, TrainConfig
+from shared.runs.vector_env import make_env, options_for
+from shared.world.stages import get_stage
 
 
 def _check_obs(agent, obs: np.ndarray, name: str) -> None:
@@ -94,12 +100,24 @@ class SMDPController:
         return low.diagnostics() if hasattr(low, "diagnostics") else {}
 
 
-def controller_for_agent(agent, config):
-    """The controller of an in-memory agent (training's periodic evaluation uses this)."""
-    from shared.world.stages import get_stage
-    from shared.runs.training import SMDP_ALGOS, options_for
+def build_agent(config: TrainConfig, observation_space, action_space) -> PPOAgent:
+    """The untrained agent of ``config`` for these spaces (seeded by ``config.seed``)."""
+    obs_dim = int(np.prod(observation_space.shape))
+    if config.algo == "ppo":
+        return PPOAgent.build(obs_dim, int(np.prod(action_space.shape)), config.ppo, config.seed)
+    if config.smdp:
+        opt = config.options
+        continuous = opt.mode == "continuous"
+        # the decision vector is [o, param..., d]; in discrete mode the (unused) heads get size 1
+        param_dim = int(action_space.shape[0]) - 2 if continuous else 1
+        return SMDPAgent.build(obs_dim, param_dim, config.ppo, config.seed, opt.num_options, opt.max_duration,
+                               continuous)
+    raise ToolkitError(f"unknown algo {config.algo!r}; known: {', '.join(ALGOS)}")
 
-    if config.algo in SMDP_ALGOS:
+
+def controller_for_agent(agent, config: TrainConfig):
+    """The controller of an in-memory agent (training's periodic evaluation uses this)."""
+    if config.smdp:
         controller = SMDPController(agent, options_for(config), get_stage(config.stage).dim)
         controller.name = config.algo
         return controller
@@ -112,10 +130,8 @@ def load_agent(path: str | Path):
     The agent's weights and observation-normaliser statistics are restored; it
     is ready for ``agent.act(agent.obs_rms.normalize(obs), deterministic=True)``.
     """
-    from shared.runs.training import TrainConfig, build_agent, make_env, read_checkpoint
-
     state = read_checkpoint(path)
-    config = TrainConfig.from_dict(state["config"])
+    config = TrainConfig.from_dict(state["config"], f"{state['path']} (config)")
     env = make_env(config)
     try:
         agent = build_agent(config, env.observation_space, env.action_space)

@@ -12,9 +12,11 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
+from shared.config import Section
+
 
 @dataclass
-class CurriculumConfig:
+class CurriculumConfig(Section):
     """When to move to the next difficulty level."""
 
     enabled: bool = True

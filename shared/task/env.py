@@ -8,13 +8,14 @@ the reward of eq. (8) and the episode rules. It is registered as
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from shared.config import Section
 from shared.task.observation import build_observation, observation_size
 from shared.task.reward import TOOLKIT, RewardConfig, VisitCounter, reward_terms, total_reward
 from shared.task.scenario import Scenario
@@ -26,7 +27,7 @@ REWARD_TERMS = ("r_dist", "r_prog", "r_goal", "r_time", "r_coll", "r_move", "r_e
 
 
 @dataclass
-class EnvConfig:
+class EnvConfig(Section):
     """Task settings shared by both stages."""
 
     speed_limit: float = 0.5
@@ -44,17 +45,7 @@ class EnvConfig:
     reward: RewardConfig = field(default_factory=lambda: TOOLKIT)
     """Reward weights, eq. (8); ``shared.task.reward.PAPER`` holds the paper's."""
     world: dict[str, Any] = field(default_factory=dict)
-    """Keyword arguments for the stage's world (physics settings)."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> EnvConfig:
-        data = dict(data)
-        if isinstance(data.get("reward"), dict):
-            data["reward"] = RewardConfig(**data["reward"])
-        return cls(**data)
+    """Keyword arguments for the stage's world (physics settings; stage-specific, checked by the world)."""
 
 
 class ArmReachEnv(gym.Env):

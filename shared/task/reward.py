@@ -25,11 +25,12 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from shared.config import Section
 from shared.errors import ToolkitError
 
 
 @dataclass(frozen=True)
-class RewardConfig:
+class RewardConfig(Section):
     """Weights of the eq. (8) terms; the defaults are the paper's."""
 
     w_dist: float = 10.0

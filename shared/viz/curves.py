@@ -21,12 +21,41 @@ def read_progress(run_dir: str | Path) -> dict[str, np.ndarray]:
     if not run.is_dir() or not (run / "progress.csv").exists() or not (run / "config.json").exists():
         raise ToolkitError(f"{run} is not a training run (it needs progress.csv and config.json, "
                            "as written by `arl train --out DIR`)")
-    with (run / "progress.csv").open() as f:
-        rows = list(csv.DictReader(f))
+    path = run / "progress.csv"
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as err:
+        raise ToolkitError(f"{path}: cannot read it as CSV ({err})") from None
     if not rows:
-        raise ToolkitError(f"{run}/progress.csv has no rows yet; let the run finish at least one update")
-    return {k: np.array([float(r[k]) if r.get(k) not in ("", None) else np.nan for r in rows])
-            for k in rows[0]}
+        raise ToolkitError(f"{path} has no rows yet; let the run finish at least one update")
+    if "timesteps" not in rows[0]:
+        raise ToolkitError(f"{path}: no 'timesteps' column; header is {', '.join(k or '?' for k in rows[0])}")
+    columns: dict[str, np.ndarray] = {}
+    for key in rows[0]:
+        values = []
+        for line, row in enumerate(rows, start=2):
+            cell = row.get(key)
+            try:
+                values.append(float(cell) if cell not in ("", None) else np.nan)
+            except (TypeError, ValueError):
+                raise ToolkitError(f"{path}: line {line}, column {key!r}: {cell!r} is not a number") from None
+        columns[key] = np.array(values)
+    return columns
+
+
+def read_run_config(run_dir: str | Path) -> dict:
+    """A run's ``config.json`` as a dict; a one-line error names the file when it is not valid JSON."""
+    path = Path(run_dir) / "config.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError) as err:
+        raise ToolkitError(f"{path}: cannot read it ({err})") from None
+    except json.JSONDecodeError as err:
+        raise ToolkitError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
+    if not isinstance(data, dict):
+        raise ToolkitError(f"{path}: expected a JSON object (a TrainConfig), got {type(data).__name__}")
+    return data
 
 
 def smooth(values: np.ndarray, weight: float = 0.8) -> np.ndarray:
@@ -66,6 +95,7 @@ def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str
     if labels is not None and len(labels) != len(run_dirs):
         raise ToolkitError(f"{len(labels)} labels for {len(run_dirs)} runs; give one label per run")
     data = [read_progress(r) for r in run_dirs]
+    configs = [read_run_config(r) for r in run_dirs]
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for k, (run, cols) in enumerate(zip(run_dirs, data)):
         if column not in cols:
@@ -77,13 +107,12 @@ def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str
         if labels is not None:
             label = labels[k]
         else:
-            cfg = json.loads((run / "config.json").read_text())
-            label = f"{run.name} ({cfg.get('algo', '?')})"
+            label = f"{run.name} ({configs[k].get('algo', '?')})"
         color = f"C{k % 10}"
         ax.plot(x[keep], y[keep], color=color, alpha=0.25, linewidth=1.0)
         ax.fill_between(x[keep], y[keep], smooth(y[keep], smoothing), color=color, alpha=0.12, linewidth=0)
         ax.plot(x[keep], smooth(y[keep], smoothing), color=color, linewidth=2.0, label=label)
-        cur = json.loads((run / "config.json").read_text()).get("curriculum", {})
+        cur = configs[k].get("curriculum") or {}
         lx, lv = x, cols.get("level")
         if lv is not None and cur.get("enabled") and cur.get("levels"):
             lx, lv = np.r_[0.0, x], np.r_[cur["levels"][0], lv]  # so a promotion in update 1 shows

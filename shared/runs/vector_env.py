@@ -1,0 +1,195 @@
+"""Vector envs for training: the stage env (or any gymnasium id), wrapped for the SMDP agents.
+
+``vector="serial"`` (default) steps the copies in this process through
+:class:`SerialVectorEnv`; ``"async"`` uses gymnasium's ``AsyncVectorEnv`` (one
+subprocess per copy). Measured on the 2-core machine with the 2D env:
+gymnasium's ``SyncVectorEnv`` adds ~150 us of info batching to a ~100 us env
+step, so the serial env keeps only what the loop reads
+(``benchmarks/bench_throughput.py`` measures the async comparison).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shared.control.options import OptionsConfig, OptionsWrapper
+from shared.errors import ToolkitError
+from shared.runs.config import TrainConfig
+from shared.runs.registry import resolve
+from shared.task.env import ArmReachEnv
+
+
+class _EnvFactory:
+    """Picklable env constructor (AsyncVectorEnv sends it to a subprocess)."""
+
+    def __init__(self, config_dict: dict[str, Any]):
+        self.config_dict = config_dict
+
+    def __call__(self) -> gym.Env:
+        return make_env(TrainConfig.from_dict(self.config_dict))
+
+
+def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
+    """One training env: the stage env (wrapped in OptionsWrapper for ppo-smdp) or ``gym.make(env_id)``."""
+    if config.env_id is not None:
+        if config.smdp:
+            raise ToolkitError(f"{config.algo} needs the reaching env (its options steer an end effector); "
+                               "use --stage instead of --env, or --algo ppo")
+        try:
+            env = gym.make(config.env_id)
+        except gym.error.Error as err:
+            raise ToolkitError(f"cannot make env {config.env_id!r}: {err}") from None
+        if not isinstance(env.action_space, gym.spaces.Box):
+            raise ToolkitError(f"{config.env_id} has a {type(env.action_space).__name__} action space; "
+                               "this PPO needs a Box (continuous) action space")
+        return env
+    env = ArmReachEnv(config.stage, config.env, scenarios=scenarios)
+    if config.smdp:
+        env = OptionsWrapper(env, options_for(config))
+    return env
+
+
+#: the low level of each SMDP algorithm, as an import string resolved on use (ppo-smdp: P-control)
+LOW_LEVELS = {"ppo-smdp-mpc": "shared.control.hybrid:HybridLowLevel"}
+
+
+def options_for(config: TrainConfig) -> OptionsConfig:
+    """The options config with eq. (6)'s gamma tied to PPO's, and the MPC low level for ppo-smdp-mpc.
+
+    The hybrid's module (and with it cvxpy) is imported only when a run uses it.
+    """
+    entry = LOW_LEVELS.get(config.algo)
+    low_level = resolve(entry)(config.hybrid) if entry else None
+    return replace(config.options, gamma=config.ppo.gamma, low_level=low_level)
+
+
+def set_difficulty(envs: gym.vector.VectorEnv, level: int) -> None:
+    """Make every env copy generate its next scenarios at difficulty ``level`` (the curriculum)."""
+    if isinstance(envs, SerialVectorEnv):
+        for env in envs.envs:
+            env.unwrapped.set_difficulty(level)
+    else:
+        envs.call("set_difficulty", level)
+
+
+class SerialVectorEnv(gym.vector.VectorEnv):
+    """In-process vector env with same-step autoreset and only the infos the training loop reads.
+
+    ``step`` returns ``infos`` with ``final_obs`` / ``final_info`` (lists with
+    ``None`` for copies whose episode did not end) and, when the envs report
+    them (SMDP), ``duration`` and ``undiscounted_reward`` arrays and
+    ``step_info``, the list of every copy's info.
+    """
+
+    def __init__(self, env_fns):
+        self.envs = [fn() for fn in env_fns]
+        self.num_envs = len(self.envs)
+        self.single_observation_space = self.envs[0].observation_space
+        self.single_action_space = self.envs[0].action_space
+        self.observation_space = gym.vector.utils.batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = gym.vector.utils.batch_space(self.single_action_space, self.num_envs)
+        self.metadata = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+        n = self.num_envs
+        self._obs = np.zeros((n, *self.single_observation_space.shape), dtype=np.float32)
+        self._rew = np.zeros(n)
+        self._term = np.zeros(n, dtype=bool)
+        self._trunc = np.zeros(n, dtype=bool)
+        self._dur = np.ones(n)
+        self._undisc = np.zeros(n)
+
+    def reset(self, *, seed=None, options=None):
+        seeds = [None] * self.num_envs if seed is None else (
+            list(seed) if isinstance(seed, (list, tuple)) else [seed + i for i in range(self.num_envs)])
+        for i, env in enumerate(self.envs):
+            self._obs[i], _ = env.reset(seed=seeds[i], options=options)
+        return self._obs.copy(), {}
+
+    def step(self, actions):
+        final_obs: list = [None] * self.num_envs
+        final_info: list = [None] * self.num_envs
+        smdp = False
+        step_info: list = [None] * self.num_envs
+        for i, env in enumerate(self.envs):
+            obs, self._rew[i], self._term[i], self._trunc[i], info = env.step(actions[i])
+            step_info[i] = info
+            if "duration" in info:
+                smdp = True
+                self._dur[i] = info["duration"]
+                self._undisc[i] = info["undiscounted_reward"]
+            if self._term[i] or self._trunc[i]:
+                final_obs[i], final_info[i] = obs, info
+                obs, _ = env.reset()
+            self._obs[i] = obs
+        infos: dict[str, Any] = {"final_obs": final_obs, "final_info": final_info}
+        if smdp:
+            infos["duration"] = self._dur.copy()
+            infos["undiscounted_reward"] = self._undisc.copy()
+            infos["step_info"] = step_info
+        return self._obs.copy(), self._rew.copy(), self._term.copy(), self._trunc.copy(), infos
+
+    def close_extras(self, **kwargs):
+        for env in self.envs:
+            env.close()
+
+
+def unbatch_final(infos: dict, i: int) -> tuple[np.ndarray | None, dict | None]:
+    """Final obs/info of copy ``i`` from either SerialVectorEnv's lists or gymnasium's batched dicts."""
+    fo, fi = infos.get("final_obs"), infos.get("final_info")
+    if fo is None:
+        return None, None
+    if isinstance(fi, list):
+        return fo[i], fi[i]
+    if not infos["_final_obs"][i]:
+        return None, None
+    return fo[i], {k: v[i] for k, v in fi.items() if not k.startswith("_")}
+
+
+def step_durations(infos: dict, rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Durations tau and undiscounted rewards of the decisions just taken, whichever vector env batched them.
+
+    A flat env's decision lasts one step (tau = 1, reward as given): flat PPO is
+    the SMDP path with duration 1. gymnasium's vector envs replace a finished
+    copy's info by its reset info and keep the step's info under
+    ``final_info``, so a finished copy's duration is read from there.
+    """
+    n = rewards.shape[0]
+    if "duration" not in infos and not _any_final_duration(infos):
+        return np.ones(n), np.array(rewards, dtype=float)  # a copy: the loop adds bootstraps to rewards
+    if isinstance(infos.get("final_info"), list):  # SerialVectorEnv: flat arrays for every copy
+        return infos["duration"], infos["undiscounted_reward"]
+    dur, raw = np.ones(n), np.zeros(n)
+    for i in range(n):
+        _, final = unbatch_final(infos, i)
+        source = final if final is not None else {k: infos[k][i] for k in ("duration", "undiscounted_reward")}
+        dur[i], raw[i] = source["duration"], source["undiscounted_reward"]
+    return dur, raw
+
+
+def _any_final_duration(infos: dict) -> bool:
+    fi = infos.get("final_info")
+    return isinstance(fi, dict) and "duration" in fi
+
+
+def make_vector_env(config: TrainConfig) -> gym.vector.VectorEnv:
+    fns = [_EnvFactory(config.to_dict()) for _ in range(config.num_envs)]
+    if config.vector == "serial":
+        return SerialVectorEnv(fns)
+    if config.vector == "async":
+        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+    raise ToolkitError(f"unknown vector mode {config.vector!r}; use 'serial' or 'async'")
+
+
+def set_duration_caps(envs: gym.vector.VectorEnv, caps: list[int]) -> None:
+    """Cap the next macro-action of copy ``i`` at ``caps[i]`` primitive steps (exact training budgets).
+
+    Sets :attr:`~shared.control.options.OptionsWrapper.duration_cap` in each copy.
+    """
+    if isinstance(envs, SerialVectorEnv):
+        for env, cap in zip(envs.envs, caps):
+            env.duration_cap = int(cap)
+    else:
+        envs.set_attr("duration_cap", [int(c) for c in caps])
