@@ -15,6 +15,7 @@ SUMMARY_KEYS = {"success_rate", "average_reward", "episode_length", "goal_distan
 def test_greedy_beats_hold_and_same_seed_gives_same_numbers():
     suite = default_suite("2d", per_level=3, seed=1)
     greedy = evaluate(make_controller("greedy", 2), suite)
+    assert set(greedy) == {"summary", "groups", "episodes"}  # without source=, the format of old
     again = evaluate(make_controller("greedy", 2), suite)
     hold = evaluate(make_controller("hold", 2), suite)
     assert greedy == again
@@ -40,10 +41,13 @@ def test_arl_evaluate_end_to_end_on_a_small_suite(tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "success" in proc.stdout and "static" in proc.stdout
     results = json.loads(out.read_text())
-    assert set(results) == {"summary", "groups", "episodes"}
+    # the three result keys of evaluate(), and what `arl replay` needs to run an episode again
+    assert set(results) == {"summary", "groups", "episodes", "source"}
+    assert results["source"]["controller"] == "greedy" and results["source"]["suite"] == str(suite_file.resolve())
     assert SUMMARY_KEYS <= set(results["summary"])
     assert len(results["episodes"]) == 3 and all(EPISODE_KEYS <= set(e) for e in results["episodes"])
     assert len(list(rec.glob("*.png"))) == 3
+    assert len(list(rec.glob("*.gif")) + list(rec.glob("*.mp4"))) == 3  # a replay beside each picture
 
 
 def test_arl_evaluate_bad_suite_exits_2_with_one_line(tmp_path):

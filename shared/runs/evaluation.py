@@ -28,34 +28,123 @@ from shared.task.env import ArmReachEnv, EnvConfig
 from shared.task.scenario import Scenario
 
 
+def is_mpc_layer(layer: str | None) -> bool:
+    """True for the MPC's layers ("mpc", "mpc-goal", "mpc-avoid", ...): their steps carry its predicted path."""
+    return layer is not None and str(layer).startswith("mpc")
+
+
+def controller_mpc(controller):
+    """The :class:`~shared.control.hybrid.EnvMPC` behind a controller, or None.
+
+    The ``mpc`` baseline has its own (``controller.env_mpc``); ``ppo-smdp-mpc``
+    has one in its options' hybrid low level (``controller.executor.config.low_level.env_mpc``).
+    Read defensively: any controller may have neither.
+    """
+    mpc = getattr(controller, "env_mpc", None)
+    if mpc is None:
+        config = getattr(getattr(controller, "executor", None), "config", None)
+        mpc = getattr(getattr(config, "low_level", None), "env_mpc", None)
+    return mpc
+
+
 class TrajectoryRecorder:
-    """Collects what :func:`shared.viz.scenes.plot_trajectory` draws, one entry per control step."""
+    """Collects what :func:`shared.viz.scenes.plot_trajectory` and :mod:`shared.viz.replay` draw.
 
-    def __init__(self, env: ArmReachEnv):
+    Two kinds of entries, kept aligned by step index ``t``:
+
+    * states, ``T + 1`` of them (after reset, then after every step), recorded by
+      :meth:`record`: ``links`` (k, dim), ``ee``, ``obstacles`` (n, dim),
+      ``joints``, ``clearance`` (m, ``inf`` without obstacles), ``goal_distance``, ``collision``;
+    * decisions, ``T`` of them (what the controller did in state ``t``), recorded
+      by :meth:`record_action` after ``controller.act``: ``layer`` (which layer
+      acted: "option", "mpc-goal", "mpc-avoid", "mpc", "policy" or None),
+      ``option`` (the running macro-action's name or None), ``waypoint`` (its
+      target, NaN without one), ``duration`` and ``remaining`` (chosen steps and
+      the steps left including this one, 0 without an option), ``decision``
+      (a new macro-action began here) and ``predicted`` (the MPC's planned
+      end-effector positions (H+1, dim) when the MPC acted this step, else None).
+    """
+
+    def __init__(self, env: ArmReachEnv, controller=None):
         self.env = env
-        self.data: dict[str, list] = {"links": [], "ee": [], "obstacles": []}
+        self.controller = controller
+        self.data: dict[str, list] = {"links": [], "ee": [], "obstacles": [], "joints": [], "clearance": [],
+                                      "goal_distance": [], "collision": []}
+        self.actions: dict[str, list] = {"layer": [], "option": [], "waypoint": [], "duration": [],
+                                         "remaining": [], "decision": [], "predicted": []}
+        self._decisions = 0
 
-    def record(self) -> None:
-        world = self.env.world
+    def record(self, info: dict | None = None) -> None:
+        """Record the current state (``info`` from reset/step supplies clearance and collision)."""
+        world, info = self.env.world, info or {}
         self.data["links"].append(world.link_points())
         self.data["ee"].append(world.ee_position)
         self.data["obstacles"].append(world.obstacles.positions)
+        self.data["joints"].append(world.joint_positions)
+        self.data["clearance"].append(float(info.get("clearance", world.clearance())))
+        self.data["goal_distance"].append(float(info.get("goal_distance", np.nan)))
+        self.data["collision"].append(bool(info.get("collision", False)))
+
+    def record_action(self, controller=None) -> None:
+        """Record what ``controller`` did in the current state, right after its ``act``."""
+        controller = controller if controller is not None else self.controller
+        dim = self.env.dim
+        layer = getattr(controller, "layer", None)
+        executor = getattr(controller, "executor", None)
+        option, waypoint, duration, remaining = None, np.full(dim, np.nan), 0, 0
+        if executor is not None:
+            from shared.control.options import OPTION_NAMES
+
+            index = int(getattr(executor, "option", 0))
+            option = OPTION_NAMES[index] if 0 <= index < len(OPTION_NAMES) else str(index)
+            waypoint = np.asarray(getattr(executor, "waypoint", waypoint), dtype=float).copy()
+            duration = int(getattr(executor, "duration", 0))
+            # act() counts the step it is about to take only at the next act(): steps is the count before it
+            remaining = max(duration - int(getattr(executor, "steps", 0)), 0)
+        decisions = int(getattr(controller, "decisions", 0))
+        predicted = None
+        if is_mpc_layer(layer):
+            plan = getattr(getattr(controller_mpc(controller), "last", None), "predicted", None)
+            if plan is not None:
+                plan = np.array(plan, dtype=float)
+                predicted = plan if plan.ndim == 2 and plan.shape[1] == dim else None
+        self.actions["layer"].append(None if layer is None else str(layer))
+        self.actions["option"].append(option)
+        self.actions["waypoint"].append(waypoint)
+        self.actions["duration"].append(duration)
+        self.actions["remaining"].append(remaining)
+        self.actions["decision"].append(executor is not None and decisions > self._decisions)
+        self.actions["predicted"].append(predicted)
+        self._decisions = decisions
 
     def result(self) -> dict[str, Any]:
+        """The recorded episode: the arrays above plus ``radii``, ``goal``, ``low``, ``high`` and
+        ``dim``, ``stage``, ``link_radius``, ``ee_radius``, ``delta_goal``, ``dt`` (control period, s), ``scenario``, ``controller``."""
         env = self.env
-        return {**{k: np.asarray(v) for k, v in self.data.items()},
+        arrays = {k: np.asarray(v) for k, v in self.data.items()}
+        actions = {k: v for k, v in self.actions.items()}
+        actions["waypoint"] = np.asarray(actions["waypoint"], dtype=float).reshape(-1, env.dim)
+        for key in ("duration", "remaining"):
+            actions[key] = np.asarray(actions[key], dtype=int)
+        actions["decision"] = np.asarray(actions["decision"], dtype=bool)
+        return {**arrays, **actions,
                 "radii": env.world.obstacles.radii, "goal": env.goal,
-                "low": env.scenario.workspace_low, "high": env.scenario.workspace_high}
+                "low": env.scenario.workspace_low, "high": env.scenario.workspace_high,
+                "dim": env.dim, "stage": env.stage.name, "link_radius": float(env.stage.link_radius),
+                "ee_radius": None if env.stage.ee_radius is None else float(env.stage.ee_radius),
+                "delta_goal": float(env.config.delta_goal), "dt": float(env.world.control_period),
+                "scenario": env.scenario.name, "controller": getattr(self.controller, "name", "")}
 
 
 def run_episode(env: ArmReachEnv, controller, scenario: Scenario, record: bool = False,
                 step_hook: Callable[[dict], None] | None = None) -> tuple[dict[str, Any], dict | None]:
-    """Run one episode of ``scenario``; returns its record and, if asked, its trajectory."""
+    """Run one episode of ``scenario``; returns its record and, if asked, its trajectory
+    (:meth:`TrajectoryRecorder.result`)."""
     obs, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
     controller.reset(env)
-    recorder = TrajectoryRecorder(env) if record else None
+    recorder = TrajectoryRecorder(env, controller) if record else None
     if recorder:
-        recorder.record()
+        recorder.record(info)
     total, min_clearance, collided, success = 0.0, info["clearance"], False, False
     terminated = truncated = False
     layers: dict[str, int] = {}
@@ -64,13 +153,15 @@ def run_episode(env: ArmReachEnv, controller, scenario: Scenario, record: bool =
         layer = getattr(controller, "layer", None)  # which control layer acted (hybrid, MPC)
         if layer is not None:
             layers[layer] = layers.get(layer, 0) + 1
+        if recorder:
+            recorder.record_action()
         obs, reward, terminated, truncated, info = env.step(action)
         total += reward
         min_clearance = min(min_clearance, info["clearance"])
         collided |= info["collision"]
         success |= info["is_success"]
         if recorder:
-            recorder.record()
+            recorder.record(info)
         if step_hook:
             step_hook(info)
     episode = {
@@ -82,7 +173,16 @@ def run_episode(env: ArmReachEnv, controller, scenario: Scenario, record: bool =
     }
     if layers:
         episode["layers"] = layers
-    return episode, (recorder.result() if recorder else None)
+    trajectory = None
+    if recorder:
+        trajectory = recorder.result()
+        trajectory["outcome"] = outcome_of(episode)
+    return episode, trajectory
+
+
+def outcome_of(episode: dict[str, Any]) -> str:
+    """``"success"``, ``"collision"`` or ``"timeout"``."""
+    return "success" if episode["success"] else ("collision" if episode["collided"] else "timeout")
 
 
 def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
@@ -105,27 +205,41 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
 
 def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None = None,
              stage: str | None = None, record_dir: str | Path | None = None,
-             progress: Callable[[int], None] | None = None, env: ArmReachEnv | None = None) -> dict[str, Any]:
+             progress: Callable[[int], None] | None = None, env: ArmReachEnv | None = None, *,
+             replay=None, render_mode: str | None = None, source: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run ``controller`` once on every scenario; returns ``{summary, groups, episodes}``.
 
-    ``record_dir`` saves one trajectory PNG per episode. ``progress(i)`` is called after episode i.
+    ``record_dir`` saves, per episode ``i``, the trajectory picture ``iii_<scenario>.png``
+    and beside it its replay ``iii_<scenario>.gif`` (or ``.mp4``), drawn with ``replay``
+    (:class:`shared.viz.replay.ReplayOptions`; its ``format="none"`` keeps the PNGs only).
+    ``render_mode="human"`` shows 3D episodes in PyBullet's GUI as they run.
+    ``source`` (what built the controller: ``controller``, ``checkpoint``, ...) is kept
+    under ``results["source"]`` with the stage, the env config and the scenarios, so
+    that ``arl replay`` can run any of these episodes again; without it the results
+    hold exactly the three keys above. ``progress(i)`` is called after episode i.
     """
     stage = stage or scenarios[0].stage
     own_env = env is None
-    env = env or ArmReachEnv(stage=stage, config=env_config or EnvConfig())
+    env = env or ArmReachEnv(stage=stage, config=env_config or EnvConfig(), render_mode=render_mode)
     if hasattr(controller, "reset_diagnostics"):
         controller.reset_diagnostics()
     episodes = []
+    name = getattr(controller, "name", "")
     for i, scenario in enumerate(scenarios):
         episode, trajectory = run_episode(env, controller, scenario, record=record_dir is not None)
         episodes.append(episode)
         if trajectory is not None:
+            from shared.viz.replay import ReplayOptions, save_replay
             from shared.viz.scenes import plot_trajectory
 
-            outcome = "success" if episode["success"] else ("collision" if episode["collided"] else "timeout")
-            plot_trajectory(trajectory, Path(record_dir) / f"{i:03d}_{scenario.name}.png",
-                            title=f"{getattr(controller, 'name', '')} on {scenario.name}: {outcome}, "
+            stem = Path(record_dir) / f"{i:03d}_{scenario.name}"
+            plot_trajectory(trajectory, stem.with_suffix(".png"),
+                            title=f"{name} on {scenario.name}: {trajectory['outcome']}, "
                                   f"{episode['steps']} steps, return {episode['return']:.1f}")
+            options = replay or ReplayOptions()
+            if options.format != "none":
+                save_replay(trajectory, stem.with_suffix("." + options.resolved_format()), options,
+                            title=f"{name} on {scenario.name}")
         if progress:
             progress(i)
     if own_env:
@@ -136,9 +250,13 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
     summary = summarize(episodes)
     if hasattr(controller, "diagnostics"):  # e.g. mpc_steps, mpc_solve_ms_median, mpc_fallbacks
         summary.update(controller.diagnostics())
-    return {"summary": summary,
-            "groups": {g: summarize(es) for g, es in groups.items()},
-            "episodes": episodes}
+    results = {"summary": summary,
+               "groups": {g: summarize(es) for g, es in groups.items()},
+               "episodes": episodes}
+    if source is not None:
+        results["source"] = {"controller": name, **source, "stage": stage, "env_config": env.config.to_dict(),
+                             "scenarios": [s.to_dict() for s in scenarios]}
+    return results
 
 
 def format_summary_table(results: dict[str, Any], title: str = "") -> str:
