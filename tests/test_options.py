@@ -159,3 +159,37 @@ def test_executor_decodes_and_clips_decisions():
     ex = OptionExecutor(OptionsConfig(max_duration=5), 2)
     assert ex.decode([1.7, 3.0, -0.5, 0.2]) == (1, pytest.approx(np.array([1.0, -0.5])), 1)
     assert ex.decode([-3.0, 0.0, 0.0, 4.6])[2] == 5
+
+
+def test_move_to_waypoint_ends_at_its_waypoint_and_the_waypoint_contracts_toward_the_goal():
+    from shared.control.options import OptionExecutor, move_to_waypoint_target
+    from shared.task.env import ArmReachEnv
+    from shared.task.suites import generate_suite
+
+    config = OptionsConfig(waypoint_contraction=0.5, waypoint_reached=0.02, max_duration=60)
+    ee, goal = np.array([0.0, 0.6]), np.array([0.4, 0.3])
+    for param in (np.array([5.0, -3.0]), np.array([0.3, 0.1]), np.zeros(2)):
+        waypoint = move_to_waypoint_target(ee, goal, param, config)
+        assert np.linalg.norm(waypoint - goal) <= 0.5 * np.linalg.norm(goal - ee) + 1e-12
+    assert np.allclose(move_to_waypoint_target(ee, goal, np.zeros(2), config), goal)
+
+    env = ArmReachEnv("2d", scenarios=generate_suite("2d", 0, 1, seed=4))
+    env.reset(seed=0)
+    executor = OptionExecutor(config, 2)
+    executor.begin(env, np.array([0, 0.8, 0.0, 60]))   # a waypoint off the goal, time enough to reach it
+    start_distance = env.goal_distance
+    for steps in range(1, 61):
+        _, _, term, trunc, info = env.step(executor.action(env))
+        if executor.advance(info, term, trunc):
+            break
+    assert executor.ended_by == "waypoint" and steps < 60
+    assert np.linalg.norm(env.world.ee_position - executor.waypoint) < 0.02
+    assert env.goal_distance < 0.5 * start_distance + 0.02
+    # the same decision with an unreachable tolerance runs its whole duration
+    never = OptionExecutor(OptionsConfig(waypoint_reached=0.0), 2)
+    env.reset(seed=0)
+    never.begin(env, np.array([0, 0.8, 0.0, 3]))
+    for _ in range(3):
+        _, _, term, trunc, info = env.step(never.action(env))
+        done = never.advance(info, term, trunc)
+    assert done and never.ended_by in ("duration", "success")

@@ -13,9 +13,13 @@ the discrete mode):
 ======  ================  ===========================================================
 index   name              waypoint the low level steers the end effector to
 ======  ================  ===========================================================
-0       Move to Waypoint  ``goal + param * waypoint_scale`` (anchor "goal", default) or
-                          ``ee + param * waypoint_scale`` (anchor "ee"); fixed when
-                          the option starts
+0       Move to Waypoint  ``goal + c * |goal - ee| * clip1(param)`` (anchor "goal",
+                          default, ``c = waypoint_contraction``): a point within
+                          ``c`` times the goal distance of the goal; or the fixed
+                          scale ``goal + param * waypoint_scale`` (contraction
+                          None), or ``ee + param * waypoint_scale`` (anchor "ee");
+                          fixed when the option starts; the option ends when the
+                          EE is within ``waypoint_reached`` of it
 1       Avoid Obstacle    a point on the circle/sphere of radius ``r + avoid_margin``
                           around the obstacle nearest to the end effector, in the
                           direction ``unit(t + param)``, where ``t`` is the unit
@@ -72,7 +76,15 @@ class OptionsConfig(Section):
     waypoint_anchor: str = "goal"
     """Move to Waypoint's reference point: "goal" or "ee"."""
     waypoint_scale: float = 0.3
-    """Metres of waypoint offset per unit of parameter."""
+    """Metres of waypoint offset per unit of parameter (when ``waypoint_contraction`` is None)."""
+    waypoint_contraction: float | None = 0.8
+    """Move to Waypoint's offset from the goal is at most this fraction of the goal distance (parameter
+    clipped to the unit ball), so every reached waypoint is closer to the goal than the EE was: a
+    deterministic policy cannot park its waypoint short of the goal. None: the fixed ``waypoint_scale``
+    (the first toolkit version, whose trained policies parked 0.2-0.3 m short and timed out)."""
+    waypoint_reached: float = 0.02
+    """Move to Waypoint ends when the EE is this close (m) to its waypoint (the option's termination
+    condition beta); 0 runs it for its whole duration."""
     avoid_margin: float = 0.12
     """Avoid Obstacle's detour radius beyond the obstacle's radius (m)."""
     safety_radius: float = 0.05
@@ -104,9 +116,21 @@ def _perpendicular(e: np.ndarray) -> np.ndarray:
 
 
 def move_to_waypoint_target(ee: np.ndarray, goal: np.ndarray, param: np.ndarray, cfg: OptionsConfig):
-    """Move to Waypoint: the anchor (goal or EE) plus ``param * waypoint_scale``."""
+    """Move to Waypoint's target: the anchor (goal or EE) plus the parameter's offset.
+
+    With ``waypoint_contraction`` c (anchor "goal"): ``goal + c |goal - ee| u``
+    where ``u`` is ``param`` clipped to the unit ball: the waypoint lies inside
+    the ball of radius ``c |goal - ee|`` around the goal, so reaching it shrinks
+    the goal distance by at least the factor c, and parameter 0 (an untrained
+    policy's mean) is the goal itself. Otherwise ``anchor + param * waypoint_scale``.
+    """
+    param = np.asarray(param, dtype=float)
+    if cfg.waypoint_anchor == "goal" and cfg.waypoint_contraction is not None:
+        norm = float(np.linalg.norm(param))
+        u = param / norm if norm > 1.0 else param
+        return goal + cfg.waypoint_contraction * float(np.linalg.norm(goal - ee)) * u
     anchor = goal if cfg.waypoint_anchor == "goal" else ee
-    return anchor + np.asarray(param) * cfg.waypoint_scale
+    return anchor + param * cfg.waypoint_scale
 
 
 def nearest_obstacle(ee: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> int | None:
@@ -169,6 +193,7 @@ class OptionExecutor:
         self.started_inside = False
         self.layer = "option"
         self.ended_by = ""
+        self.env = None
 
     @property
     def param_dim(self) -> int:
@@ -195,6 +220,7 @@ class OptionExecutor:
     def begin(self, env, decision) -> None:
         """Start the macro-action ``decision`` in the (unwrapped) env."""
         self.option, self.param, self.duration = self.decode(decision)
+        self.env = env
         self.steps = 0
         self.ended_by = ""
         world = env.world
@@ -226,6 +252,12 @@ class OptionExecutor:
             self.layer = "custom"
         return np.asarray(out, dtype=np.float32)
 
+    def _waypoint_reached(self, info: dict[str, Any]) -> bool:
+        """Move to Waypoint's termination condition: the EE has reached the waypoint."""
+        if self.option != MOVE_TO_WAYPOINT or self.config.waypoint_reached <= 0 or self.env is None:
+            return False
+        return float(np.linalg.norm(self.env.world.ee_position - self.waypoint)) < self.config.waypoint_reached
+
     def advance(self, info: dict[str, Any], terminated: bool = False, truncated: bool = False) -> bool:
         """Count the step just taken; True when the option ends (reason in ``ended_by``)."""
         self.steps += 1
@@ -239,6 +271,8 @@ class OptionExecutor:
             self.ended_by = "truncated"
         elif not self.started_inside and info.get("clearance", np.inf) < self.config.safety_radius:
             self.ended_by = "safety"
+        elif self._waypoint_reached(info):
+            self.ended_by = "waypoint"
         elif self.steps >= self.duration:
             self.ended_by = "duration"
         return bool(self.ended_by)

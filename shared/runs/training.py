@@ -443,7 +443,7 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
                 for i in np.flatnonzero(active & ((trunc & ~term) | (out_of_budget & ~done))):
                     last = unbatch_final(infos, i)[0] if done[i] else next_obs[i]
                     v_last = agent.value(agent.obs_rms.normalize(last[None]))[0]
-                    reward[i] += (cfg.gamma ** dur[i]) * v_last
+                    reward[i] += float(cfg.gamma ** dur[i]) * v_last
                 buf.obs[t], buf.actions[t], buf.logprobs[t], buf.values[t] = obs_n, action, logp, value
                 buf.rewards[t], buf.dones[t], buf.durations[t] = reward, done | out_of_budget, np.maximum(dur, 1)
                 buf.valid[t] = active
