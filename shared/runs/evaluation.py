@@ -20,12 +20,15 @@ from __future__ import annotations
 import json
 from collections import defaultdict
 from pathlib import Path
-from typing import Any, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
 from shared.task.env import ArmReachEnv, EnvConfig
 from shared.task.scenario import Scenario
+
+if TYPE_CHECKING:  # matplotlib loads only when a replay is drawn
+    from shared.viz.replay import ReplayOptions
 
 
 def is_mpc_layer(layer: str | None) -> bool:
@@ -206,7 +209,7 @@ def summarize(episodes: list[dict[str, Any]]) -> dict[str, Any]:
 def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None = None,
              stage: str | None = None, record_dir: str | Path | None = None,
              progress: Callable[[int], None] | None = None, env: ArmReachEnv | None = None, *,
-             replay=None, render_mode: str | None = None, source: dict[str, Any] | None = None) -> dict[str, Any]:
+             replay: ReplayOptions | None = None, render_mode: str | None = None, source: dict[str, Any] | None = None) -> dict[str, Any]:
     """Run ``controller`` once on every scenario; returns ``{summary, groups, episodes}``.
 
     ``record_dir`` saves, per episode ``i``, the trajectory picture ``iii_<scenario>.png``

@@ -58,6 +58,8 @@ LAYER_COLORS = {"option": "#1f77b4", "mpc-goal": "#2ca02c", "mpc-avoid": "#ff7f0
                 "policy": "#17becf", None: "#555555"}
 FALLBACK_COLORS = ("#8c564b", "#e377c2", "#bcbd22", "#7f7f7f")
 FORMATS = ("auto", "gif", "mp4", "none")
+#: colours of a GIF's palette, and the index (outside them) that marks a pixel unchanged since the last frame
+GIF_COLORS, UNCHANGED = 128, 255
 DPI = 100
 
 
@@ -301,7 +303,6 @@ class ReplayRenderer:
                 ax.plot([x, x], [low[1], high[1]], color="#eeeeee", lw=0.8, zorder=0)
             for y in np.arange(np.ceil(low[1] / 0.25) * 0.25, high[1] + 1e-9, 0.25):
                 ax.plot([low[0], high[0]], [y, y], color="#eeeeee", lw=0.8, zorder=0)
-            ax.plot(0.0, 0.0, "s", color="#333333", ms=fs * 0.8)  # the base
         else:
             self._draw_floor(low, high)
         ax.add_patch(Circle(self.view.screen(self.goal), float(self.tr.get("delta_goal", 0.05)),
@@ -361,6 +362,9 @@ class ReplayRenderer:
         self.goal_marker = Line2D([], [], color="#2ca02c", marker="*", ms=fs * 1.6, mec="#145214", ls="",
                                   animated=True)
         self.shadows: list = []
+        self.base = []
+        if self.dim == 2:  # the fixed base, drawn over the first link
+            self.base = [Line2D([0.0], [0.0], marker="s", ms=fs * 1.3, color="#333333", ls="", animated=True)]
         if self.dim == 3:
             self.arm_shadow = Line2D([], [], color="#000000", alpha=0.12, lw=max(self.link_widths[0] * 0.7, 1.5),
                                      solid_capstyle="round", animated=True)
@@ -369,7 +373,7 @@ class ReplayRenderer:
             self.waypoint_drop = Line2D([], [], color="black", lw=0.6, ls=":", animated=True)
             self.shadows = [self.arm_shadow, *self.sphere_shadows, self.waypoint_drop]
         for artist in [*self.arm, self.joints, *self.trails, self.ee_path, self.waypoint, self.waypoint_link,
-                       self.plan, self.goal_marker, *self.shadows]:
+                       self.plan, self.goal_marker, *self.shadows, *self.base]:
             ax.add_line(artist) if isinstance(artist, Line2D) else ax.add_patch(artist)
         for artist in [*self.spheres]:
             ax.add_patch(artist)
@@ -424,8 +428,8 @@ class ReplayRenderer:
             else:
                 self.waypoint_drop.set_data([], [])
         solids.sort(key=lambda item: item[0])
-        order = [*self.shadows, *self.trails, self.ee_path, *(artist for _, artist in solids), self.joints,
-                 self.plan, self.waypoint_link, self.waypoint, self.goal_marker]
+        order = [*self.shadows, *self.trails, self.ee_path, *(artist for _, artist in solids), *self.base, self.joints,
+                 self.plan, self.goal_marker, self.waypoint_link, self.waypoint]
         self.canvas.restore_region(self.background)
         for artist in order:
             self.fig.draw_artist(artist)
@@ -507,16 +511,26 @@ def _palette_frames(renderer: ReplayRenderer, indices: list[int]) -> list[int]:
 
 
 def _write_gif(renderer: ReplayRenderer, indices: list[int], path: Path, options: ReplayOptions) -> None:
-    # one palette for the episode: quantising each frame alone costs ~5x more and flickers
+    # one palette for the episode (quantising each frame alone costs ~5x more and flickers), and every
+    # pixel that did not change since the last frame made transparent: long runs of one index, which
+    # LZW packs into little, so GIFs come out about half as large
     sample = np.concatenate([renderer.frame(t) for t in _palette_frames(renderer, indices)], axis=0)
-    palette = Image.fromarray(sample).quantize(colors=128, method=Image.Quantize.MEDIANCUT)
-    frames = [Image.fromarray(renderer.frame(t)).quantize(palette=palette, dither=Image.Dither.NONE)
-              for t in indices]
+    palette = Image.fromarray(sample).quantize(colors=GIF_COLORS, method=Image.Quantize.MEDIANCUT)
+    colors = palette.getpalette()[:3 * GIF_COLORS]
+    colors += [255] * (768 - len(colors))
+    frames, previous = [], None
+    for t in indices:
+        current = np.asarray(Image.fromarray(renderer.frame(t)).quantize(palette=palette, dither=Image.Dither.NONE))
+        shown = current if previous is None else np.where(current == previous, UNCHANGED, current)
+        frame = Image.fromarray(shown.astype(np.uint8), "P")
+        frame.putpalette(colors)
+        frames.append(frame)
+        previous = current
     frame_ms = 1000.0 / options.fps
     durations = [frame_ms] * len(frames)
     durations[-1] += 1000.0 * options.hold
     frames[0].save(path, save_all=True, append_images=frames[1:], duration=durations, loop=0,
-                   disposal=1, optimize=False)
+                   transparency=UNCHANGED, disposal=1, optimize=False)
 
 
 def _write_mp4(renderer: ReplayRenderer, indices: list[int], path: Path, options: ReplayOptions) -> None:

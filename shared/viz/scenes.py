@@ -37,12 +37,32 @@ def render_scene(link_points, obstacles: ObstacleState, goal, low, high, size=(4
     return image
 
 
+def _plot_path_by_layer(ax, ee: np.ndarray, layers: list, decisions=None) -> None:
+    """The end-effector path, each step coloured by the layer that drove it; dots where an option began."""
+    from matplotlib.collections import LineCollection
+
+    from shared.viz.replay import FALLBACK_COLORS, LAYER_COLORS
+
+    colors = dict(LAYER_COLORS)
+    for layer in dict.fromkeys(layers):
+        colors.setdefault(layer, FALLBACK_COLORS[(len(colors) - len(LAYER_COLORS)) % len(FALLBACK_COLORS)])
+    segments = np.stack([ee[:-1], ee[1:]], axis=1)
+    ax.add_collection(LineCollection(segments, colors=[colors[layer] for layer in layers], linewidths=2))
+    for layer in dict.fromkeys(layers):
+        ax.plot([], [], color=colors[layer], lw=2, label=f"end effector: {layer or 'controller'}")
+    if decisions is not None and np.any(decisions):
+        starts = ee[:-1][np.asarray(decisions, dtype=bool)]
+        ax.plot(starts[:, 0], starts[:, 1], "o", ms=2, color="black", alpha=0.6, ls="", label="option begins")
+
+
 def plot_trajectory(trajectory: dict, path: str | Path, title: str = "") -> Path:
     """Arm poses over time, obstacle paths, end-effector path and goal of one recorded episode.
 
     ``trajectory`` holds ``links`` (T, k, dim), ``ee`` (T, dim), ``obstacles``
     (T, n, dim), ``radii`` (n,), ``goal``, ``low``, ``high`` as recorded by
     :class:`shared.runs.evaluation.TrajectoryRecorder`. 3D episodes are drawn from above (x, y).
+    With the recorder's ``layer`` (and ``decision``) the end-effector path is coloured by
+    the layer that drove each step, with a dot where each option began.
     """
     links = np.asarray(trajectory["links"])
     ee = np.asarray(trajectory["ee"])
@@ -53,13 +73,17 @@ def plot_trajectory(trajectory: dict, path: str | Path, title: str = "") -> Path
     T = len(links)
     for t in np.linspace(0, T - 1, min(T, 8)).astype(int):
         pts = links[t][:, :2]
-        ax.plot(pts[:, 0], pts[:, 1], "-o", color="tab:blue", lw=2, ms=3, alpha=0.15 + 0.85 * t / max(T - 1, 1))
+        ax.plot(pts[:, 0], pts[:, 1], "-o", color="slategray", lw=2, ms=3, alpha=0.15 + 0.85 * t / max(T - 1, 1))
     if obst.size:
         for j in range(obst.shape[1]):
             ax.plot(obst[:, j, 0], obst[:, j, 1], ":", color="tab:red", lw=1)
             ax.add_patch(plt.Circle(obst[0, j, :2], radii[j], color="tab:red", alpha=0.12))
             ax.add_patch(plt.Circle(obst[-1, j, :2], radii[j], color="tab:red", alpha=0.4))
-    ax.plot(ee[:, 0], ee[:, 1], "-", color="black", lw=1, label="end effector")
+    layers = trajectory.get("layer")
+    if layers is not None and len(layers) == len(ee) - 1 and len(layers):
+        _plot_path_by_layer(ax, ee[:, :2], list(layers), trajectory.get("decision"))
+    else:
+        ax.plot(ee[:, 0], ee[:, 1], "-", color="black", lw=1, label="end effector")
     ax.plot(*np.asarray(trajectory["goal"])[:2], marker="*", color="tab:green", ms=15, ls="", label="goal")
     ax.set_xlim(low[0], high[0])
     ax.set_ylim(low[1], high[1])
