@@ -70,3 +70,50 @@ def test_bad_3d_suite_is_one_line_too(tmp_path):
     proc = _arl("evaluate", "--stage", "3d", "--suite", str(bad))
     _one_line_error(proc, "bad3d.json: scenario 'low-01' (#0): field 'goal'", "below the floor")
     assert proc.stderr.strip().count("\n") == 0
+
+
+def test_config_overrides_and_files_are_checked_at_any_depth(tmp_path):
+    _one_line_error(_arl("train", "--set", "env.reward.w_colision=1", "--out", str(tmp_path / "r")),
+                    "unknown field 'env.reward.w_colision'")
+    _one_line_error(_arl("train", "--set", "ppo.n_epochs=ten", "--out", str(tmp_path / "r")),
+                    "'ppo.n_epochs' expects a whole number")
+    bad = tmp_path / "run.json"
+    bad.write_text(json.dumps({"algo": "ppo", "hybrid": {"mpc": {"horizn": 5}}}))
+    _one_line_error(_arl("train", "--config", str(bad), "--out", str(tmp_path / "r")),
+                    "run.json", "unknown field 'hybrid.mpc.horizn'")
+    assert not (tmp_path / "r").exists()  # nothing half-written
+
+
+def test_saved_config_reloads_to_the_same_run_and_resume_refuses_another_stage(tmp_path):
+    run = tmp_path / "r"
+    assert _arl("train", "--algo", "ppo", "--timesteps", "1024", "--set", "n_steps=256", "eval_episodes=2",
+                "--out", str(run)).returncode == 0
+    again = tmp_path / "again"
+    assert _arl("train", "--config", str(run / "config.json"), "--out", str(again)).returncode == 0
+    assert json.loads((run / "config.json").read_text()) == json.loads((again / "config.json").read_text())
+    rows = [(run / "progress.csv").read_text().splitlines()[-1].split(",")[:4],
+            (again / "progress.csv").read_text().splitlines()[-1].split(",")[:4]]
+    assert rows[0] == rows[1]  # same seed and config: the same numbers
+    _one_line_error(_arl("train", "--resume", "--stage", "3d", "--out", str(run)), "stage-2d run")
+
+
+def test_plot_of_malformed_run_files_and_bad_episode_counts(tmp_path):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "config.json").write_text("{}")
+    (run / "progress.csv").write_text("timesteps,return_mean\n100,abc\n")
+    _one_line_error(_arl("plot", str(run), "--out", str(tmp_path / "c.png")), "line 2", "'return_mean'")
+    (run / "progress.csv").write_text("timesteps,return_mean\n100,1.0\n")
+    (run / "config.json").write_text("{broken")
+    _one_line_error(_arl("plot", str(run), "--out", str(tmp_path / "c.png")), "config.json: not valid JSON")
+    for n in ("0", "-3"):
+        _one_line_error(_arl("evaluate", "--episodes", n), "--episodes must be >= 1")
+
+
+def test_checkpoint_without_config_is_refused(tmp_path):
+    import torch
+
+    path = tmp_path / "noconfig.pt"
+    torch.save({"format": "arl-checkpoint-1", "agent": {}}, path)
+    _one_line_error(_arl("evaluate", "--controller", "ppo", "--checkpoint", str(path), "--episodes", "1"),
+                    "has no config")

@@ -14,7 +14,7 @@ from shared.runs.agents import load_agent, make_policy_controller
 from shared.runs.checkpoints import read_checkpoint
 from shared.runs.config import TrainConfig, make_preset
 from shared.runs.registry import make_controller
-from shared.runs.training import PROGRESS_COLUMNS, train, validation_suite
+from shared.runs.training import OPTION_COLUMNS, PROGRESS_COLUMNS, train, validation_suite
 from shared.task.curriculum import CurriculumConfig
 from shared.task.env import ArmReachEnv
 from shared.viz.curves import plot_learning_curves
@@ -151,3 +151,38 @@ def test_short_training_run_beats_random_and_hold(tmp_path):
     random_ = _success(make_controller("random", 2), scenarios, env_config)
     hold = _success(make_controller("hold", 2), scenarios, env_config)
     assert learned >= 0.6 and learned >= random_ + 0.4 and learned >= hold + 0.4, (learned, random_, hold)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "ppo-smdp", "ppo-smdp-mpc"])
+def test_every_learner_trains_exactly_its_step_budget(tmp_path, algo):
+    # 700 is neither a multiple of the rollout (2 x 128) nor of a macro-action: the last rollout is cut
+    cfg = tiny(algo, total_timesteps=700, eval_episodes=0, checkpoint_every=0)
+    run = train(cfg, tmp_path / algo, progress=False)
+    assert int(rows(run)[-1]["timesteps"]) == 700
+    assert read_checkpoint(run)["timesteps"] == 700
+
+
+def test_option_columns_sum_to_one_for_smdp_runs_and_are_empty_for_flat_ppo(tmp_path, tiny_run):
+    for row in rows(tiny_run):
+        assert all(row[c] == "" for c in OPTION_COLUMNS)
+    run = train(tiny("ppo-smdp", eval_episodes=0), tmp_path / "smdp", progress=False)
+    for row in rows(run):
+        shares = [float(row[c]) for c in OPTION_COLUMNS if c.startswith("option_share_")]
+        assert sum(shares) == pytest.approx(1.0)
+        assert 1 <= float(row["duration_run_mean"]) <= float(row["duration_chosen_mean"]) <= 8
+        assert float(row["mpc_step_share"]) == 0.0  # ppo-smdp has no MPC layer
+
+
+def test_tensorboard_logs_the_same_final_scalars_as_progress_csv(tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    run = train(tiny(eval_episodes=0), tmp_path / "tb", progress=False, tensorboard=tmp_path / "tb" / "tensorboard")
+    events = EventAccumulator(str(tmp_path / "tb" / "tensorboard"))
+    events.Reload()
+    last = rows(run)[-1]
+    for column, tag in (("return_mean", "rollout/ep_rew_mean"), ("approx_kl", "train/approx_kl"),
+                        ("entropy", "train/entropy_loss")):
+        scalar = events.Scalars(tag)[-1]
+        assert scalar.step == int(last["timesteps"])
+        assert scalar.value == pytest.approx(float(last[column]), rel=1e-5)
