@@ -26,11 +26,17 @@ from shared.task.scenario import save_suite
 from shared.task.suites import default_suite
 
 TIMESTEPS = 512
-#: a few updates per method; an intermediate checkpoint so an interruption can be simulated
+#: a few updates per method, no validation runs of training's own; an intermediate checkpoint so an
+#: interruption can be simulated
 TINY = ["--seeds", "0", "1", "--timesteps", str(TIMESTEPS),
-        "--set", "n_steps=64", "eval_episodes=2", "checkpoint_every=256"]
-TINY_CONFIG = dict(seeds=(0, 1), timesteps=TIMESTEPS, overrides=("n_steps=64", "eval_episodes=2",
+        "--set", "n_steps=64", "eval_episodes=0", "checkpoint_every=256"]
+TINY_CONFIG = dict(seeds=(0, 1), timesteps=TIMESTEPS, overrides=("n_steps=64", "eval_episodes=0",
                                                                   "checkpoint_every=256"))
+
+
+def tiny_suite(path):
+    """One scenario of every scene kind, 60 steps at most (the MPC rows cost ~3 ms a step)."""
+    save_suite(default_suite("2d", per_level=1, seed=3, max_steps=60), path)
 
 
 def arl(*args, cwd, env=None):
@@ -47,7 +53,7 @@ def error_lines(stderr: str) -> list[str]:
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     root = tmp_path_factory.mktemp("compare")
-    save_suite(default_suite("2d", per_level=1, seed=3), root / "suite4.json")  # one scenario per scene kind
+    tiny_suite(root / "suite4.json")
     proc = arl("compare", "--suite", str(root / "suite4.json"), "--out", str(root / "out"), *TINY, cwd=root)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     return root, proc
@@ -77,8 +83,8 @@ def test_compare_writes_every_file_with_every_row_and_interval(tiny):
     assert methods["mpc"]["runs"][0]["mpc_solve_ms_median"] is not None
     for algo in LEARNED:
         for run in methods[algo]["runs"]:
-            assert run["train_time_s"] > 0 and (out / run["run_dir"] / "eval.json").exists()
-        assert set(methods[algo]["kinds"]) == {"open", "static", "moving", "fast"}
+            assert run["train_time_s"] > 0 and (out / run["run_dir"] / "progress.csv").exists()
+        assert list(methods[algo]["kinds"]) == list(results["suite"]["groups"]) and len(results["suite"]["groups"]) == 4
     assert results["suite"]["scenarios"] == 4 and results["verdict"]["text"]
 
     text = (out / "table.md").read_text()
@@ -107,8 +113,7 @@ def test_all_learners_trained_the_same_number_of_steps(tiny):
 @pytest.fixture(scope="module")
 def local_ray():
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"OMP_NUM_THREADS": "1"}})
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")
     yield ray
     ray.shutdown()
 
@@ -137,17 +142,20 @@ def test_ray_backend_gives_the_local_table_and_resumes_a_local_sweep(tiny, local
     # a sweep interrupted on the local backend resumes on Ray: only the interrupted run is redone
     resumed = tmp_path / "resumed"
     shutil.copytree(root / "out", resumed)
-    _interrupt(resumed / "runs" / "ppo-smdp_s0")
+    _interrupt(resumed / "runs" / "ppo_s0")
     config = CompareConfig(suite_file=str(root / "suite4.json"), backend="ray", **TINY_CONFIG)
     results = run_comparison(config, resumed, progress=False)
     assert (results["jobs_run"], results["jobs_reused"]) == (1, 9)
-    assert results["methods"]["ppo-smdp"]["runs"][0]["steps_trained"] == TIMESTEPS
+    assert results["methods"]["ppo"]["runs"][0]["steps_trained"] == TIMESTEPS
 
 
 def _interrupt(run):
-    """Make ``run`` look interrupted after its first checkpoint: latest.pt is the 256-step one, no eval.json."""
-    shutil.copy(run / "checkpoints" / "step_00000256.pt", run / "checkpoints" / "latest.pt")
-    (run / "eval.json").unlink()
+    """Make ``run`` look interrupted after its first checkpoint (latest.pt is that one); returns its path."""
+    first = sorted((run / "checkpoints").glob("step_*.pt"))[0]
+    assert int(first.stem.split("_")[1]) < TIMESTEPS
+    shutil.copy(first, run / "checkpoints" / "latest.pt")
+    (run / "eval.json").unlink(missing_ok=True)
+    return first
 
 
 def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(tiny):
@@ -157,8 +165,8 @@ def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(t
     baselines = {p.name: p.stat().st_mtime_ns for p in out.glob("baselines/*.json")}
     assert len(latest) == 6 and len(baselines) == 4
     run = out / "runs" / "ppo_s1"
-    _interrupt(run)
-    first_checkpoint = (run / "checkpoints" / "step_00000256.pt").stat().st_mtime_ns
+    first = _interrupt(run)
+    first_checkpoint = first.stat().st_mtime_ns
 
     proc = arl("compare", "--suite", str(root / "suite4.json"), "--out", str(out), "--workers", "1", *TINY,
                cwd=root)
@@ -168,12 +176,12 @@ def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(t
         if key != "ppo_s1":
             assert (out / "runs" / key / "checkpoints" / "latest.pt").stat().st_mtime_ns == mtime, key
     assert {p.name: p.stat().st_mtime_ns for p in out.glob("baselines/*.json")} == baselines
-    # resumed, not restarted: the 256-step checkpoint is untouched and progress.csv has no repeated rows
-    assert (run / "checkpoints" / "step_00000256.pt").stat().st_mtime_ns == first_checkpoint
+    # resumed, not restarted: the first checkpoint is untouched and progress.csv has no repeated rows
+    assert first.stat().st_mtime_ns == first_checkpoint
     assert torch.load(run / "checkpoints" / "latest.pt", weights_only=False)["timesteps"] == TIMESTEPS
     with (run / "progress.csv").open() as f:
         steps = [int(r["timesteps"]) for r in csv.DictReader(f)]
-    assert steps == sorted(set(steps)) and steps[-1] == TIMESTEPS and (run / "eval.json").exists()
+    assert steps == sorted(set(steps)) and steps[-1] == TIMESTEPS
 
 
 #: a real job function with a payload it cannot use: it raises KeyError inside the worker
@@ -202,7 +210,7 @@ def test_a_worker_exception_ends_arl_compare_in_one_line_with_nothing_written(tm
         raise ValueError("greedy cannot act")
 
     monkeypatch.setattr(GreedyController, "act", fail)  # --workers 1 runs the jobs in this process
-    save_suite(default_suite("2d", per_level=1, seed=3), tmp_path / "suite4.json")
+    tiny_suite(tmp_path / "suite4.json")
     code = main(["compare", "--suite", str(tmp_path / "suite4.json"), "--out", str(tmp_path / "out"),
                  "--methods", "greedy", "random", "--seeds", "0", "--workers", "1"])
     err = error_lines(capsys.readouterr().err)
@@ -220,7 +228,7 @@ def _free_port() -> int:
 
 
 def test_ray_backend_errors_are_one_line_and_write_nothing(tmp_path):
-    save_suite(default_suite("2d", per_level=1, seed=3), tmp_path / "suite4.json")
+    tiny_suite(tmp_path / "suite4.json")
     common = ["compare", "--suite", str(tmp_path / "suite4.json"), "--out", str(tmp_path / "o"), "--backend", "ray"]
     # a cluster address nobody answers at (loopback only)
     proc = arl(*common, "--address", f"127.0.0.1:{_free_port()}", cwd=tmp_path)

@@ -312,7 +312,8 @@ def _run_status(run: Path, train_cfg) -> tuple[str, int]:
         raise ToolkitError(f"{run} holds a run of {saved_total} steps, more than the {train_cfg.total_timesteps} "
                            f"asked for; pass --timesteps {saved_total} or use another --out")
     steps = int(read_checkpoint(run)["timesteps"])
-    if steps >= train_cfg.total_timesteps and (run / "eval.json").exists():
+    evaluated = (run / "eval.json").exists() or train_cfg.eval_episodes == 0  # training's own final evaluation
+    if steps >= train_cfg.total_timesteps and evaluated:
         return "done", steps
     return "resume", steps
 

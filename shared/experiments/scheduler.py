@@ -193,8 +193,7 @@ class RaySession:
             return
         if address:
             _probe(address)
-        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": "WARNING",
-                                  "runtime_env": {"env_vars": dict(THREAD_ENV)}}
+        kwargs: dict[str, Any] = {"include_dashboard": False, "log_to_driver": False, "logging_level": "WARNING"}
         if not address:
             kwargs["num_cpus"] = workers
         try:
@@ -217,7 +216,9 @@ def run_ray(jobs: list[Job], session: RaySession, on_event: Callable[[tuple], No
     if not jobs:
         return
     ray = session.ray
-    task = ray.remote(num_cpus=1, max_retries=0)(_run_in_ray)
+    # the thread settings go with every task (not only with our ray.init), so a job computes the same
+    # numbers on a Ray that somebody else started: BLAS libraries read them when the worker starts
+    task = ray.remote(num_cpus=1, max_retries=0)(_run_in_ray).options(runtime_env={"env_vars": dict(THREAD_ENV)})
     refs = {task.remote(job): job for job in jobs}
     for job in jobs:
         on_event((job.key, "start"))  # queued or running: the bar reads its progress.csv either way
