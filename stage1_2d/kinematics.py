@@ -51,12 +51,18 @@ def forward_kinematics(q: np.ndarray, lengths=LINK_LENGTHS) -> np.ndarray:
 
 def jacobian(q: np.ndarray, lengths=LINK_LENGTHS) -> np.ndarray:
     """The 2x3 Jacobian d p_ee / d q: column j sums the links from joint j outward."""
+    return np.array(jacobian_rows(float(q[0]), float(q[1]), float(q[2]), lengths))
+
+
+def jacobian_rows(q1: float, q2: float, q3: float,
+                  lengths=LINK_LENGTHS) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+    """:func:`jacobian` as two rows of plain floats (x and y), for the per-step inverse of the world."""
     # d p_ee / d q_j = sum_{i >= j} L_i (-sin phi_i, cos phi_i); scalar math: this runs every step
     l1, l2, l3 = lengths
-    p1 = float(q[0])
-    p2 = p1 + float(q[1])
-    p3 = p2 + float(q[2])
+    p1 = q1
+    p2 = p1 + q2
+    p3 = p2 + q3
     x3, y3 = l3 * math.cos(p3), l3 * math.sin(p3)
     x2, y2 = x3 + l2 * math.cos(p2), y3 + l2 * math.sin(p2)
     x1, y1 = x2 + l1 * math.cos(p1), y2 + l1 * math.sin(p1)
-    return np.array([[-y1, -y2, -y3], [x1, x2, x3]])
+    return (-y1, -y2, -y3), (x1, x2, x3)

@@ -27,14 +27,15 @@
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import pymunk
 
 from shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
-from shared.world.geometry import PosedCapsules, revolute_point_jacobians, spheres_to_capsules
-from shared.world.kinematics import damped_least_squares, scale_to_limits
+from shared.world.geometry import PosedCapsules, revolute_point_jacobians
+from shared.world.kinematics import damped_least_squares_2xn
 from shared.world.obstacles import ObstacleField
 from stage1_2d.kinematics import (
     JOINT_LIMIT,
@@ -44,9 +45,15 @@ from stage1_2d.kinematics import (
     WORKSPACE_HIGH,
     WORKSPACE_LOW,
     jacobian,
+    jacobian_rows,
 )
 
 ARM, OBSTACLE = 1, 2
+# pymunk's property setters, called directly: its bodies route ``body.x = v`` through a Python
+# __setattr__ first, which doubles the cost of the few sets every control step makes
+_SET_VELOCITY = pymunk.Body.velocity.fset
+_SET_POSITION = pymunk.Body.position.fset
+_SET_RATE = pymunk.SimpleMotor.rate.fset
 
 
 @dataclass
@@ -88,6 +95,8 @@ class PlanarArmWorld:
         self.control_period = cfg.control_period
         self.render_mode = render_mode
         self.lengths = np.asarray(cfg.link_lengths, dtype=float)
+        self._length_floats = tuple(self.lengths.tolist())
+        self._ee_local = (self._length_floats[-1], 0.0)  # the end effector in the last link's frame
         self._rate_limits = np.full(3, cfg.max_joint_rate)
         self._joint_low = np.array([-np.inf, -cfg.joint_limit, -cfg.joint_limit])
         self._joint_high = -self._joint_low
@@ -100,7 +109,7 @@ class PlanarArmWorld:
         self._link_radii = np.full(3, cfg.link_radius)
         self.last_joint_rates = np.zeros(3)
         self._build(np.zeros(3))  # a valid arm before the first reset, so every property answers
-        self._clearance = self._compute_clearance()
+        self._read_state()
 
     # -- construction ----------------------------------------------------------------------
     def _build(self, q: np.ndarray) -> None:
@@ -155,46 +164,73 @@ class PlanarArmWorld:
         self._build(np.asarray(scenario.start_joints, dtype=float))
         self._touched = False
         self.last_joint_rates = np.zeros(3)
-        self._clearance = self._compute_clearance()
+        self._read_state()
 
     def step(self, ee_velocity_command: np.ndarray, joint_rates: np.ndarray | None = None) -> None:
-        q = self.joint_positions
+        cfg = self.config
         if joint_rates is not None:
             # pymunk integrates positions before it solves the motors, so the first substep still
             # moves at the current rates: the limits apply to where that leaves the joints
-            rates = limit_joint_rates(joint_rates, q + self._dt * self.joint_velocities, self._joint_low,
-                                      self._joint_high, self._rate_limits, self.control_period - self._dt)
+            rates = limit_joint_rates(joint_rates, self.joint_positions + self._dt * self.joint_velocities,
+                                      self._joint_low, self._joint_high, self._rate_limits,
+                                      self.control_period - self._dt)
+            rate_list = rates.tolist()
         else:
-            rates = damped_least_squares(jacobian(q, self.lengths), np.asarray(ee_velocity_command, dtype=float),
-                                         self.config.dls_damping)
-            rates = scale_to_limits(rates, self._rate_limits)
+            vx, vy = np.asarray(ee_velocity_command, dtype=float).tolist()
+            jx, jy = jacobian_rows(*self._q, self._length_floats)
+            rate_list = damped_least_squares_2xn(jx, jy, vx, vy, cfg.dls_damping)
+            # scale_to_limits (one factor for all joints, keeping the direction), on floats
+            ratio = max(map(abs, rate_list)) / cfg.max_joint_rate
+            if ratio > 1.0:
+                rate_list = [r / ratio for r in rate_list]
+            rates = np.array(rate_list)
         self.last_joint_rates = rates
-        for motor, rate in zip(self.motors, rates):
-            motor.rate = -float(rate)  # pymunk's SimpleMotor drives b.w - a.w = -rate
+        for motor, rate in zip(self.motors, rate_list):
+            _SET_RATE(motor, -rate)  # pymunk's SimpleMotor drives b.w - a.w = -rate
         T = self.control_period
-        next_p, next_v = self.field.peek(T)
-        for body, v in zip(self.obstacle_bodies, ((next_p - self.field.positions) / T).tolist()):
-            body.velocity = v
+        field = self.field
+        next_p, next_v = field.peek(T)
+        bodies = self.obstacle_bodies
+        if bodies:  # kinematic bodies: pymunk moves them at this velocity through the period
+            for body, v in zip(bodies, ((next_p - field.positions) / T).tolist()):
+                _SET_VELOCITY(body, v)
         self._touched = False
-        for _ in range(self.config.substeps):
-            self.space.step(self._dt)
-        self.field.positions, self.field.velocities = next_p, next_v
-        for body, p in zip(self.obstacle_bodies, next_p.tolist()):
-            body.position = p
-        self._clearance = self._compute_clearance()
+        space_step, dt = self.space.step, self._dt
+        for _ in range(cfg.substeps):
+            space_step(dt)
+        field.positions, field.velocities = next_p, next_v
+        if bodies:
+            for body, p in zip(bodies, next_p.tolist()):
+                _SET_POSITION(body, p)
+        self._read_state()
+
+    def _read_state(self) -> None:
+        """Read the arm from pymunk once per step: joints, link points, end effector, clearance.
+
+        Every property, :meth:`link_distances` and :meth:`link_points` answer
+        from these until the next step, without asking pymunk again.
+        """
+        l0, l1, l2 = self.links
+        a0, a1, a2 = l0.angle, l1.angle, l2.angle
+        self._q = (a0, a1 - a0, a2 - a1)
+        self._ee = ee = l2.local_to_world(self._ee_local)
+        self._ee_velocity = l2.velocity_at_local_point(self._ee_local)
+        self._point_tuple = points = (l0.position, l1.position, l2.position, ee)
+        self._points = None  # the (4, 2) array, made when asked for
+        self._posed = None
+        self._clearance = self._compute_clearance(points)
 
     @property
     def ee_position(self) -> np.ndarray:
-        return np.array(self.links[-1].local_to_world((self.lengths[-1], 0.0)))
+        return np.array(self._ee)
 
     @property
     def ee_velocity(self) -> np.ndarray:
-        return np.array(self.links[-1].velocity_at_local_point((self.lengths[-1], 0.0)))
+        return np.array(self._ee_velocity)
 
     @property
     def joint_positions(self) -> np.ndarray:
-        a0, a1, a2 = (b.angle for b in self.links)
-        return np.array([a0, a1 - a0, a2 - a1])
+        return np.array(self._q)
 
     @property
     def joint_velocities(self) -> np.ndarray:
@@ -232,7 +268,7 @@ class PlanarArmWorld:
         centres = np.asarray(obs.positions, dtype=float).reshape(-1, 2)
         radii = np.asarray(obs.radii, dtype=float).reshape(-1)
         if self._posed is None:  # once per step: what depends on the joints
-            pts = self._points
+            pts = self._link_point_array()
             # both ends of link k as points of link k: the joint points 0..2, then 1..3
             ends = revolute_point_jacobians(np.vstack([pts[:-1], pts[1:]]), self._n_moving_ends, pts[:-1])
             self._posed = PosedCapsules(pts[:-1], pts[1:], self._link_radii, ends[:3], ends[3:])
@@ -247,18 +283,37 @@ class PlanarArmWorld:
         return self.field.state()
 
     def link_points(self) -> np.ndarray:
-        pts = [tuple(b.position) for b in self.links]
-        return np.array(pts + [tuple(self.links[-1].local_to_world((self.lengths[-1], 0.0)))])
+        return self._link_point_array().copy()
 
-    def _compute_clearance(self) -> float:
-        # the link points are kept: link_distances measures the same arm without asking pymunk again
-        self._points = pts = self.link_points()
-        self._posed = None
-        if self.field.radii.size == 0:
+    def _link_point_array(self) -> np.ndarray:
+        if self._points is None:
+            self._points = np.array(self._point_tuple)
+        return self._points
+
+    def _compute_clearance(self, points) -> float:
+        """Minimum over links x discs of ``|c - p| - r - link_radius``, the closest axis point ``p`` as in
+        :func:`shared.world.geometry.spheres_to_capsules`, with the same operations in the same order on
+        plain floats (nine pairs: numpy's per-call cost would be most of the time), so it equals the
+        minimum of :meth:`link_distances` to the bit."""
+        field = self.field
+        if field.radii.size == 0:
             return float("inf")
-        distance, _, _ = spheres_to_capsules(self.field.positions, self.field.radii, pts[:-1], pts[1:],
-                                             self._link_radii)
-        return float(distance.min())
+        segments = []
+        for (ax, ay), (bx, by) in zip(points[:-1], points[1:]):
+            abx, aby = bx - ax, by - ay
+            segments.append((ax, ay, abx, aby, max(abx * abx + aby * aby, 1e-12)))
+        rho = self.config.link_radius
+        best = math.inf
+        for (cx, cy), r in zip(field.positions.tolist(), field.radii.tolist()):
+            for ax, ay, abx, aby, denom in segments:
+                apx, apy = cx - ax, cy - ay
+                t = (apx * abx + apy * aby) / denom
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)
+                gx, gy = apx - t * abx, apy - t * aby
+                distance = (math.sqrt(gx * gx + gy * gy) - r) - rho
+                if distance < best:
+                    best = distance
+        return best
 
     def clearance(self) -> float:
         return self._clearance

@@ -324,8 +324,13 @@ def rates_within_limits(jacobian: np.ndarray, velocity: np.ndarray, q: np.ndarra
     joints that are still free.
     """
     rates = scale_to_limits(damped_least_squares(jacobian, velocity, damping), rate_limits)
-    after = q + period * rates
-    if not ((after < low).any() or (after > high).any()):  # the common case: no limit within reach
+    # the common case, no limit within reach, checked on floats (seven numbers; numpy's per-call cost
+    # would be most of it)
+    for qj, rj, lo_j, hi_j in zip(q.tolist(), rates.tolist(), low.tolist(), high.tolist()):
+        after = qj + period * rj
+        if after < lo_j or after > hi_j:
+            break
+    else:
         return rates
     # allowed rates this period; clipping both ends keeps lo <= hi even for a joint already outside
     lo = np.clip((low - q) / period, -rate_limits, rate_limits)

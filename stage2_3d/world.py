@@ -291,7 +291,7 @@ class KukaWorld:
             for _ in range(self.substeps):
                 pb.stepSimulation(physicsClientId=c)
         # how far any arm point or the nearest sphere can have moved: bounds the new clearance
-        moved = ARM_EXTENT * T * float(np.abs(rates).sum())
+        moved = ARM_EXTENT * T * sum(map(abs, rates.tolist()))
         if self._travel:
             moved += self._travel[self._nearest]
         self.field.positions, self.field.velocities = next_p, next_v
@@ -309,7 +309,9 @@ class KukaWorld:
     @property
     def ee_velocity(self) -> np.ndarray:
         """Velocity of the link-6 frame origin, ``J(q) qdot`` with the Jacobian of that point."""
-        return self._jacobian @ self._qd
+        if self._ee_velocity is None:
+            self._ee_velocity = self._jacobian @ self._qd
+        return self._ee_velocity.copy()
 
     @property
     def joint_positions(self) -> np.ndarray:
@@ -387,8 +389,15 @@ class KukaWorld:
 
     def link_points(self) -> np.ndarray:
         """Base origin, the 7 joint positions and (last) the end effector: ``(8, 3)``."""
-        states = pb.getLinkStates(self.arm, JOINTS, computeForwardKinematics=True, physicsClientId=self.client)
-        return np.array([(0.0, 0.0, 0.0)] + [s[4] for s in states])
+        return np.array([(0.0, 0.0, 0.0)] + [s[4] for s in self._link_states()])
+
+    def _link_states(self) -> tuple:
+        """``getLinkStates`` of the 7 links, fetched once per step, when first asked for (link points,
+        link distances)."""
+        if self._states is None:
+            self._states = pb.getLinkStates(self.arm, JOINTS, computeForwardKinematics=True,
+                                            physicsClientId=self.client)
+        return self._states
 
     def render(self) -> np.ndarray | None:
         """An RGB image from a fixed camera (TinyRenderer, headless); None in the GUI, which shows itself."""
@@ -431,7 +440,7 @@ class KukaWorld:
             self._capsules = (local_a[0], local_b[0], radii,
                               np.stack([local_a[1:], local_b[1:], self._joint_axes], axis=-1))
         base_a, base_b, radii, local = self._capsules
-        states = pb.getLinkStates(self.arm, JOINTS, computeForwardKinematics=True, physicsClientId=self.client)
+        states = self._link_states()
         origins = np.array([s[4] for s in states])  # (7, 3): joint j lies at link j's frame origin
         rot = np.array([pb.getMatrixFromQuaternion(s[5]) for s in states]).reshape(-1, 3, 3)
         world = rot @ local                         # (7, 3, 3): columns a, b, axis in the world frame
@@ -465,6 +474,8 @@ class KukaWorld:
         linear, _ = pb.calculateJacobian(arm, EE_LINK, self.jacobian_point, q, self._zeros, self._zeros,
                                          physicsClientId=c)
         self._jacobian = np.array(linear)
+        self._ee_velocity = None  # J qdot, when first asked for
+        self._states = None  # every link's state, when first asked for
         self._posed = None
         self._clearance = self._measure_clearance(search)
         self.touching_obstacle = self._clearance <= 0.0

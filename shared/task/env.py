@@ -8,6 +8,7 @@ the reward of eq. (8) and the episode rules. It is registered as
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -163,29 +164,35 @@ class ArmReachEnv(gym.Env):
         return self._observation(), info
 
     def step(self, action):
-        action = np.clip(np.asarray(action, dtype=float).reshape(self.dim), -1.0, 1.0)
+        # the world is read once per step: end effector, clearance and collision feed reward, info and
+        # observation alike; 2- and 3-vectors are plain floats here (numpy's per-call cost dominates them)
+        cfg, world = self.config, self.world
+        a = np.asarray(action, dtype=float).reshape(self.dim).tolist()
+        a = [-1.0 if x < -1.0 else (1.0 if x > 1.0 else x) for x in a]  # np.clip(action, -1, 1)
+        action = np.array(a)
         command = self.command_from_action(action)
         if self._joint_rates is None:
-            self.world.step(command)
+            world.step(command)
         else:  # one step of joint rates from command_joint_rates; the action still feeds reward and observation
             joint_rates, self._joint_rates = self._joint_rates, None
-            self.world.step(command, joint_rates=joint_rates)
+            world.step(command, joint_rates=joint_rates)
         self.steps += 1
-        ee = self.world.ee_position
-        d_prev, d_curr = self.goal_distance, float(np.linalg.norm(ee - self.goal))
+        ee = world.ee_position
+        ee_floats = ee.tolist()
+        d_prev, d_curr = self.goal_distance, math.dist(ee_floats, self.goal)
         self.goal_distance = d_curr
-        collided = self.world.in_collision()
-        success = d_curr < self.config.delta_goal
-        terms = reward_terms(self.config.reward, d_prev=d_prev, d_curr=d_curr,
-                             delta_goal=self.config.delta_goal, collided=collided,
-                             action=action, prev_action=self.prev_action,
-                             visits=self.visits.visit(ee))
+        collided = world.in_collision()
+        success = d_curr < cfg.delta_goal
+        info = reward_terms(cfg.reward, d_prev=d_prev, d_curr=d_curr, delta_goal=cfg.delta_goal,
+                            collided=collided, action=a, prev_action=self.prev_action,
+                            visits=self.visits.visit(ee_floats))
+        reward = total_reward(info)
         self.prev_action = action
-        terminated = success or (collided and self.config.terminate_on_collision)
+        terminated = success or (collided and cfg.terminate_on_collision)
         truncated = (not terminated) and self.steps >= self.max_steps
-        info = {**terms, "is_success": success, "collision": collided,
-                "clearance": self.world.clearance(), "goal_distance": d_curr, "steps": self.steps}
-        return self._observation(), total_reward(terms), terminated, truncated, info
+        info.update(is_success=success, collision=collided, clearance=world.clearance(), goal_distance=d_curr,
+                    steps=self.steps)
+        return self._observation(ee), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
@@ -225,6 +232,6 @@ class ArmReachEnv(gym.Env):
         """The normalised action that commands EE velocity ``command`` (m/s)."""
         return np.clip(np.asarray(command, dtype=float) / self.config.speed_limit, -1.0, 1.0)
 
-    def _observation(self) -> np.ndarray:
-        return build_observation(self.world.ee_position, self.world.ee_velocity, self.goal,
-                                 self.world.obstacles, self.config.extended_obs)
+    def _observation(self, ee: np.ndarray | None = None) -> np.ndarray:
+        return build_observation(self.world.ee_position if ee is None else ee, self.world.ee_velocity,
+                                 self.goal, self.world.obstacles, self.config.extended_obs)

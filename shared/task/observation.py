@@ -24,6 +24,8 @@ slot (K d), obstacle velocities (K d) and radii (K).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from shared.task.scenario import MAX_OBSTACLES
@@ -39,6 +41,12 @@ def observation_size(dim: int, extended: bool = False) -> int:
 
 def observation_slices(dim: int, extended: bool = False) -> dict[str, slice]:
     """Name -> slice of each block in the observation vector."""
+    return dict(_slices(dim, extended))
+
+
+@functools.lru_cache(maxsize=8)
+def _slices(dim: int, extended: bool) -> dict[str, slice]:
+    """:func:`observation_slices`, computed once per layout (controllers unpack every step)."""
     sizes = [("ee", dim), ("obstacles", K * dim), ("goal", dim), ("ee_velocity", dim), ("mask", K)]
     if extended:
         sizes += [("goal_rel", dim), ("obstacles_rel", K * dim), ("obstacle_velocities", K * dim),
@@ -67,28 +75,37 @@ def observation_labels(dim: int, extended: bool = False) -> list[str]:
 
 def build_observation(ee: np.ndarray, ee_velocity: np.ndarray, goal: np.ndarray,
                       obstacles: ObstacleState, extended: bool = False) -> np.ndarray:
-    """Assemble the float32 observation from world quantities (see the module table)."""
+    """Assemble the float32 observation from world quantities (see the module table).
+
+    Written block by block into one float32 array (zeros where a slot is
+    empty): each value is rounded to float32 once, as a float64 concatenation
+    cast at the end would, without building the intermediate arrays.
+    """
     dim = ee.shape[0]
     n = min(obstacles.count, K)
-    slots = np.zeros((K, dim))
-    slots[:n] = obstacles.positions[:n]
-    mask = np.zeros(K)
-    mask[:n] = 1.0
-    parts = [ee, slots.ravel(), goal, ee_velocity, mask]
+    out = np.zeros(observation_size(dim, extended), dtype=np.float32)
+    out[:dim] = ee
+    out[4 * dim:5 * dim] = goal
+    out[5 * dim:6 * dim] = ee_velocity
+    if n:
+        positions = obstacles.positions[:n]
+        out[dim:dim + n * dim] = positions.ravel()
+        out[6 * dim:6 * dim + n] = 1.0
     if extended:
-        rel = np.zeros((K, dim))
-        rel[:n] = obstacles.positions[:n] - ee
-        vel = np.zeros((K, dim))
-        vel[:n] = obstacles.velocities[:n]
-        radii = np.zeros(K)
-        radii[:n] = obstacles.radii[:n]
-        parts += [goal - ee, rel.ravel(), vel.ravel(), radii]
-    return np.concatenate(parts).astype(np.float32)
+        rel = 6 * dim + K + dim          # start of the obstacles_rel block; velocities and radii follow
+        out[rel - dim:rel] = goal - ee
+        if n:
+            out[rel:rel + n * dim] = (positions - ee).ravel()
+            vel = rel + K * dim
+            out[vel:vel + n * dim] = obstacles.velocities[:n].ravel()
+            radii = vel + K * dim
+            out[radii:radii + n] = obstacles.radii[:n]
+    return out
 
 
 def unpack_observation(obs: np.ndarray, dim: int) -> dict[str, np.ndarray]:
     """The inverse of :func:`build_observation` for the paper's blocks (works on batches too)."""
-    s = observation_slices(dim)
+    s = _slices(dim, False)
     obs = np.asarray(obs)
     return {
         "ee": obs[..., s["ee"]],

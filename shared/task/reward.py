@@ -76,10 +76,20 @@ def r_coll(collided: bool, w: float) -> float:
     return -w if collided else 0.0
 
 
-def r_move(action: np.ndarray, prev_action: np.ndarray, w: float) -> float:
-    """Motion-smoothness penalty (the paper's r_move, defined here): ``-w ||a_t - a_{t-1}||^2``."""
-    diff = np.asarray(action, dtype=float) - np.asarray(prev_action, dtype=float)
-    return -w * float(diff @ diff)
+def r_move(action, prev_action, w: float) -> float:
+    """Motion-smoothness penalty (the paper's r_move, defined here): ``-w ||a_t - a_{t-1}||^2``.
+
+    ``action`` and ``prev_action``: arrays or sequences of floats (the env passes floats: a
+    2- or 3-vector costs less in plain arithmetic than in numpy calls).
+    """
+    squares = 0.0
+    for a, b in zip(_floats(action), _floats(prev_action), strict=True):
+        squares += (a - b) * (a - b)
+    return -w * squares
+
+
+def _floats(x) -> list[float]:
+    return x.tolist() if isinstance(x, np.ndarray) else [float(v) for v in x]
 
 
 def r_expl(visits: int, w: float) -> float:
@@ -97,9 +107,11 @@ class VisitCounter:
     def reset(self) -> None:
         self.counts.clear()
 
-    def visit(self, position: np.ndarray) -> int:
-        """Count a visit to ``position``'s cell and return that cell's count so far."""
-        key = tuple(np.floor(np.asarray(position) / self.cell).astype(int).tolist())
+    def visit(self, position) -> int:
+        """Count a visit to ``position``'s cell (an array or a sequence of floats) and return that cell's
+        count so far."""
+        cell = self.cell
+        key = tuple(math.floor(x / cell) for x in _floats(position))
         n = self.counts.get(key, 0) + 1
         self.counts[key] = n
         return n
@@ -108,7 +120,10 @@ class VisitCounter:
 def reward_terms(cfg: RewardConfig, *, d_prev: float, d_curr: float, delta_goal: float,
                  collided: bool, action: np.ndarray, prev_action: np.ndarray,
                  visits: int) -> dict[str, float]:
-    """All seven terms of eq. (8) for one control step, keyed ``r_dist`` ... ``r_expl``."""
+    """All seven terms of eq. (8) for one control step, keyed ``r_dist`` ... ``r_expl``.
+
+    The env adds its other info entries to this dict (it is new every call).
+    """
     return {
         "r_dist": r_dist(d_curr, cfg.w_dist),
         "r_prog": r_prog(d_prev, d_curr, cfg.w_prog),
