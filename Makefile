@@ -30,5 +30,18 @@ bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c constraints.txt -e ".[bench]"
 	$(BIN)/arl bench all
 
+# The README's replays, one small GIF per stage (docs/replay_2d.gif, docs/replay_3d.gif, < 1 MB each):
+# PPO+SMDP+MPC trained 40k steps in 2D (the demo's quick check), lifted to 3D and trained 2k steps there
+# (arl promote), each replayed on a validation scenario where options, MPC avoidance and MPC goal act.
+.PHONY: gifs
+GIF_RUNS := outputs/gifs
+gifs: $(STAMP)
+	test -f $(GIF_RUNS)/run_2d/checkpoints/latest.pt || $(BIN)/arl train --stage 2d --algo ppo-smdp-mpc \
+		--preset quick --timesteps 40000 --seed 0 --out $(GIF_RUNS)/run_2d
+	test -f $(GIF_RUNS)/run_3d/checkpoints/latest.pt || $(BIN)/arl promote $(GIF_RUNS)/run_2d \
+		--out $(GIF_RUNS)/run_3d --timesteps 2048
+	$(BIN)/arl replay $(GIF_RUNS)/run_2d --scenario static-02 --size 360x360 --out docs/replay_2d.gif
+	$(BIN)/arl replay $(GIF_RUNS)/run_3d --scenario static-06 --size 360x360 --out docs/replay_3d.gif
+
 clean:
 	rm -rf $(VENV) outputs runs .pytest_cache .ruff_cache
