@@ -187,7 +187,7 @@ def _add_compare_parser(sub) -> None:
     co = sub.add_parser("compare", help="train and compare PPO, PPO+SMDP, PPO+SMDP+MPC and baselines",
                         description="Train PPO, PPO+SMDP and PPO+SMDP+MPC with identical budgets, seeds, "
                                     "curriculum and suite, evaluate them and the baselines (mpc, greedy, "
-                                    "random), and write the paper's Table I with 95 %% bootstrap intervals "
+                                    "random), and write the paper's Table I with 95 % bootstrap intervals "
                                     "and Figs. 5-9 (resumable, on a local process pool or on Ray).")
     co.add_argument("--stage", default="2d")
     co.add_argument("--preset", default="quick", choices=("quick", "paper"))
