@@ -20,7 +20,7 @@ def test_greedy_beats_hold_and_same_seed_gives_same_numbers():
     hold = evaluate(make_controller("hold", 2), suite)
     assert greedy == again
     assert greedy["summary"]["success_rate"] > hold["summary"]["success_rate"] == 0.0
-    assert set(greedy["groups"]) == {"open", "static", "moving", "fast"}
+    assert set(greedy["groups"]) == {s.group for s in suite} and "open" in greedy["groups"]
     assert greedy["groups"]["open"]["success_rate"] == 1.0   # nothing in the way: straight line works
     r1 = evaluate(make_controller("random", 2, seed=5), suite)
     r2 = evaluate(make_controller("random", 2, seed=5), suite)
@@ -33,13 +33,14 @@ def _arl(*args, cwd=None):
 
 def test_arl_evaluate_end_to_end_on_a_small_suite(tmp_path):
     suite_file = tmp_path / "suite.json"
-    save_suite(generate_suite("2d", 1, 3, seed=2), suite_file)
+    suite = generate_suite("2d", 1, 3, seed=2)
+    save_suite(suite, suite_file)
     out = tmp_path / "results.json"
     rec = tmp_path / "rec"
     proc = _arl("evaluate", "--stage", "2d", "--controller", "greedy", "--suite", str(suite_file),
                 "--out", str(out), "--record", str(rec))
     assert proc.returncode == 0, proc.stderr
-    assert "success" in proc.stdout and "static" in proc.stdout
+    assert "success" in proc.stdout and all(s.group in proc.stdout for s in suite)  # a row per group
     results = json.loads(out.read_text())
     # the three result keys of evaluate(), and what `arl replay` needs to run an episode again
     assert set(results) == {"summary", "groups", "episodes", "source"}
