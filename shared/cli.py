@@ -90,9 +90,14 @@ def _dim(stage: str) -> int:
 
 def cmd_suite(args) -> int:
     from shared.task.scenario import save_suite
-    from shared.task.suites import default_suite, generate_suite
+    from shared.task.suites import default_suite, generate_suite, kind_suite
 
-    if args.level is None:
+    if args.kind and args.level is not None:
+        raise ToolkitError("give --kind or --level, not both")
+    if args.kind:
+        kinds = "all" if "all" in args.kind else args.kind
+        suite = kind_suite(args.stage, kinds, per_kind=args.n, seed=args.seed)
+    elif args.level is None:
         suite = default_suite(args.stage, per_level=args.n, seed=args.seed)
     else:
         suite = generate_suite(args.stage, args.level, args.n, seed=args.seed)
@@ -510,8 +515,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     su = sub.add_parser("suite", help="write a seeded scenario suite to JSON")
     su.add_argument("--stage", default="2d")
-    su.add_argument("--level", type=int, help="difficulty 0-3 (default: all levels)")
-    su.add_argument("-n", type=int, default=5, help="scenarios (per level without --level)")
+    su.add_argument("--level", type=int, help="difficulty level 0-6 (see shared.task.suites.LEVELS; "
+                                              "default: levels 0-3)")
+    su.add_argument("--kind", action="append", metavar="KIND",
+                    help="scene kind (open, blocker, wall, crossing, three-moving, collision-course, or all); "
+                         "repeat for several")
+    su.add_argument("-n", type=int, default=5, help="scenarios (per level without --level, per kind with --kind)")
     su.add_argument("--seed", type=int, default=0)
     su.add_argument("--out", required=True)
     su.set_defaults(func=cmd_suite)

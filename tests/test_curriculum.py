@@ -41,8 +41,8 @@ def test_disabled_curriculum_trains_at_the_env_difficulty():
     assert training_levels(cfg) == (0, 1)
     off = replace(cfg, curriculum=CurriculumConfig(enabled=False), env=replace(cfg.env, difficulty=2))
     assert training_levels(off) == (2,)
-    assert {s.group for s in validation_suite(off)} == {"moving"}
-    assert {s.group for s in validation_suite(cfg)} == {"open", "static"}
+    assert {s.group for s in validation_suite(off)} == {"crossing"}
+    assert {s.group for s in validation_suite(cfg)} == {"open", "blocker"}
 
 
 def test_state_round_trip_resumes_mid_level():

@@ -88,12 +88,12 @@ def test_error_names_the_index_of_a_later_scenario():
         parse_suite([GOOD, {"name": "second", "stage": "2d", "goal": [5, 5]}], "s.json")
 
 
-def test_generated_suites_are_seeded_valid_and_named_by_level():
+def test_generated_suites_are_seeded_valid_and_named_by_kind():
     a = generate_suite("2d", 2, 6, seed=3)
     b = generate_suite("2d", 2, 6, seed=3)
     assert a == b
-    assert [s.name for s in a] == [f"moving-{i:02d}" for i in range(1, 7)]
-    assert all(2 <= len(s.obstacles) <= 3 for s in a)
+    assert [s.name for s in a] == [f"crossing-{i:02d}" for i in range(1, 7)]  # level 2: obstacles crossing the path
+    assert all(1 <= len(s.obstacles) <= 2 for s in a)
     # round trip through the JSON validator
     assert parse_suite([s.to_dict() for s in default_suite("2d", per_level=3)], "gen") == default_suite("2d", 3)
     assert generate_suite("2d", 2, 6, seed=4) != a

@@ -10,8 +10,7 @@ from shared.runs.registry import make_controller
 from shared.task.env import ArmReachEnv, EnvConfig
 from shared.task.observation import observation_labels, observation_size, unpack_observation
 from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from shared.task.suites import default_suite, generate_suite
-from shared.world.geometry import points_to_polyline_distance
+from shared.task.suites import START_CLEARANCE, default_suite, generate_suite
 from shared.world.stages import get_stage
 from stage2_3d import kinematics
 
@@ -143,12 +142,10 @@ def test_default_suite_gives_sensible_3d_tasks():
         assert arm[1:, 2].min() > 0.1
         _, info = env.reset(options={"scenario": s})
         assert not info["collision"] and not env.world.touching_floor
-        if s.obstacles:  # spheres start off the arm: exact clearance, and the generator's own bound
-            assert info["clearance"] > 0.05
-            centres = np.array([o.position for o in s.obstacles])
-            assert np.all(points_to_polyline_distance(centres, arm) - SPEC.link_radius
-                          > np.array([o.radius for o in s.obstacles]))
-    assert {len(s.obstacles) for s in suite if s.group == "fast"} == {3}
+        if s.obstacles:  # spheres start off the arm's link capsules by the generator's margin
+            assert info["clearance"] >= START_CLEARANCE - 1e-9
+    assert {s.group for s in suite} == {"open", "blocker", "crossing", "three-moving"}
+    assert {len(s.obstacles) for s in suite if s.group == "three-moving"} == {3}
     env.close()
 
 

@@ -1,9 +1,10 @@
 """Curriculum learning (the paper's contribution 3, section VII-A).
 
 Training starts on the easiest level of :data:`shared.task.suites.LEVELS` (open
-reaching) and moves up one level -- more, larger and faster obstacles, farther
-goals -- once the rolling success rate over the last ``window`` episodes at the
-current level reaches ``promote_at``. The paper gives no schedule; this rule
+reaching) and moves up one level -- a static blocker, obstacles crossing the
+path, three moving obstacles, a wall to go around, an obstacle coming at the
+arm, then every kind mixed -- once the rolling success rate over the last
+``window`` episodes at the current level reaches ``promote_at``. The paper gives no schedule; this rule
 and its thresholds are this toolkit's, and configurable.
 """
 
@@ -21,8 +22,9 @@ class CurriculumConfig(Section):
 
     enabled: bool = True
     """Use the curriculum; False trains at the env config's ``difficulty`` throughout."""
-    levels: tuple[int, ...] = (0, 1, 2, 3)
-    """Difficulty levels (indices into ``shared.task.suites.LEVELS``), easiest first."""
+    levels: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
+    """Difficulty levels (indices into ``shared.task.suites.LEVELS``), easiest first; the default climbs
+    the whole ladder and ends on every scene kind mixed."""
     promote_at: float = 0.6
     """Rolling success rate at which the next level starts."""
     window: int = 40

@@ -1,0 +1,193 @@
+"""The scene kinds of shared.task.suites, the ladder that reaches them, and the committed suites."""
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared.runs.config import TrainConfig, make_preset
+from shared.runs.evaluation import evaluate
+from shared.runs.registry import make_controller
+from shared.runs.training import validation_suite
+from shared.task.curriculum import CurriculumConfig
+from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
+from shared.task.suites import (
+    KINDS,
+    LEVELS,
+    REACTION_TIME,
+    START_CLEARANCE,
+    base_segment,
+    generate_suite,
+    kind_suite,
+    obstacle_paths,
+    rejection_reason,
+    resting_hit_time,
+)
+from shared.world.geometry import points_to_segments_distance
+from shared.world.stages import get_stage
+
+SUITES = Path(__file__).resolve().parent.parent / "suites"
+STAGES = ("2d", "3d")
+
+
+@pytest.fixture(scope="module", params=STAGES)
+def drawn(request):
+    stage = request.param
+    return stage, kind_suite(stage, KINDS, per_kind=3, seed=11)
+
+
+def _segment_gap(centre, start, goal):
+    """Distance (m) from a point to the straight start-goal segment."""
+    return float(points_to_segments_distance(np.asarray(centre)[None], np.asarray(start)[None],
+                                             np.asarray(goal)[None])[0, 0])
+
+
+def test_every_kind_draws_valid_named_deterministic_scenes(drawn):
+    stage, suite = drawn
+    assert [s.name for s in suite] == [f"{k}-{i:02d}" for k in KINDS for i in (1, 2, 3)]
+    assert kind_suite(stage, KINDS, per_kind=3, seed=11) == suite
+    assert kind_suite(stage, KINDS, per_kind=3, seed=12) != suite
+    # a kind's scenes do not depend on which other kinds are asked for
+    assert kind_suite(stage, ["wall"], per_kind=3, seed=11) == [s for s in suite if s.group == "wall"]
+    assert parse_suite([s.to_dict() for s in suite], "drawn") == suite   # the scenario checks pass
+    assert all(rejection_reason(s) is None for s in suite)
+
+
+def test_each_kind_has_its_geometry(drawn):
+    stage, suite = drawn
+    spec = get_stage(stage)
+    for s in suite:
+        start = spec.link_points(np.asarray(s.start_joints))[-1]
+        moving = [np.linalg.norm(o.velocity) > 0 for o in s.obstacles]
+        counts = {"open": {0}, "blocker": {1}, "wall": {3}, "crossing": {1, 2}, "three-moving": {3},
+                  "collision-course": {1}}
+        assert len(s.obstacles) in counts[s.group], s.name
+        if s.group in ("blocker", "wall"):
+            assert not any(moving)
+            # the straight path runs into it
+            assert min(_segment_gap(o.position, start, s.goal) - o.radius for o in s.obstacles) < 0, s.name
+        if s.group == "wall":
+            c = np.array([o.position for o in s.obstacles])
+            r = s.obstacles[0].radius
+            assert np.all(np.linalg.norm(np.diff(c, axis=0), axis=1) <= 2 * r + 1e-9)  # touching or overlapping
+        if s.group in ("crossing", "three-moving", "collision-course"):
+            assert all(moving)
+        if s.group in ("crossing", "three-moving"):
+            # every obstacle's path crosses the straight line to the goal within the episode
+            paths = obstacle_paths(s.obstacles, spec.workspace_low, spec.workspace_high, s.max_steps)
+            for k, o in enumerate(s.obstacles):
+                gaps = points_to_segments_distance(paths[:, k], np.asarray(start)[None], np.asarray(s.goal)[None])
+                assert gaps.min() < o.radius, s.name
+
+
+def test_obstacles_start_clear_of_the_arm_and_never_sweep_its_base(drawn):
+    stage, suite = drawn
+    spec = get_stage(stage)
+    a, b, base_radius = base_segment(spec)
+    from shared.task.env import ArmReachEnv
+
+    env = ArmReachEnv(stage)
+    for s in suite:
+        _, info = env.reset(options={"scenario": s})
+        assert not info["collision"]
+        assert info["clearance"] >= START_CLEARANCE - 1e-9 or not s.obstacles
+        paths = obstacle_paths(s.obstacles, spec.workspace_low, spec.workspace_high, s.max_steps)
+        for k, o in enumerate(s.obstacles):
+            assert points_to_segments_distance(paths[:, k], a[None], b[None]).min() > o.radius + base_radius
+        hit = resting_hit_time(s)
+        assert hit is None or hit >= REACTION_TIME
+    env.close()
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_an_obstacle_sweeping_through_the_base_is_rejected(stage):
+    spec = get_stage(stage)
+    a, b, base_radius = base_segment(spec)
+    goal = {"2d": (0.6, 0.4), "3d": (0.5, 0.2, 0.5)}[stage]
+    # starts in a corner of the workspace, far from the arm, and heads straight for the base
+    corner = np.array(spec.workspace_low) + 0.15
+    corner[-1] = max(corner[-1], 0.5 * (a[-1] + b[-1])) if stage == "3d" else corner[-1]
+    target = 0.5 * (a + b)
+    velocity = 0.15 * (target - corner) / np.linalg.norm(target - corner)
+    obstacle = ObstacleSpec(tuple(corner), 0.08, tuple(velocity))
+    scene = Scenario("sweeper", stage, goal, start_joints=spec.default_start_joints, obstacles=(obstacle,))
+    assert "sweeps through the arm's fixed base" in rejection_reason(scene)
+    # the same obstacle moving away from the base is fine
+    away = replace(scene, obstacles=(replace(obstacle, velocity=(0.0,) * spec.dim),))
+    assert rejection_reason(away) is None
+
+
+def test_a_goal_covered_from_the_earliest_arrival_to_the_end_is_rejected():
+    spec = get_stage("2d")
+    start = spec.link_points(np.asarray(spec.default_start_joints))[-1]
+    goal = start + 0.8 * np.array([0.6, -0.8])   # 0.8 m away: 1.6 s at the speed limit
+    # a slow, large obstacle that reaches the goal at ~1.4 s and covers it for ~2.8 s; the episode lasts 2.5 s
+    towards = np.array([0.0, 1.0])
+    obstacle = ObstacleSpec(tuple(goal - 0.22 * towards), 0.12, tuple(0.1 * towards))
+    scene = Scenario("late", "2d", tuple(goal), start_joints=spec.default_start_joints, obstacles=(obstacle,),
+                     max_steps=50)
+    assert rejection_reason(scene) == "obstacles cover the goal from the earliest arrival to the end of the episode"
+    assert rejection_reason(replace(scene, max_steps=400)) is None   # later on, the goal is free again
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_collision_course_scenes_hit_the_resting_arm_under_hold(stage):
+    suite = kind_suite(stage, ["collision-course"], per_kind=3, seed=5)
+    results = evaluate(make_controller("hold", get_stage(stage).dim), suite, stage=stage)
+    assert [e["collided"] for e in results["episodes"]] == [True] * 3
+    for s, e in zip(suite, results["episodes"]):
+        assert REACTION_TIME <= resting_hit_time(s) <= 4.0
+        assert e["steps"] * 0.05 == pytest.approx(resting_hit_time(s), abs=0.2)  # when the generator says
+
+
+def test_the_ladder_starts_open_and_the_default_curriculum_reaches_every_kind():
+    assert LEVELS[0].kinds == ("open",)
+    reached = {k for i in CurriculumConfig().levels for k in LEVELS[i].kinds}
+    assert reached == set(KINDS)
+    mixed = generate_suite("2d", len(LEVELS) - 1, 2 * len(KINDS), seed=0)
+    assert [s.group for s in mixed] == list(KINDS) * 2   # every kind in turn, each numbered on its own
+    assert mixed[len(KINDS)].name == "open-02"
+
+
+def _contents(scenario: Scenario) -> str:
+    """A scenario's task without its name and seed: start, goal, obstacles, workspace, length."""
+    d = scenario.resolved().to_dict()
+    d.pop("name")
+    d.pop("seed")
+    return json.dumps(d, sort_keys=True)
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_validation_tuning_and_heldout_suites_share_no_scenario(stage):
+    heldout = load_suite(SUITES / f"heldout_{stage}.json")
+    tune = load_suite(SUITES / f"tune_{stage}.json")
+    assert {s.group for s in heldout} == {s.group for s in tune} == set(KINDS)
+    validation = validation_suite(make_preset("quick", "ppo", stage))
+    validation += validation_suite(TrainConfig(stage=stage, eval_episodes=2 * len(LEVELS)))  # every level
+    sets = {"heldout": {_contents(s) for s in heldout}, "tune": {_contents(s) for s in tune},
+            "validation": {_contents(s) for s in validation}}
+    assert len(sets["heldout"]) == len(heldout) and len(sets["tune"]) == len(tune)
+    assert not sets["heldout"] & sets["tune"]
+    assert not sets["heldout"] & sets["validation"]
+    assert not sets["tune"] & sets["validation"]
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_the_committed_suites_are_valid(stage):
+    for name in ("heldout", "tune"):
+        suite = load_suite(SUITES / f"{name}_{stage}.json")
+        assert all(s.stage == stage for s in suite)
+        assert all(rejection_reason(s) is None for s in suite), name
+
+
+def test_arl_suite_writes_the_kinds_asked_for(tmp_path, capsys):
+    from shared.cli import main
+
+    out = tmp_path / "walls.json"
+    assert main(["suite", "--stage", "2d", "--kind", "wall", "--kind", "blocker", "-n", "2", "--seed", "4",
+                 "--out", str(out)]) == 0
+    assert load_suite(out) == kind_suite("2d", ["wall", "blocker"], per_kind=2, seed=4)
+    assert main(["suite", "--kind", "ridge", "--out", str(out)]) == 2
+    assert "unknown scene kind 'ridge'" in capsys.readouterr().err
