@@ -148,6 +148,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--steps", type=int, default=8192, help="timesteps per training call (a multiple of 2048)")
     parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median reported)")
     parser.add_argument("--async-envs", action="store_true", help="also time ours with 2 async env copies")
+    parser.add_argument("--profile", action="store_true", help="also print the top entries of a profile of ours")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     ours_cfg = our_config(args.steps)
@@ -178,6 +179,12 @@ def main(argv=None) -> dict:
     result["ratio_median_of_rounds"] = statistics.median(result["ratio_per_round"])
     if ours_async:
         result["ours_async2"] = statistics.median(ours_async)
+    if args.profile:  # one more training call of ours, under cProfile (benchmarks.bench_env.profile_top)
+        from benchmarks.bench_env import profile_top
+
+        with tempfile.TemporaryDirectory() as tmp:
+            result["profile"] = profile_top(lambda: run_ours(args.steps, Path(tmp) / "profile"))
+        print("profile of one training call of ours (cProfile, CPU time, by own time):\n" + result["profile"])
     print(f"median: ours {result['ours']:.0f}  sb3 {result['sb3']:.0f}  ratio {result['ratio']:.2f}x; "
           f"median of the rounds' ratios {result['ratio_median_of_rounds']:.2f}x "
           f"(bar >= 2x: {'PASS' if result['ratio_median_of_rounds'] >= 2.0 else 'FAIL'})")
