@@ -16,17 +16,23 @@ records, never from a simulator, so both stages share one renderer. Each frame s
 The 3D stage is seen through a fixed orthographic camera (``azimuth``,
 ``elevation``) with the floor grid, the workspace box and shadows on the floor
 (a sphere's orthographic image is a circle of its own radius, its shadow an
-ellipse), drawn back to front. Measured on this toolkit's machine (one core of
-two shared), this reads better than PyBullet's TinyRenderer (whose default
-camera shows the arm small, cannot draw the waypoint, the plan or the caption,
-and needs the simulator at replay time) and is faster: ~10 ms per frame
-against 25-45 ms for a 320x240-480x360 TinyRenderer image. A 400-step episode
-renders and encodes in a few seconds in either stage.
+ellipse), drawn back to front. This reads better than PyBullet's TinyRenderer
+(whose fixed camera shows the arm small, and which cannot draw the waypoint,
+the plan or the caption) and is much faster: measured in CPU time on this
+toolkit's machine, a TinyRenderer image costs 29 ms at 320x240 and 72 ms at
+480x480, a whole replay frame here 6 ms (2D) and 7 ms (3D) at 480x480. A
+400-step episode becomes a 480x480 GIF in 3.0 s (2D) and 3.7 s (3D) of CPU
+(10-11 s of wall clock with eight processes on two cores).
 
 Speed comes from two choices: the figure is built once and only the moving
-artists are redrawn over a cached background (matplotlib blitting), and the
-GIF is written by Pillow with one palette for the whole episode (taken from a
-few sample frames) instead of one per frame, which is also what keeps GIFs small.
+artists are redrawn over a cached background (matplotlib blitting; the
+caption, which changes every frame, is drawn by Pillow: as matplotlib text it
+took 60% of a frame), and the GIF is written by Pillow with one palette for
+the whole episode (taken from a few sample frames) instead of one per frame.
+Measured on 400 frames of 480x480: imageio's GIF writer took 8.9 s where this
+takes 1.4 s, and matplotlib's FuncAnimation with PillowWriter 14.5 s for the
+whole replay. Pixels that did not change since the last frame are written
+transparent, which halves the file.
 
 Frames: with ``stride`` s a replay shows the recorded states ``0, s, 2s, ...``
 and always the last one (:func:`frame_indices`); stride 1 gives ``T + 1``
@@ -98,6 +104,8 @@ class ReplayOptions:
             raise ToolkitError(f"replay stride must be >= 1, got {self.stride}")
         if self.length is not None and self.length <= 0:
             raise ToolkitError(f"replay length must be > 0 seconds, got {self.length}")
+        if self.hold < 0 or self.trail < 0:
+            raise ToolkitError(f"replay hold and trail must be >= 0, got {self.hold} and {self.trail}")
         if self.format not in FORMATS:
             raise ToolkitError(f"unknown replay format {self.format!r}; known: {', '.join(FORMATS)}")
 
