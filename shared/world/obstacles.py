@@ -49,8 +49,9 @@ class ObstacleField:
 
     All obstacles move in one array operation per step; the centre bounds of
     :func:`reflect_in_box` (which depend only on the radii and the box) are
-    computed at :meth:`reset`, and :meth:`state` makes its copies once per
-    state, however often it is asked for.
+    computed once per radii and box. The field never changes its arrays in
+    place, it replaces them, so :meth:`state` hands out the arrays themselves,
+    read-only, instead of copies (once per state, however often it is asked for).
     """
 
     def __init__(self, dim: int, low: np.ndarray, high: np.ndarray):
@@ -97,12 +98,11 @@ class ObstacleField:
         self.positions, self.velocities = self.peek(dt)
 
     def state(self) -> ObstacleState:
-        """The current obstacles as read-only copies (the same object until the field moves)."""
+        """The current obstacles, read-only (the same object until the field moves)."""
         key = self._state_of
         if key is None or key[0] is not self.positions or key[1] is not self.velocities or key[2] is not self.radii:
-            arrays = [self.positions.copy(), self.velocities.copy(), self.radii.copy()]
-            for a in arrays:
+            for a in (self.positions, self.velocities, self.radii):
                 a.flags.writeable = False
-            self._state = ObstacleState(*arrays)
+            self._state = ObstacleState(self.positions, self.velocities, self.radii)
             self._state_of = (self.positions, self.velocities, self.radii)
         return self._state
