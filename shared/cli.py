@@ -296,9 +296,8 @@ def _evaluation_source(args) -> dict:
 
 
 def _run_env_config(config):
-    # a run's env settings; TrainConfig.env became the EnvConfig itself (it was a dict behind env_config())
-    env = config.env_config() if callable(getattr(config, "env_config", None)) else config.env
-    return replace(env, max_steps=None)  # each scenario's own max_steps, as arl evaluate
+    # the run's env settings (observation layout, reward, speed); each scenario's own max_steps, as arl evaluate
+    return replace(config.env, max_steps=None)
 
 
 def _replay_from_run(path: Path, args):
