@@ -4,8 +4,8 @@ A replay is drawn from the trajectory that :class:`shared.runs.evaluation.Trajec
 records, never from a simulator, so both stages share one renderer. Each frame shows
 
 * the arm, coloured by the layer that acted in that state (:data:`LAYER_COLORS`:
-  the option's P-control, the MPC toward the goal or around an obstacle, the
-  MPC alone, a flat policy), as thick as the stage's links;
+  the option's P-control, the MPC toward the goal, around an obstacle or as the
+  options' safety filter, the MPC alone, a flat policy), as thick as the stage's links;
 * the obstacles with a short motion trail, the goal with its success radius,
   the end-effector path so far;
 * the running option's waypoint (a cross, dotted from the end effector) and,
@@ -60,9 +60,9 @@ from PIL import Image, ImageDraw
 from shared.errors import ToolkitError
 
 #: arm colour per acting layer (:mod:`shared.control.hybrid` names them); others get FALLBACK_COLORS
-LAYER_COLORS = {"option": "#1f77b4", "mpc-goal": "#2ca02c", "mpc-avoid": "#ff7f0e", "mpc": "#9467bd",
-                "policy": "#17becf", None: "#555555"}
-FALLBACK_COLORS = ("#8c564b", "#e377c2", "#bcbd22", "#7f7f7f")
+LAYER_COLORS = {"option": "#1f77b4", "mpc-goal": "#2ca02c", "mpc-avoid": "#ff7f0e", "mpc-filter": "#e377c2",
+                "mpc": "#9467bd", "policy": "#17becf", None: "#555555"}
+FALLBACK_COLORS = ("#8c564b", "#bcbd22", "#7f7f7f")
 FORMATS = ("auto", "gif", "mp4", "none")
 #: colours of a GIF's palette, and the index (outside them) that marks a pixel unchanged since the last frame
 GIF_COLORS, UNCHANGED = 128, 255
