@@ -406,7 +406,7 @@ def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) 
                   "sha256": digest},
         "env": _plain(config_to_dict(evaluation_env_config(config))),
         "bootstrap": {"reps": config.bootstrap_reps, "confidence": config.confidence, "seed": config.bootstrap_seed,
-                      "method": "stratified bootstrap over runs and scenarios (scenarios within scene kind), "
+                      "method": "stratified bootstrap over scenarios and runs (runs within each scenario; rliable, task_bootstrap=True), "
                                 "percentile interval"},
         "metrics": [{"key": m.key, "label": m.label, "scale": m.scale, "digits": m.digits} for m in report.METRICS],
         "methods": methods,

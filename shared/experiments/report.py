@@ -365,8 +365,8 @@ def format_results_section(results: dict[str, Any]) -> str:
              f"Evaluation suite: {suite['source']}, {suite['scenarios']} scenarios "
              f"({', '.join(f'{g} {n}' for g, n in suite['groups'].items())}); curriculum "
              + (f"levels {results['curriculum']}" if results["curriculum"] else "off") + ".",
-             f"Each cell: mean [{100 * conf:.0f} % CI], a stratified bootstrap ({reps:,} replicates) over runs "
-             "and scenarios (scenarios resampled within each scene kind; see shared.experiments.report). "
+             f"Each cell: mean [{100 * conf:.0f} % CI], a stratified bootstrap ({reps:,} replicates) over scenarios "
+             "and runs (runs resampled within each scenario, as rliable does; see shared.experiments.report). "
              "mpc and greedy are deterministic: one run, so their interval is over scenarios only; "
              "random's runs are its controller seeds.",
              ""]
