@@ -23,9 +23,12 @@ def damped_least_squares(jacobian: np.ndarray, velocity: np.ndarray, damping: fl
     overhead; other sizes go to ``np.linalg.solve``. Both agree to rounding.
     """
     jjt = jacobian @ jacobian.T
-    jjt.flat[:: jjt.shape[0] + 1] += damping * damping
     if jjt.shape[0] == 3:
-        return jacobian.T @ np.array(_solve_3x3(jjt.tolist(), np.ravel(velocity).tolist()))
+        a = jjt.tolist()
+        for i in range(3):
+            a[i][i] += damping * damping
+        return jacobian.T @ np.array(_solve_3x3(a, np.ravel(velocity).tolist()))
+    jjt.flat[:: jjt.shape[0] + 1] += damping * damping
     return jacobian.T @ np.linalg.solve(jjt, velocity)
 
 
@@ -83,8 +86,9 @@ def clip_speed(command: np.ndarray, speed_limit: float) -> np.ndarray:
 
 
 def scale_to_limits(joint_rates: np.ndarray, limits: np.ndarray) -> np.ndarray:
-    """Scale all joint rates by one factor so none exceeds its limit (keeps the Cartesian direction)."""
-    ratio = np.max(np.abs(joint_rates) / limits)
+    """Scale all joint rates by one factor so none exceeds its limit (one per joint; keeps the Cartesian direction)."""
+    # max |rate| / limit on floats: a handful of joints, where numpy's per-call cost is most of the work
+    ratio = max(abs(r) / lim for r, lim in zip(np.ravel(joint_rates).tolist(), np.ravel(limits).tolist()))
     return joint_rates / ratio if ratio > 1.0 else joint_rates
 
 
