@@ -32,7 +32,7 @@ bench: $(STAMP)
 
 # The README's replays, one small GIF per stage (docs/replay_2d.gif, docs/replay_3d.gif, < 1 MB each):
 # PPO+SMDP+MPC trained 40k steps in 2D (the demo's quick check), lifted to 3D and trained 2k steps there
-# (arl promote), each replayed on a validation scenario where options, MPC avoidance and MPC goal act.
+# (arl promote), each replayed on the first blocker scene of its stage's held-out suite (suites/README.md).
 .PHONY: gifs
 GIF_RUNS := outputs/gifs
 gifs: $(STAMP)
@@ -40,8 +40,10 @@ gifs: $(STAMP)
 		--preset quick --timesteps 40000 --seed 0 --out $(GIF_RUNS)/run_2d
 	test -f $(GIF_RUNS)/run_3d/checkpoints/latest.pt || $(BIN)/arl promote $(GIF_RUNS)/run_2d \
 		--out $(GIF_RUNS)/run_3d --timesteps 2048
-	$(BIN)/arl replay $(GIF_RUNS)/run_2d --scenario static-02 --size 360x360 --out docs/replay_2d.gif
-	$(BIN)/arl replay $(GIF_RUNS)/run_3d --scenario static-06 --size 360x360 --out docs/replay_3d.gif
+	$(BIN)/arl replay $(GIF_RUNS)/run_2d --suite suites/heldout_2d.json --scenario blocker-01 \
+		--size 360x360 --out docs/replay_2d.gif
+	$(BIN)/arl replay $(GIF_RUNS)/run_3d --suite suites/heldout_3d.json --scenario blocker-01 \
+		--size 360x360 --out docs/replay_3d.gif
 
 clean:
 	rm -rf $(VENV) outputs runs .pytest_cache .ruff_cache

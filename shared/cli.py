@@ -387,7 +387,7 @@ def _add_replay_parser(sub) -> None:
                                      "evaluate --out: the controller and scenarios recorded there.")
     re_.add_argument("source", metavar="RESULTS_OR_RUN",
                      help="a run directory, a checkpoint .pt, or a results JSON written by arl evaluate --out")
-    re_.add_argument("--scenario", required=True, help="scenario name, e.g. static-02")
+    re_.add_argument("--scenario", required=True, help="scenario name, e.g. blocker-01")
     re_.add_argument("--out", help="the .gif or .mp4 to write (default: RUN/replays/NAME.gif or beside the JSON)")
     re_.add_argument("--suite", help="with a run: take the scenario from this suite file instead")
     _add_replay_options(re_)
