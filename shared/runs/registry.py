@@ -22,6 +22,7 @@ CONTROLLERS: dict[str, str] = {
     "random": "shared.control.baselines:RandomController",
     "greedy": "shared.control.baselines:GreedyController",
     "mpc": "shared.control.hybrid:MPCBaselineController",
+    "planner": "shared.control.planner:PlannerController",
     "ppo": "shared.runs.agents:checkpoint_controller",
     "ppo-smdp": "shared.runs.agents:checkpoint_controller",
     "ppo-smdp-mpc": "shared.runs.agents:checkpoint_controller",
