@@ -34,6 +34,12 @@ TINY_CONFIG = dict(seeds=(0, 1), timesteps=TIMESTEPS, overrides=("n_steps=64", "
                                                                   "checkpoint_every=256"))
 
 
+def baseline_jobs() -> int:
+    """Baseline evaluations of the tiny compare: deterministic rows once, the others once per seed."""
+    rows = CompareConfig().rows()
+    return sum(1 if m in compare_module.DETERMINISTIC else 2 for m in rows if m not in LEARNED)
+
+
 def tiny_suite(path):
     """One scenario of every scene kind, 60 steps at most (the MPC rows cost ~3 ms a step)."""
     save_suite(default_suite("2d", per_level=1, seed=3, max_steps=60), path)
@@ -145,7 +151,7 @@ def test_ray_backend_gives_the_local_table_and_resumes_a_local_sweep(tiny, local
     _interrupt(resumed / "runs" / "ppo_s0")
     config = CompareConfig(suite_file=str(root / "suite4.json"), backend="ray", **TINY_CONFIG)
     results = run_comparison(config, resumed, progress=False)
-    assert (results["jobs_run"], results["jobs_reused"]) == (1, 9)
+    assert (results["jobs_run"], results["jobs_reused"]) == (1, 6 + baseline_jobs() - 1)
     assert results["methods"]["ppo"]["runs"][0]["steps_trained"] == TIMESTEPS
 
 
@@ -163,7 +169,7 @@ def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(t
     out = root / "out"
     latest = {p.parent.parent.name: p.stat().st_mtime_ns for p in out.glob("runs/*/checkpoints/latest.pt")}
     baselines = {p.name: p.stat().st_mtime_ns for p in out.glob("baselines/*.json")}
-    assert len(latest) == 6 and len(baselines) == 4
+    assert len(latest) == 6 and len(baselines) == baseline_jobs()
     run = out / "runs" / "ppo_s1"
     first = _interrupt(run)
     first_checkpoint = first.stat().st_mtime_ns
@@ -171,7 +177,7 @@ def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(t
     proc = arl("compare", "--suite", str(root / "suite4.json"), "--out", str(out), "--workers", "1", *TINY,
                cwd=root)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    assert "jobs run 1 on the local backend, reused 9" in proc.stdout
+    assert f"jobs run 1 on the local backend, reused {6 + baseline_jobs() - 1}" in proc.stdout
     for key, mtime in latest.items():
         if key != "ppo_s1":
             assert (out / "runs" / key / "checkpoints" / "latest.pt").stat().st_mtime_ns == mtime, key
@@ -289,7 +295,8 @@ def test_the_deprecated_override_flag_still_sets_fields(tmp_path):
 def test_a_registered_planner_gets_its_row_one_job_per_seed(tmp_path, monkeypatch):
     from shared.runs import registry
 
-    assert "planner" not in CompareConfig().rows()  # not registered yet: no row, no error
+    monkeypatch.delitem(registry.CONTROLLERS, "planner", raising=False)
+    assert "planner" not in CompareConfig().rows()  # not registered: no row, no error
     monkeypatch.setitem(registry.CONTROLLERS, "planner", "shared.control.baselines:GreedyController")
     config = CompareConfig(seeds=(0, 1), methods=("planner", "greedy"))
     assert config.rows() == ("planner", "greedy")
