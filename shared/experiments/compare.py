@@ -383,7 +383,7 @@ def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) 
             records.append(record)
             run: dict[str, Any] = {"seed": seed, "summary": record["summary"], "groups": record["groups"],
                                    "eval_time_s": record.get("eval_time_s"),
-                                   "mpc_solve_ms_median": record["summary"].get("mpc_solve_ms_median")}
+                                   **{k: record["summary"].get(k) for k in report.TIMING_KEYS}}
             if learned:
                 run_dir = out / "runs" / key
                 run.update(run_dir=str(run_dir.relative_to(out)), checkpoint_timesteps=record["checkpoint_timesteps"],

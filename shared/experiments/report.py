@@ -300,6 +300,10 @@ def verdict(methods: dict[str, dict[str, Any]], metric: str = "success_rate") ->
 
 
 # -- budgets ---------------------------------------------------------------------------------------
+#: per-run timings an evaluation summary may carry (the MPC's solves, the planner's calls)
+TIMING_KEYS = ("mpc_solve_ms_median", "planning_ms_median", "planning_calls", "planning_failures")
+
+
 def training_wall_clock(time_s: np.ndarray) -> float | None:
     """Seconds of training from ``progress.csv``'s ``time_s``, summed over a resumed run's segments."""
     t = np.asarray(time_s, dtype=float)
@@ -420,20 +424,29 @@ def format_budget_section(results: dict[str, Any]) -> str:
              "Steps trained: the last `timesteps` row of each run's progress.csv (every learner is asked for "
              f"{results['total_timesteps']:,}). Wall-clock: progress.csv `time_s` (rollouts, updates, "
              "periodic evaluations), summed over the segments of a resumed run; one process with one torch "
-             "thread per run. MPC solve: median per MPC step during the evaluation.", "",
-             "| method | runs | steps trained | training wall-clock (s) | evaluation wall-clock (s) | "
-             "MPC solve, median (ms) |", "|---|---|---|---|---|---|"]
+             "thread per run. MPC solve: median per MPC step during the evaluation; planning: per call "
+             "of the planner (a failed call is a counted failure of that step, not of the episode).", ""]
+    planner = any(r.get("planning_ms_median") is not None for m in results["methods"].values() for r in m["runs"])
+    head = ["method", "runs", "steps trained", "training wall-clock (s)", "evaluation wall-clock (s)",
+            "MPC solve, median (ms)"] + (["planning per call, median (ms)", "planning calls failed"] if planner else [])
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def median(runs, key, fmt):
+        known = [r[key] for r in runs if r.get(key) is not None]
+        return format(float(np.median(known)), fmt) if known else "-"
+
     for m in results["methods"].values():
         runs = m["runs"]
         learned = m["kind"] == "learned"
-        solve = [r.get("mpc_solve_ms_median") for r in runs]
-        known = [s for s in solve if s is not None]
-        lines.append("| " + " | ".join([
-            m["label"], _runs_cell(m),
-            _steps_cell([r.get("steps_trained") for r in runs]) if learned else "-",
-            _seconds_cell([r.get("train_time_s") for r in runs]) if learned else "-",
-            _seconds_cell([r.get("eval_time_s") for r in runs]),
-            f"{np.median(known):.2f}" if known else "-"]) + " |")
+        cells = [m["label"], _runs_cell(m),
+                 _steps_cell([r.get("steps_trained") for r in runs]) if learned else "-",
+                 _seconds_cell([r.get("train_time_s") for r in runs]) if learned else "-",
+                 _seconds_cell([r.get("eval_time_s") for r in runs]), median(runs, "mpc_solve_ms_median", ".2f")]
+        if planner:
+            calls = sum(r.get("planning_calls") or 0 for r in runs)
+            failed = sum(r.get("planning_failures") or 0 for r in runs)
+            cells += [median(runs, "planning_ms_median", ".0f"), f"{failed} of {calls}" if calls else "-"]
+        lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
     return "\n".join(lines)
 
