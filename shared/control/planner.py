@@ -74,8 +74,15 @@ clear of obstacles that moved since the plan. ``"joint"``: joint-rate
 P-control toward the target configuration, ``qdot = gain (q_target - q)``
 scaled to the rate limits and the EE speed limit, through
 ``env.command_joint_rates``: the arm follows exactly the planned joints and
-nothing reacts between plans. The module's test file and the final report of
-issue 12 measure both.
+nothing reacts between plans except the blocked-path check. Measured on
+``kind_suite("2d", ["wall"], 3, seed=0)``: "joint" reached 3 of 3 goals (225
+steps on average), "mpc" 1 of 3 and the other two timed out 0.07 and 0.16 m
+short: the MPC's objective weighs only the end effector, so on the way round
+the wall the arm drifts away from the planned configurations in the null space,
+the nearest waypoint stops advancing and the EE target with it. A joint-space
+reference in the arm MPC's objective would let it track the plan itself;
+eq. (7) as written has none, so "joint" is the default and the MPC holds the
+arm when there is no path and makes the final approach to the goal.
 
 You should know
 ---------------
