@@ -26,18 +26,20 @@ from shared.task.scenario import save_suite
 from shared.task.suites import default_suite
 
 TIMESTEPS = 512
+#: the rows of the tiny compare: every row but the planner's (its ~5 s per episode would double the
+#: test; test_a_registered_planner_gets_its_row covers how a row joins)
+ROWS = ("ppo", "ppo-smdp", "ppo-smdp-mpc", "mpc", "greedy", "random")
 #: a few updates per method, no validation runs of training's own; an intermediate checkpoint so an
 #: interruption can be simulated
-TINY = ["--seeds", "0", "1", "--timesteps", str(TIMESTEPS),
+TINY = ["--seeds", "0", "1", "--timesteps", str(TIMESTEPS), "--methods", *ROWS,
         "--set", "n_steps=64", "eval_episodes=0", "checkpoint_every=256"]
-TINY_CONFIG = dict(seeds=(0, 1), timesteps=TIMESTEPS, overrides=("n_steps=64", "eval_episodes=0",
-                                                                  "checkpoint_every=256"))
+TINY_CONFIG = dict(seeds=(0, 1), timesteps=TIMESTEPS, methods=ROWS,
+                   overrides=("n_steps=64", "eval_episodes=0", "checkpoint_every=256"))
 
 
 def baseline_jobs() -> int:
     """Baseline evaluations of the tiny compare: deterministic rows once, the others once per seed."""
-    rows = CompareConfig().rows()
-    return sum(1 if m in compare_module.DETERMINISTIC else 2 for m in rows if m not in LEARNED)
+    return sum(1 if m in compare_module.DETERMINISTIC else 2 for m in ROWS if m not in LEARNED)
 
 
 def tiny_suite(path):
@@ -73,7 +75,7 @@ def test_compare_writes_every_file_with_every_row_and_interval(tiny):
     assert not list(out.glob(".*partial*"))
     for png in ("comparison.png", "learning_curves.png"):
         assert (out / png).stat().st_size > 10_000
-    rows = CompareConfig().rows()
+    rows = ROWS
     with (out / "table.csv").open() as f:
         table = {r["method"]: r for r in csv.DictReader(f)}
     assert list(table) == list(rows)
@@ -132,7 +134,7 @@ def test_ray_backend_gives_the_local_table_and_resumes_a_local_sweep(tiny, local
     root, _ = tiny
     local = json.loads((root / "out" / "results.json").read_text())
     methods = ("ppo", "greedy", "random")
-    config = CompareConfig(suite_file=str(root / "suite4.json"), methods=methods, backend="ray", **TINY_CONFIG)
+    config = CompareConfig(suite_file=str(root / "suite4.json"), backend="ray", **{**TINY_CONFIG, "methods": methods})
     results = run_comparison(config, tmp_path / "ray", progress=False)
     assert results["backend"] == "ray" and results["jobs_run"] == 5
     for name in methods:  # identical inputs, identical numbers (the bootstrap is seeded per method)
