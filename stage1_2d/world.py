@@ -5,7 +5,8 @@
   +-2.8 rad by ``RotaryLimitJoint`` s. No gravity by default (top-down view).
   The arm's constants come from :mod:`stage1_2d.kinematics`.
 * An end-effector velocity command becomes joint rates by damped least squares
-  on the analytic 2x3 Jacobian (:func:`shared.world.kinematics.damped_least_squares`),
+  on the analytic 2x3 Jacobian, in closed form on plain floats
+  (:func:`shared.world.kinematics.damped_least_squares_2xn`),
   scaled to the joint-rate limit, and is held for one control period of
   ``substeps`` physics steps. A joint-rate command (``step(..., joint_rates=)``)
   goes to the motors directly, each rate clipped to its limit and to what keeps
@@ -18,6 +19,9 @@
   motion model (:mod:`shared.world.obstacles`) gives and contact never pushes them.
   Contact between a link and an obstacle is seen by a ``space.on_collision``
   callback (pymunk 7 API); clearance is exact segment-to-circle distance.
+* After every step the world reads pymunk once (joint angles, link points, the
+  end effector's position and velocity) and computes the clearance; every
+  property and :meth:`PlanarArmWorld.link_points` answer from that until the next step.
 * :meth:`PlanarArmWorld.link_distances` gives, per link x obstacle, the same
   segment-to-circle geometry with the normal and the closest point's planar
   Jacobian (:mod:`shared.world.geometry`), from the link points measured after
