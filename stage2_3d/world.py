@@ -34,7 +34,9 @@
 * Whole-arm distances (:meth:`KukaWorld.link_distances`) come from a capsule
   per link (:func:`stage2_3d.kinematics.link_capsules`), posed once per step
   from ``getLinkStates``, with the closest points' Jacobians from the joint
-  axes; measuring obstacles against it never touches PyBullet.
+  axes; measuring obstacles against it never touches PyBullet. The link states
+  are fetched once per step, when first asked for, and shared with
+  :meth:`KukaWorld.link_points`.
 """
 
 from __future__ import annotations
