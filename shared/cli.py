@@ -469,7 +469,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser("evaluate", help="evaluate a controller on a scenario suite")
     ev.add_argument("--stage", default="2d")
     ev.add_argument("--controller", default="greedy",
-                    help="hold, random, greedy, mpc, or with --checkpoint: ppo, ppo-smdp, ppo-smdp-mpc")
+                    help="hold, random, greedy, mpc, planner, or with --checkpoint: ppo, ppo-smdp, ppo-smdp-mpc")
     ev.add_argument("--checkpoint", help="checkpoint file or run directory of a trained agent")
     ev.add_argument("--suite", help="JSON suite file (default: the built-in seeded suite)")
     ev.add_argument("--episodes", type=int, default=20, help="episodes of the built-in suite")
@@ -495,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", help="run directory (default runs/<stage>_<algo>_s<seed>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
     tr.add_argument("--config", help="start from this TrainConfig JSON (e.g. a run's config.json) instead of --preset")
-    tr.add_argument("--set", nargs="+", metavar="KEY=VALUE",
+    tr.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
                     help="override any config field, dotted, e.g. --set ppo.learning_rate=1e-3 env.difficulty=2")
     tr.add_argument("--tensorboard", nargs="?", const="", metavar="DIR",
                     help="also log the progress.csv scalars to TensorBoard (default DIR: <run>/tensorboard)")

@@ -500,7 +500,3 @@ def _resume(out: Path, config: TrainConfig | None, stage: str | None) -> tuple[T
     if config is not None and config.total_timesteps > saved.total_timesteps:
         saved = replace(saved, total_timesteps=config.total_timesteps)
     return saved, state
-
-
-# names other modules still import from here while the layers settle (compare, benchmarks)
-from shared.runs.config import make_preset  # noqa: E402,F401
