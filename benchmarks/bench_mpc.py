@@ -80,8 +80,8 @@ class RawOSQPReference:
         self.config = cfg = config
         self.dim = dim
         h, m = cfg.horizon, cfg.max_obstacles
-        self.double = cfg.model == "double_integrator"
-        ad, bd = point_model(cfg.model, dim, cfg.dt)
+        self.double = cfg.point_dynamics == "double_integrator"
+        ad, bd = point_model(cfg.point_dynamics, dim, cfg.dt)
         n = ad.shape[0]
         q_lqr = np.zeros((n, n))
         q_lqr[:dim, :dim] = cfg.q_track * np.eye(dim)

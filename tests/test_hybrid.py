@@ -1,8 +1,10 @@
 import numpy as np
 import pytest
 
+from shared.control.config import MPCConfig, point_mpc_config
 from shared.control.hybrid import (
     MPC_AVOID,
+    MPC_FILTER,
     MPC_GOAL,
     OPTION,
     HybridConfig,
@@ -55,28 +57,97 @@ def test_mpc_solver_failure_falls_back_inside_an_episode(monkeypatch):
     obs, info = env.reset(seed=0, options={"scenario": scenario})
     mpc.reset(env)
     mpc.act(obs, info)                                   # builds the problem
+
     def broken(*a, **k):
         raise RuntimeError("solver crashed")
-    monkeypatch.setattr(mpc.env_mpc.mpc.problem, "solve", broken)
+
+    monkeypatch.setattr(mpc.env_mpc.mpc.fast, "solve", broken)
     action = mpc.act(obs, info)
-    assert np.all(np.isfinite(action)) and np.linalg.norm(action) <= 1.0 + 1e-9
+    assert np.all(np.isfinite(action)) and np.linalg.norm(action) <= np.sqrt(2) + 1e-9
     assert mpc.diagnostics()["mpc_fallbacks"] == 1
+    assert "solver crashed" in mpc.env_mpc.mpc.last_error
     env.step(action)
 
 
-def test_hybrid_low_level_records_which_layer_acted():
-    low = HybridLowLevel(HybridConfig(goal_radius=0.15, obstacle_distance=0.20))
+def test_evaluation_reports_the_fallbacks():
+    results = evaluate(MPCBaselineController(2, config=MPCConfig(max_iter=1)), [_obstacle_on_the_line()])
+    summary = results["summary"]
+    assert summary["mpc_fallbacks"] == summary["mpc_steps"] > 0
+
+
+def _run_options(low, scenario, steps=40, decision=(0, 0, 0, 5)):
     env = OptionsWrapper(ArmReachEnv("2d"), OptionsConfig(max_duration=5, low_level=low))
-    env.reset(seed=0, options={"scenario": _obstacle_on_the_line()})
-    layers = []
-    for _ in range(40):
-        _, _, terminated, truncated, info = env.step(np.array([0, 0, 0, 5], dtype=np.float32))
+    env.reset(seed=0, options={"scenario": scenario})
+    layers, collided = [], False
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step(np.array(decision, dtype=np.float32))
         layers += info["layers"]
+        collided |= info["collision"]
         if terminated or truncated:
             break
-    assert {OPTION, MPC_AVOID} <= set(layers)
-    assert info["is_success"] and MPC_GOAL in layers
+    return layers, info, collided
+
+
+def test_switching_low_level_records_which_layer_acted():
+    low = HybridLowLevel(HybridConfig(mpc_role="switch", goal_radius=0.15, obstacle_distance=0.20))
+    layers, info, collided = _run_options(low, _obstacle_on_the_line(), steps=20)
+    assert {OPTION, MPC_AVOID} <= set(layers) and not collided
     assert low.diagnostics()["mpc_steps"] == sum(layer != OPTION for layer in layers)
+    # (the P-control has driven the arm head-on at the disc before the MPC takes over; with the disc
+    # dead ahead the MPC then holds the margin in front of it: the local minimum "filter" avoids)
+
+
+def test_filtering_low_level_runs_the_mpc_under_every_option_step():
+    low = HybridLowLevel(HybridConfig())
+    assert low.config.mpc_role == "filter"
+    layers, info, collided = _run_options(low, _obstacle_on_the_line())
+    assert set(layers) <= {MPC_FILTER, MPC_GOAL} and MPC_FILTER in layers
+    assert info["is_success"] and not collided
+    assert low.diagnostics()["mpc_steps"] == len(layers)
+
+
+def test_hand_back_reseeds_the_plan_from_the_current_state_and_keeps_the_arm_clear():
+    """MPC steps, then option steps (P-control) toward the obstacle, then the MPC again next to it."""
+    from dataclasses import replace
+
+    from test_arm_mpc import collision_course
+
+    low = HybridLowLevel(HybridConfig(mpc_role="switch", obstacle_distance=0.15))
+    env = ArmReachEnv("2d")
+    course = collision_course("2d", speed=0.15, distance=0.5, max_steps=100)
+    env.reset(options={"scenario": course})
+    waypoint = env.world.ee_position.copy()  # the option holds the end effector where it is
+    # the goal out of the MPC's goal radius, so the option and the MPC take turns as the ball comes
+    env.reset(options={"scenario": replace(course, goal=tuple(waypoint + np.array([0.0, 0.6])))})
+    layers, clearance, collided, entries = [], np.inf, False, []
+    for _ in range(70):
+        was_mpc = bool(layers) and layers[-1] != OPTION
+        measured = env.world.joint_velocities
+        action, layer = low(env, 0, waypoint, 4.0)
+        if layer != OPTION and not was_mpc:
+            mpc = low.env_mpc.mpc
+            # re-entry: the solve's previous input was the arm's measured joint rates, not an old plan's
+            used = mpc.fast.theta[mpc.fast._slices[mpc.previous_rates.id][0]]
+            np.testing.assert_allclose(used, np.clip(measured, -mpc.rate_limits, mpc.rate_limits), atol=1e-9)
+            entries.append(env.steps)
+        _, _, terminated, _, info = env.step(action)
+        layers.append(layer)
+        clearance = min(clearance, info["clearance"])
+        collided |= info["collision"]
+        if terminated:
+            break
+    assert OPTION in layers and MPC_AVOID in layers and len(entries) >= 1
+    assert low.env_mpc.reseeds >= len(entries)
+    assert not collided and clearance > 0.0
+
+
+def test_point_model_is_still_available_as_a_named_choice():
+    from shared.control.mpc import MPCController
+
+    controller = make_controller("mpc", 2, config=point_mpc_config())
+    episode, _ = run_episode(ArmReachEnv("2d"), controller, _obstacle_on_the_line())
+    assert isinstance(controller.env_mpc.mpc, MPCController)
+    assert episode["success"] and not episode["collided"]
 
 
 @pytest.mark.parametrize("name", ["mpc"])

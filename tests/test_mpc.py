@@ -67,7 +67,7 @@ def greedy_closed_loop(start, goal, obstacles, config, steps=100, gain=2.0):
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("model", ["double_integrator", "single_integrator"])
 def test_problem_is_built_once_as_dpp(dim, model):
-    mpc = make_mpc(dim, model=model)
+    mpc = make_mpc(dim, point_dynamics=model)
     assert mpc.problem.is_dpp()
     # The stricter check cvxpy runs on its QP path (quad_form_dpp="qp").
     assert mpc.problem.is_dpp("dcp", quad_form_dpp="qp")
@@ -80,7 +80,7 @@ def test_problem_is_built_once_as_dpp(dim, model):
 @pytest.mark.parametrize("dim", [2, 3])
 @pytest.mark.parametrize("model", ["double_integrator", "single_integrator"])
 def test_closed_loop_converges_to_reference_within_speed_limit(dim, model):
-    mpc = make_mpc(dim, model=model)
+    mpc = make_mpc(dim, point_dynamics=model)
     goal = np.array([0.35, -0.25, 0.3])[:dim]
     p, speeds, _, results = closed_loop(mpc, np.zeros(dim), goal, steps=100)
     assert np.linalg.norm(p - goal) < 0.01
@@ -255,3 +255,43 @@ def test_speed_polytope_is_inscribed_in_the_speed_ball(dim):
     assert largest.max() <= 1.0 + 1e-9
     # ...and not far below it.
     assert largest.min() > (0.97 if dim == 2 else 0.88)
+
+
+# -- settings (shared/control/config.py) ---------------------------------------------------------
+@pytest.mark.parametrize("field, value", [
+    ("horizon", 0), ("obstacle_margin", -0.01), ("q_track", -1.0), ("joint_effort", -0.1), ("r_smooth", -1.0),
+    ("speed_limit", 0.0), ("joint_rate_limit", 0.0), ("slack_penalty", 0.0), ("dt", 0.0), ("model", "pointy"),
+])
+def test_a_setting_that_cannot_work_is_refused_naming_its_field(field, value):
+    from shared.errors import ToolkitError
+
+    with pytest.raises(ToolkitError, match=rf"^{field} ") as error:
+        MPCConfig(**{field: value})
+    assert "\n" not in str(error.value)
+
+
+def test_a_bad_setting_in_a_config_file_names_its_dotted_key():
+    from shared.config import config_from_dict
+    from shared.control.config import HybridConfig
+    from shared.errors import ToolkitError
+
+    with pytest.raises(ToolkitError, match=r"mpc\.horizon must be at least 1"):
+        config_from_dict(HybridConfig, {"mpc": {"horizon": 0}}, "run.json")
+    with pytest.raises(ToolkitError, match=r"mpc_role must be one of filter, switch"):
+        config_from_dict(HybridConfig, {"mpc_role": "sometimes"})
+
+
+def test_the_whole_arm_model_is_the_default_and_the_point_model_a_named_choice():
+    from shared.control.config import HybridConfig, point_mpc_config
+
+    assert MPCConfig().model == "arm" and HybridConfig().mpc.model == "arm"
+    assert point_mpc_config().model == "point"
+    # configs saved before the arm model named the point model's integrator `model`
+    old = MPCConfig(model="single_integrator")
+    assert old.model == "point" and old.point_dynamics == "single_integrator"
+
+
+@pytest.mark.parametrize("dynamics", ["double_integrator", "single_integrator"])
+def test_point_model_with_a_one_step_horizon_still_solves(dynamics):
+    mpc = make_mpc(2, point_dynamics=dynamics, horizon=1)
+    assert mpc.solve(np.zeros(2), np.zeros(2), np.array([0.3, 0.1]), []).status == "optimal"

@@ -1,51 +1,85 @@
 """Settings of the control layer: the MPC (eq. 7) and the hybrid switching rule (section III-C).
 
-Kept apart from :mod:`shared.control.mpc` so that a training config can hold
-them without importing cvxpy.
+Kept apart from :mod:`shared.control.mpc` and :mod:`shared.control.arm_mpc` so
+that a training config can hold them without importing cvxpy. Both dataclasses
+check themselves on construction: a setting that cannot work (a horizon of 0,
+a negative weight, a speed limit of 0) is refused with a one-line
+:class:`~shared.errors.ToolkitError` naming the field.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
-MODELS = ("double_integrator", "single_integrator")
+from shared.config import require
+
+#: MPC models: "arm" plans the joint rates of the whole arm, "point" the end-effector point alone
+MODELS = ("arm", "point")
+#: integrators of the point model (``MPCConfig.point_dynamics``)
+POINT_DYNAMICS = ("double_integrator", "single_integrator")
 SOLVERS = ("OSQP", "CLARABEL")
+SPEED_CONSTRAINTS = ("polytope", "box")
+#: how the hybrid uses its MPC (``HybridConfig.mpc_role``)
+MPC_ROLES = ("filter", "switch")
 
 
 @dataclass
 class MPCConfig:
     """Receding-horizon MPC settings (eq. 7). The paper gives no values; these are ours."""
 
+    model: str = "arm"
+    """"arm": joint rates of the whole arm with every link's distance constraints (shared/control/arm_mpc.py);
+    "point": the end-effector point alone, the links left to damped least squares (shared/control/mpc.py)"""
     horizon: int = 10
     """prediction horizon H in control steps"""
     dt: float = 0.05
-    """control period in seconds, also the sampling time of the point model"""
-    model: str = "double_integrator"
-    """"double_integrator" (state [p, v], input accel.) or "single_integrator" (state p, input v)"""
+    """control period in seconds, the sampling time of the model (the env sets its own)"""
+    point_dynamics: str = "double_integrator"
+    """point model only: "double_integrator" (state [p, v], input accel.) or "single_integrator" (state p,
+    input v)"""
     speed_limit: float = 0.5
-    """largest EE speed in m/s; the returned command never exceeds it"""
+    """largest EE speed in m/s; the returned command never exceeds it (the env sets its own)"""
     speed_constraint: str = "polytope"
     """"polytope": ||v||_2 <= limit via an inscribed polytope (stays a QP); "box": per axis"""
     accel_limit: float = 2.0
-    """largest EE acceleration per axis in m/s^2 (single integrator: input change / dt)"""
+    """point model only: largest EE acceleration per axis in m/s^2 (single integrator: input change / dt)"""
+    joint_rate_limit: float | None = None
+    """arm model only: cap (rad/s) on every joint rate, below the world's own limits; None: the world's"""
     q_track: float = 10.0
-    """weight on squared distance from the reference, per m^2"""
+    """weight on squared distance of the EE from the reference, per m^2"""
     r_effort: float = 0.01
-    """weight on the squared input (acceleration or velocity)"""
+    """point model only: weight on the squared input (acceleration or velocity)"""
     r_smooth: float = 0.01
-    """weight on the squared input change between steps, the last applied input included"""
+    """point model only: weight on the squared input change between steps, the last applied input included"""
+    joint_effort: float = 0.1
+    """arm model only: weight on the squared joint rates, per (rad/s)^2; it also keeps the arm's redundant
+    (null-space) motion well conditioned, which OSQP needs (0.01 took it 5x the iterations)"""
+    joint_smooth: float = 0.01
+    """arm model only: weight on the squared joint-rate change between steps, the last applied rates
+    included"""
     terminal_scale: float = 1.0
     """multiplier on the Riccati terminal weight P (1.0 = LQR cost-to-go)"""
     obstacle_margin: float = 0.03
-    """clearance in m added to each obstacle radius"""
+    """clearance in m kept from each obstacle (arm: link surface to obstacle surface; point: added to the
+    radius and the EE's thickness)"""
     slack_penalty: float = 1.0e3
-    """L1 penalty per metre of obstacle-constraint violation (large = nearly hard)"""
+    """L1 penalty per metre of obstacle-constraint violation (large = nearly hard, an exact penalty)"""
     max_obstacles: int = 3
-    """obstacle slots in the QP; unused ones are switched off, beyond it the nearest are kept"""
+    """obstacles the MPC considers; beyond it the nearest are kept"""
+    link_pairs: int = 12
+    """arm model only: distance constraints per horizon step, the nearest link x obstacle (and floor)
+    pairs; a stage with fewer pairs uses all of them"""
+    relinearise_every: int = 5
+    """arm model only: horizon steps between the world's distance queries against the predicted
+    obstacles (1: every step); in between d is moved by the obstacle's predicted motion along n"""
+    influence_distance: float = 0.3
+    """arm model only: pairs farther apart than this (m) at the query get no constraint"""
     solver: str = "OSQP"
-    """QP solver behind cvxpy: "OSQP" (warm-started) or "CLARABEL" (interior point)"""
+    """point model: the QP solver behind cvxpy, "OSQP" (warm-started) or "CLARABEL"; the arm model
+    always uses OSQP through its in-place update (the arm_mpc module docstring says why)"""
     warm_start: bool = True
-    """reuse the previous OSQP solver and solution (cvxpy solver cache)"""
+    """reuse the previous OSQP solver and solution"""
     polishing: bool = True
     """OSQP solution polishing (osqp >= 1.0 name of `polish`) for accurate active sets"""
     eps_abs: float = 1.0e-3
@@ -59,29 +93,66 @@ class MPCConfig:
     max_iter: int = 4000
     """OSQP iteration limit; hitting it counts as a failed solve"""
     active_tol: float = 1.0e-3
-    """an obstacle half-space counts as active when within this many metres of tight"""
+    """an obstacle constraint counts as active when within this many metres of tight"""
+
+    def __post_init__(self):
+        if self.model in POINT_DYNAMICS:  # configs saved before the arm model: `model` was the integrator
+            self.model, self.point_dynamics = "point", self.model
+        require(self.model in MODELS, "model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
+        require(self.point_dynamics in POINT_DYNAMICS, "point_dynamics",
+                f"must be one of {', '.join(POINT_DYNAMICS)}, got {self.point_dynamics!r}")
+        require(self.speed_constraint in SPEED_CONSTRAINTS, "speed_constraint",
+                f"must be one of {', '.join(SPEED_CONSTRAINTS)}, got {self.speed_constraint!r}")
+        require(str(self.solver).upper() in SOLVERS, "solver",
+                f"must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        require(self.horizon >= 1, "horizon", f"must be at least 1 control step, got {self.horizon}")
+        for name in ("dt", "speed_limit", "accel_limit", "slack_penalty", "eps_abs", "eps_rel"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        if self.joint_rate_limit is not None:
+            require(math.isfinite(self.joint_rate_limit) and self.joint_rate_limit > 0, "joint_rate_limit",
+                    f"must be > 0 rad/s (or null for the world's limits), got {self.joint_rate_limit}")
+        for name in ("q_track", "r_effort", "r_smooth", "joint_effort", "joint_smooth", "terminal_scale", "obstacle_margin", "active_tol",
+                     "influence_distance"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
+        for name in ("max_obstacles", "link_pairs", "relinearise_every", "max_iter", "adaptive_rho_interval"):
+            value = getattr(self, name)
+            require(value >= 1, name, f"must be at least 1, got {value}")
 
 
-def arm_mpc_config() -> MPCConfig:
-    """MPC settings for steering an arm's end effector: a wider obstacle margin (0.08 m).
+def point_mpc_config() -> MPCConfig:
+    """The point model set up for steering an arm's end effector: a wider obstacle margin (0.08 m).
 
-    The MPC plans for the end-effector point only; the links trailing behind it
-    cut corners around an obstacle. Measured on the default 2D suite and on an
-    obstacle placed on the straight line to the goal, 0.03 m let the wrist link
-    clip the obstacle and 0.08 m did not.
+    The point model plans for the end-effector point only; the links trailing
+    behind it cut corners around an obstacle. Measured on the default 2D suite
+    and on an obstacle placed on the straight line to the goal, 0.03 m let the
+    wrist link clip the obstacle and 0.08 m did not (the arm model needs no
+    such allowance: it constrains every link).
     """
-    return MPCConfig(obstacle_margin=0.08)
+    return MPCConfig(model="point", obstacle_margin=0.08)
 
 
 @dataclass
 class HybridConfig:
-    """When the MPC takes over from the option's low level."""
+    """How the hybrid uses the MPC under the options' low level (section III-C)."""
 
+    mpc_role: str = "filter"
+    """"filter": the MPC executes every option step, tracking the option's waypoint (the goal near it) under
+    its constraints, a safety filter under the learned high level; "switch": the paper's switching rule,
+    the option's P-control acts until the goal or an obstacle is near (``select_layer``)"""
     goal_radius: float = 0.15
     """Goal distance (m) below which the MPC tracks the goal."""
     obstacle_distance: float = 0.20
-    """Arm clearance (m) below which the MPC tracks the option's waypoint under obstacle constraints."""
-    mpc: MPCConfig = field(default_factory=arm_mpc_config)
-    """The MPC's own settings (horizon, weights, solver)."""
+    """"switch" only: arm clearance (m) below which the MPC takes over, tracking the option's waypoint."""
+    mpc: MPCConfig = field(default_factory=MPCConfig)
+    """The MPC's own settings (model, horizon, weights, solver)."""
 
-
+    def __post_init__(self):
+        require(self.mpc_role in MPC_ROLES, "mpc_role",
+                f"must be one of {', '.join(MPC_ROLES)}, got {self.mpc_role!r}")
+        for name in ("goal_radius", "obstacle_distance"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
+        if isinstance(self.mpc, dict):
+            self.mpc = MPCConfig(**self.mpc)

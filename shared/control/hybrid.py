@@ -4,9 +4,21 @@
     MPC module:  "activated for precise positioning near the goal and for
                  obstacle avoidance, where small corrective motions are required".
 
-The paper does not say when exactly the MPC takes over. This toolkit's rule is
-one function, :func:`select_layer`, with its thresholds in
-:class:`HybridConfig`:
+The MPC (eq. 7) is the whole-arm joint-space model by default
+(``MPCConfig.model = "arm"``, :mod:`shared.control.arm_mpc`): it commands the
+joint rates (``env.command_joint_rates``) and keeps every link, not only the
+end effector, clear of the obstacles; ``"point"`` is the end-effector point
+model of :mod:`shared.control.mpc`, whose links follow damped least squares.
+
+How the MPC sits under the options' low level, ``HybridConfig.mpc_role``:
+
+``"filter"`` (default): the MPC executes every primitive step. It tracks the
+option's waypoint (the goal within ``goal_radius`` of it) under its
+constraints, so the learned high level chooses where to go and the MPC only
+ever moves the arm in ways that keep it clear: a safety filter.
+
+``"switch"``: the paper's switching rule, :func:`select_layer`, with its
+thresholds in :class:`HybridConfig`:
 
 ==========================================  =============  ===========================
 condition (checked in this order)           layer          MPC reference
@@ -16,10 +28,23 @@ clearance < ``obstacle_distance``           ``mpc-avoid``  the option's waypoint
 otherwise                                   ``option``     (the option's own P-control)
 ==========================================  =============  ===========================
 
-In both MPC layers the obstacles enter the QP as constraints (eq. 7), inflated
-by the arm's half-thickness at the end effector (``StageSpec.ee_radius``), so
-the MPC keeps the end effector -- not the whole arm -- clear; the arm's other
-links are the RL policy's job.
+Why "filter" is the default: with "switch" the option's P-control drives the
+arm straight at the waypoint until an obstacle is 0.2 m away and then hands a
+fast-moving arm to the MPC, which may no longer be able to stop; an obstacle
+moving toward a link that the P-control does not see arrives unopposed.
+``python -m benchmarks.bench_mpc --suites --roles`` measures both on the same
+scenes with the same option sequence (benchmarks/bench_mpc.py has the
+figures).
+
+Hand-back: whenever the MPC acts after a step in which it did not (the option
+layer acted, or the episode is new), its plan is re-seeded from the current
+state (:meth:`EnvMPC.command`): a cold solver start, the measured joint rates
+as the previous input, a point-model plan forgotten. A plan made steps ago --
+possibly on the far side of an obstacle -- never seeds the new one.
+
+When the QP fails, the arm brakes in joint space and backs its nearest links
+away from the obstacles (:func:`~shared.control.arm_mpc.braking_joint_rates`);
+the event is counted in ``mpc_fallbacks``, which evaluation results report.
 """
 
 from __future__ import annotations
@@ -29,11 +54,11 @@ from typing import Any
 
 import numpy as np
 
-from shared.control.config import HybridConfig, MPCConfig, arm_mpc_config  # noqa: F401
-from shared.control.mpc import MPCController, MPCResult
+from shared.control.config import HybridConfig, MPCConfig, point_mpc_config  # noqa: F401  (re-exported)
 from shared.control.options import proportional_low_level
+from shared.world.contract import ObstacleState
 
-OPTION, MPC_GOAL, MPC_AVOID, MPC = "option", "mpc-goal", "mpc-avoid", "mpc"
+OPTION, MPC_GOAL, MPC_AVOID, MPC_FILTER, MPC = "option", "mpc-goal", "mpc-avoid", "mpc-filter", "mpc"
 
 
 def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -> str:
@@ -45,57 +70,112 @@ def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -
     return OPTION
 
 
+def _env_key(env) -> tuple:
+    world = env.world
+    low, high = world.joint_limits if hasattr(world, "joint_limits") else ((), ())
+    rates = world.joint_rate_limits if hasattr(world, "joint_rate_limits") else ()
+    scenario = env.scenario
+    return (env.dim, world.n_joints, tuple(np.asarray(low).tolist()), tuple(np.asarray(high).tolist()),
+            tuple(np.asarray(rates).tolist()), tuple(scenario.workspace_low), tuple(scenario.workspace_high),
+            env.config.speed_limit, world.control_period)
+
+
 class EnvMPC:
-    """An :class:`~shared.control.mpc.MPCController` fitted to an env: speed, period, workspace, link radius."""
+    """The MPC fitted to an env: its speed limit, control period, joint limits and link geometry.
+
+    ``command(env, reference)`` solves eq. (7) from the env's current state
+    and returns the normalised end-effector action of the step; with the arm
+    model it has also told the env the joint rates to drive
+    (``env.command_joint_rates``). The controller is built once per arm
+    (the first solve compiles the problem, tens of ms) and rebuilt only if
+    the env's limits change.
+    """
 
     def __init__(self, config: MPCConfig | None = None, use_side_hint: bool = True):
-        self.base_config = config or arm_mpc_config()
+        self.base_config = config if config is not None else MPCConfig()
         self.use_side_hint = use_side_hint
-        self.mpc: MPCController | None = None
+        self.mpc = None
         self._key: tuple | None = None
-        self.last: MPCResult | None = None
+        self._last_step: tuple | None = None
+        self.last = None
         self.steps = 0
         self.fallbacks = 0
+        self.reseeds = 0
         self.solve_ms: list[float] = []
 
-    def _controller_for(self, env) -> MPCController:
-        scenario = env.scenario
-        key = (env.dim, scenario.workspace_low, scenario.workspace_high, env.config.speed_limit,
-               env.world.control_period)
-        if self.mpc is None or key != self._key:  # built once per workspace: DPP compile is ~50 ms
+    @property
+    def model(self) -> str:
+        return self.base_config.model
+
+    def _controller_for(self, env):
+        key = _env_key(env)
+        if self.mpc is None or key != self._key:
             cfg = MPCConfig(**{**asdict(self.base_config), "speed_limit": env.config.speed_limit,
                                "dt": env.world.control_period})
-            self.mpc = MPCController(cfg, env.dim, scenario.workspace_low, scenario.workspace_high)
+            if cfg.model == "arm":
+                from shared.control.arm_mpc import ArmMPC
+
+                world = env.world
+                low, high = world.joint_limits
+                self.mpc = ArmMPC(cfg, world.n_joints, env.dim, low, high, world.joint_rate_limits,
+                                  pairs=min(cfg.link_pairs, _pair_count(world, cfg.max_obstacles, env.dim)))
+            else:
+                from shared.control.mpc import MPCController
+
+                self.mpc = MPCController(cfg, env.dim, env.scenario.workspace_low, env.scenario.workspace_high)
             self._key = key
+            self._last_step = None
         return self.mpc
 
     def reset(self) -> None:
-        if self.mpc is not None:
-            self.mpc.reset()
+        """A new episode: the next command re-seeds the plan."""
+        self._last_step = None
 
     def _side_hint(self, env):
-        """Pass obstacles on the base's side: the links lie between base and end effector."""
+        """Point model: pass obstacles on the base's side, where the links lie."""
         return np.asarray(env.stage.base, dtype=float) if self.use_side_hint else None
+
+    def _reseed_if_reentering(self, env, mpc) -> None:
+        """Re-seed the plan from the current state unless the MPC also acted at the previous step."""
+        here = (id(env.scenario), env.steps)
+        previous = self._last_step
+        continuing = previous is not None and previous[0] == here[0] and previous[1] == here[1] - 1
+        if not continuing:
+            if self.model == "arm":
+                mpc.reseed(env.world.joint_velocities)
+            else:
+                mpc.reset()
+            self.reseeds += 1
+        self._last_step = here
 
     def command(self, env, reference: np.ndarray) -> np.ndarray:
         """Solve eq. (7) toward ``reference`` from the env's state; returns a normalised action."""
         mpc = self._controller_for(env)
+        self._reseed_if_reentering(env, mpc)
         world = env.world
         obstacles = world.obstacles
-        # the thickness around the planned point: in 3D the hand's (0.056 m), not the base's (0.15 m),
-        # or goals near an obstacle sit inside its inflated constraint and the MPC stops short
-        inflate = env.stage.ee_radius if env.stage.ee_radius is not None else env.stage.link_radius
-        result = mpc.solve(world.ee_position, world.ee_velocity, reference,
-                           (obstacles.positions, obstacles.velocities, obstacles.radii + inflate),
-                           side_hint=self._side_hint(env))
+        if self.model == "arm":
+            jacobian = world.ee_jacobian()
+            result = mpc.solve(world.joint_positions, world.ee_position, jacobian, reference, obstacles,
+                               world.link_distances)
+            env.command_joint_rates(result.joint_rates)
+            command = result.ee_velocity
+        else:
+            # the thickness around the planned point: in 3D the hand's (0.056 m), not the base's (0.15 m),
+            # or goals near an obstacle sit inside its inflated constraint and the MPC stops short
+            inflate = env.stage.ee_radius if env.stage.ee_radius is not None else env.stage.link_radius
+            result = mpc.solve(world.ee_position, world.ee_velocity, reference,
+                               (obstacles.positions, obstacles.velocities, obstacles.radii + inflate),
+                               side_hint=self._side_hint(env))
+            command = result.command
         self.last = result
         self.steps += 1
         self.fallbacks += int(result.fallback)
         self.solve_ms.append(result.solve_ms)
-        return env.action_from_command(result.command).astype(np.float32)
+        return env.action_from_command(command).astype(np.float32)
 
     def reset_diagnostics(self) -> None:
-        self.steps, self.fallbacks, self.solve_ms = 0, 0, []
+        self.steps, self.fallbacks, self.reseeds, self.solve_ms = 0, 0, 0, []
 
     def diagnostics(self) -> dict[str, Any]:
         """``mpc_steps``, ``mpc_solve_ms_median`` and ``mpc_fallbacks`` so far."""
@@ -104,8 +184,15 @@ class EnvMPC:
                 "mpc_fallbacks": self.fallbacks}
 
 
+def _pair_count(world, max_obstacles: int, dim: int) -> int:
+    """How many link x obstacle (and floor) rows the world gives with ``max_obstacles`` obstacles."""
+    far = ObstacleState(np.full((max_obstacles, dim), 1.0e3), np.zeros((max_obstacles, dim)),
+                        np.full(max_obstacles, 0.05))
+    return max(1, world.link_distances(far).count)
+
+
 class MPCBaselineController:
-    """``mpc``: the MPC alone drives the end effector to the goal (a baseline the paper does not report)."""
+    """``mpc``: the MPC alone drives the arm to the goal (a baseline the paper does not report)."""
 
     name = "mpc"
 
@@ -134,9 +221,11 @@ class MPCBaselineController:
 class HybridLowLevel:
     """The low level of ``ppo-smdp-mpc``: plugs into ``OptionsConfig.low_level``.
 
-    Each primitive step :func:`select_layer` picks the option's own controller
-    or the MPC (toward the goal or the option's waypoint). Built lazily, so it
-    pickles cheaply into vector-env subprocesses.
+    Called ``(env, option, waypoint, gain)`` every primitive step; returns
+    ``(action, layer)``. With ``mpc_role="filter"`` the MPC acts every step
+    (layer ``mpc-filter``, or ``mpc-goal`` near the goal); with ``"switch"``
+    :func:`select_layer` picks the option's own P-control or the MPC. Built
+    lazily, so it pickles cheaply into vector-env subprocesses.
     """
 
     def __init__(self, config: HybridConfig | None = None):
@@ -150,12 +239,15 @@ class HybridLowLevel:
         if env.steps == 0 and env.scenario is not self._episode:
             self.env_mpc.reset()  # a new episode (reset makes a new scenario object): forget the old plan
             self._episode = env.scenario
-        layer = select_layer(env.goal_distance, env.world.clearance(), self.config)
-        if layer == MPC_GOAL:
-            return self.env_mpc.command(env, env.goal), layer
-        if layer == MPC_AVOID:
-            return self.env_mpc.command(env, np.asarray(waypoint, dtype=float)), layer
-        return proportional_low_level(env, option, waypoint, gain), layer
+        cfg = self.config
+        if cfg.mpc_role == "switch":
+            layer = select_layer(env.goal_distance, env.world.clearance(), cfg)
+        else:
+            layer = MPC_GOAL if env.goal_distance < cfg.goal_radius else MPC_FILTER
+        if layer == OPTION:
+            return proportional_low_level(env, option, waypoint, gain), layer
+        reference = env.goal if layer == MPC_GOAL else np.asarray(waypoint, dtype=float)
+        return self.env_mpc.command(env, reference), layer
 
     def reset_diagnostics(self) -> None:
         if self.env_mpc is not None:
@@ -165,4 +257,3 @@ class HybridLowLevel:
         if self.env_mpc is None:
             return {"mpc_steps": 0, "mpc_solve_ms_median": None, "mpc_fallbacks": 0}
         return self.env_mpc.diagnostics()
-

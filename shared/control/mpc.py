@@ -92,7 +92,7 @@ import control
 import cvxpy as cp
 import numpy as np
 
-from shared.control.config import MODELS, SOLVERS, MPCConfig  # noqa: F401  (re-exported)
+from shared.control.config import POINT_DYNAMICS, SOLVERS, MPCConfig  # noqa: F401  (re-exported)
 from shared.world.kinematics import clip_speed
 
 # With a zero normal an unused obstacle row reads sigma >= rhs; any rhs <= 0
@@ -146,7 +146,7 @@ def point_model(model: str, dim: int, dt: float) -> tuple[np.ndarray, np.ndarray
     elif model == "single_integrator":
         a, b = zero, eye
     else:
-        raise ValueError(f"unknown MPC model {model!r}; use one of {MODELS}")
+        raise ValueError(f"unknown point dynamics {model!r}; use one of {POINT_DYNAMICS}")
     n = a.shape[0]
     continuous = control.ss(a, b, np.eye(n), np.zeros((n, dim)))
     discrete = control.sample_system(continuous, dt, method="zoh")
@@ -381,8 +381,6 @@ class MPCController:
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         if cfg.solver.upper() not in SOLVERS:
             raise ValueError(f"unknown solver {cfg.solver!r}; use one of {SOLVERS}")
-        if cfg.horizon < 2 or cfg.max_obstacles < 1 or cfg.slack_penalty <= 0:
-            raise ValueError("need horizon >= 2, max_obstacles >= 1 and slack_penalty > 0")
         self.dim = dim
         if (workspace_low is None) != (workspace_high is None):
             raise ValueError("give both workspace_low and workspace_high, or neither")
@@ -398,9 +396,9 @@ class MPCController:
                 )
         self.workspace_low, self.workspace_high = workspace_low, workspace_high
 
-        self.ad, self.bd = point_model(cfg.model, dim, cfg.dt)
+        self.ad, self.bd = point_model(cfg.point_dynamics, dim, cfg.dt)
         n = self.ad.shape[0]
-        self._double = cfg.model == "double_integrator"
+        self._double = cfg.point_dynamics == "double_integrator"
         # LQR weights of the same stage cost: position tracking only, input effort.
         q = np.zeros((n, n))
         q[:dim, :dim] = cfg.q_track * np.eye(dim)

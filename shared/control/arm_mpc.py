@@ -1,0 +1,762 @@
+"""Whole-arm MPC in joint space (paper eq. 7, section III-C): every link kept clear, near solver speed.
+
+Background
+----------
+The point model (:mod:`shared.control.mpc`) plans for the end-effector point
+and lets damped least squares move the links, which then cut corners around
+obstacles. Eq. (7) is stated for the arm's state, s_{t+1} = f(s_t, a_t); here
+the state is the joint vector q and the input the joint rates qdot, so the
+plan moves the whole arm and uses its redundancy (the iiwa has four joints more
+than a 3D position needs). Every link x obstacle pair (and link x floor in 3D)
+becomes one linear constraint, written with the three things the world
+contract names (:class:`~shared.world.contract.LinkDistances`): the signed
+distance d, the unit normal n and the Jacobian J_c of the link's closest point
+(as in NEO, Haviland & Corke 2021).
+
+Key equations
+-------------
+Model (per joint a single integrator; both stages' motors track a commanded
+rate within a control period, so a second-order model would add states and
+nothing to predict):
+
+    q_{k+1} = q_k + dt qdot_k,        dq_k = q_k - q_0
+
+End-effector map linearised at the current joints, re-linearised every control
+step: p_k ~ p_0 + J (q_k - q_0), J = d p_ee / d q at q_0.
+
+Eq. (7), ``arm_mpc_objective``:
+
+    min   sum_{k=1}^{H-1} q_track ||J dq_k - (p_ref - p_0)||^2          tracking
+        + P_H ||J dq_H - (p_ref - p_0)||^2                              terminal
+        + joint_effort sum_k ||qdot_k||^2                                effort
+        + joint_smooth (||qdot_0 - qdot_prev||^2 + sum_k ||qdot_k - qdot_{k-1}||^2)
+        + slack_penalty sum_s sigma_s                                    exact L1 penalty
+    s.t.  dq_1 = dt qdot_0,  dq_{k+1} = dq_k + dt qdot_k                 model
+          q_low - q_0 <= dq_k <= q_high - q_0                            joint limits
+          |qdot_k| <= rate limits                                        joint-rate limits
+          |D J qdot_0| <= speed_limit                                    EE speed (polytope D)
+          d_ks + n_ks^T J_ks dq_k + sigma_s >= margin,  sigma_s >= 0     every pair s, step k
+
+The EE speed limit holds on the executed step; later steps are bounded by the
+joint rates only (on every step the saturated speed rows took OSQP 5-10x the
+iterations, for no gain measured on the scene suites). One slack per pair
+covers the whole horizon, so its penalty prices the pair's largest violation.
+
+P_H is the Riccati cost-to-go of the end effector moving as a single
+integrator with the same weights (``riccati_terminal_weight`` of the point
+model): what the arm is to first order where J has full row rank.
+
+Each obstacle is predicted at constant velocity, o_k = o + k dt v_o, and the
+world measures the links against the predicted positions
+(``world.link_distances(predicted)``, same joints q_0). That query runs once
+every ``relinearise_every`` horizon steps, at the middle step of each block;
+within a block the distance follows the obstacle's predicted motion to first
+order, d_k = d_a - n^T (o_k - o_a). Only the ``link_pairs`` pairs nearest
+somewhere along the horizon, within ``influence_distance``, hold a constraint
+slot (keeping it from step to step, so OSQP's warm start belongs to the same
+pair); two links whose closest points to one obstacle coincide (at the joint
+they share) count once, since a constraint given twice has no unique
+multipliers and slows OSQP down. Unused slots are switched off (zero gradient,
+right-hand side -1). An arm that starts inside an obstacle still gets a
+feasible QP: the slack takes the violation.
+
+Pseudocode of one control step (``ArmMPC.solve``)
+------------------------------------------------
+    1. p_ref - p_0, J, joint room q_low - q_0 and q_high - q_0, D J -> parameters
+    2. for each block of horizon steps: link_distances(obstacles predicted at
+       its middle step) -> the nearest pairs -> rows (n^T J_c, margin - d)
+    3. parameters -> OSQP data by fixed sparse maps; update in place; solve
+    4. command = qdot_0 (clipped to the rate limits); on any failure the arm
+       brakes and backs its nearest links away (``braking_joint_rates``)
+
+The fast path: how eq. (7) stays CVXPY and costs what OSQP costs
+----------------------------------------------------------------
+The problem is written once in CVXPY with ``cp.Parameter`` s and is DPP, so
+its canonical data (P, q, A, l, u) is an affine function of the parameter
+vector theta; CVXPY keeps that function as sparse tensors in the parametrised
+program that ``problem.get_problem_data(cp.OSQP)`` returns. :class:`ParametricOSQP`
+reads those tensors once, reorders them into OSQP's CSC layout (equalities
+first, inequalities negated, every entry a parameter can touch kept in the
+sparsity pattern) and sets up one persistent ``osqp.OSQP`` solver. A solve is
+then three sparse mat-vecs (Ax, q, l/u from theta), ``update(q=, l=, u=,
+Ax=)`` and ``solve()`` with OSQP's own warm start. ``problem.solve`` does the
+same canonicalisation every call but also rebuilds its data objects, compares
+them with the cached ones and inverts the solution through its reduction chain:
+that bookkeeping is what made the point model cost 3-6x raw OSQP
+(``python -m benchmarks.bench_mpc`` measures both models against raw OSQP).
+
+CVXPYgen (generated C code) would remove even the mat-vecs, but it needs a C
+compiler and a build step at install time, which ``make test`` on a fresh
+machine does not have (it is not in constraints.txt), while the in-place
+update only needs cvxpy and osqp, already installed; the benchmark shows the
+update path within a small factor of the raw OSQP call, so CVXPYgen would buy
+little. ``tests/test_arm_mpc.py`` checks that the fast path solves exactly the
+problem ``problem.solve`` solves.
+
+You should know
+---------------
+* The constraints are linearised at q_0: a link that swings far within the
+  horizon is only approximately kept out. Re-solving every step (receding
+  horizon) corrects it; the margin covers the rest.
+* The obstacle normals sit in the constraint matrix, so OSQP refactorises its
+  KKT system every step; warm starting still saves iterations.
+* Anything that fails (non-finite input, an OSQP status other than
+  "solved", an exception) returns ``braking_joint_rates`` with
+  ``fallback=True``; nothing raises except wrong shapes. The next solve starts
+  cold (no stale warm start).
+* ``reseed`` forgets the warm start and takes the measured joint rates as
+  the previous input: the hybrid calls it whenever the MPC re-enters after
+  other layers acted, so a plan made steps ago (perhaps on the far side of an
+  obstacle) never seeds the new one.
+
+References: paper section III-C and eq. (7); Haviland & Corke, "NEO: A Novel
+Expeditious Optimisation Algorithm for Reactive Motion Control of
+Manipulators" (2021); Faverjon & Tournassoud (1987) for distance constraints
+of links; Stellato et al., "OSQP" (2020); Schaller et al., "Embedded code
+generation with CVXPY" (CVXPYgen, 2022).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from shared.control.config import MPCConfig
+from shared.control.mpc import point_model, riccati_terminal_weight, speed_polytope
+from shared.world.contract import LinkDistances, ObstacleState
+
+#: what OSQP reads as infinite (OSQP_INFTY)
+_OSQP_INFINITY = 1.0e30
+#: a joint without a limit gets this much room (rad): finite, so OSQP's data stays finite
+_UNLIMITED = 1.0e3
+#: an unused constraint row reads sigma >= -1: met with zero slack
+_INACTIVE_RHS = -1.0
+#: a small quadratic on the weighted slack beside its L1 penalty: the penalty stays exact (the
+#: quadratic has no slope at zero), and OSQP, slow on variables with a purely linear cost, converges
+_SLACK_CURVATURE = 1e-2
+#: the fallback backs away every pair nearer than margin + this (m)
+_ESCAPE_BAND = 0.05
+#: ... at up to this speed (m/s) along the pair's normal
+_ESCAPE_SPEED = 0.3
+
+
+# -- the fast path ------------------------------------------------------------------------------
+def _csc32(matrix) -> sp.csc_matrix:
+    """CSC with int32 indices (osqp's OSQPInt), explicit zeros kept (they are the sparsity pattern)."""
+    return sp.csc_matrix((np.asarray(matrix.data, dtype=float), np.asarray(matrix.indices, dtype=np.int32),
+                          np.asarray(matrix.indptr, dtype=np.int32)), shape=matrix.shape)
+
+
+def _rows_to_csc(tensor: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray, n_rows: int, n_cols: int,
+                 entry: np.ndarray, scale: np.ndarray) -> tuple[sp.csr_matrix, sp.csc_matrix]:
+    """The map theta -> data of a sparse matrix whose entry (rows[i], cols[i]) is ``scale[i] * tensor[entry[i]]``.
+
+    Returns the map (one row per stored entry, in CSC order) and the matrix's
+    pattern (CSC, data zero): ``pattern.data = map @ theta`` fills it.
+    """
+    order = np.lexsort((rows, cols))  # CSC: by column, then row
+    rows, cols, entry, scale = rows[order], cols[order], entry[order], scale[order]
+    mapping = sp.diags(scale) @ tensor[entry]
+    indptr = np.zeros(n_cols + 1, dtype=np.int64)
+    np.add.at(indptr, cols + 1, 1)
+    pattern = sp.csc_matrix((np.zeros(len(rows)), rows, np.cumsum(indptr)), shape=(n_rows, n_cols))
+    return sp.csr_matrix(mapping), pattern
+
+
+def _pair_two_sided_rows(tensor, row, col, entry, sign, n_eq: int, n_con: int):
+    """Pairs of inequality rows whose coefficients are each other's negatives for every theta.
+
+    Returns the rows to keep (the first of each pair, every other row) and, per
+    original row, its partner's index (-1 if none).
+    """
+    signatures: dict[int, list] = {i: [] for i in range(n_eq, n_con)}
+    coefficients = tensor[entry]
+    for k in np.flatnonzero(row >= n_eq):
+        start, stop = coefficients.indptr[k], coefficients.indptr[k + 1]
+        signatures[row[k]].append((int(col[k]), tuple(coefficients.indices[start:stop].tolist()),
+                                   tuple(np.round(sign[k] * coefficients.data[start:stop], 12).tolist())))
+    first: dict[tuple, int] = {}
+    partner = np.full(n_con, -1)
+    for i in range(n_eq, n_con):
+        key = tuple(sorted(signatures[i]))
+        negated = tuple(sorted((c, t, tuple(-v for v in values)) for c, t, values in signatures[i]))
+        j = first.pop(negated, None) if key else None
+        if j is not None:
+            partner[j], partner[i] = i, j
+        else:
+            first.setdefault(key, i)
+    keep = np.array([i for i in range(n_con) if partner[i] < 0 or partner[i] > i])
+    return keep, partner
+
+
+class ParametricOSQP:
+    """A DPP CVXPY problem canonicalised once for OSQP, re-solved by updating OSQP's data in place.
+
+    Usage::
+
+        fast = ParametricOSQP(problem, eps_abs=1e-3, ...)   # any osqp setting
+        fast.set(parameter, value)                          # instead of parameter.value = value
+        status = fast.solve()                               # osqp's status string, "solved" when solved
+        x = fast.value(variable)
+
+    The values written with :meth:`set` live in theta, the parameter vector of
+    CVXPY's parametrised program (constant 1 last); :meth:`sync` copies them
+    into the ``cp.Parameter`` s, so that ``problem.solve`` can check the result.
+    """
+
+    def __init__(self, problem: cp.Problem, **settings):
+        if not problem.is_dpp():
+            raise ValueError("the problem is not DPP: its data would not be an affine map of the parameters")
+        data, _, _ = problem.get_problem_data(cp.OSQP, enforce_dpp=True, canon_backend=cp.SCIPY_CANON_BACKEND)
+        program = data[cp.settings.PARAM_PROB]
+        dims = program.cone_dims
+        if dims.exp or dims.soc or dims.psd or getattr(dims, "p3d", None) or getattr(dims, "pnd", None):
+            raise ValueError("only equality and inequality constraints map onto OSQP")
+        self.problem = problem
+        self.n_var = n_var = program.x.size
+        n_eq, n_ineq = dims.zero, dims.nonneg
+        self.n_con = n_con = n_eq + n_ineq
+
+        self.theta = np.zeros(program.total_param_size + 1)
+        self.theta[-1] = 1.0  # the constant column of every tensor
+        self._slices: dict[int, tuple[slice, tuple[int, ...]]] = {}
+        for parameter in program.parameters:
+            col = program.param_id_to_col[parameter.id]
+            self._slices[parameter.id] = (slice(col, col + parameter.size), parameter.shape)
+            if parameter.value is not None:
+                self.set(parameter, parameter.value)
+        self._parameters = list(program.parameters)
+        self._variables = {v.id: (program.var_id_to_col[v.id], v.size, v.shape) for v in problem.variables()}
+
+        # Constraints: CVXPY stores [A | b] column-major, A x + b in the cone, Zero rows first:
+        # equalities  A_eq x + b_eq = 0   -> l = u = -b_eq
+        # inequalities A_in x + b_in >= 0 -> -A_in x <= b_in, l = -inf
+        tensor = sp.csr_matrix(program.A)
+        tensor.eliminate_zeros()
+        nonzero = np.flatnonzero(np.diff(tensor.indptr))
+        row, col = nonzero % n_con, nonzero // n_con
+        in_matrix = col < n_var
+        row, col, entry = row[in_matrix], col[in_matrix], nonzero[in_matrix]
+        sign = np.where(row < n_eq, 1.0, -1.0)
+        offset_rows = n_var * n_con + np.arange(n_con)
+        b_map = sp.csr_matrix(sp.diags(np.where(np.arange(n_con) < n_eq, -1.0, 1.0)) @ tensor[offset_rows])
+        # CVXPY writes a two-sided bound lo <= a^T x <= hi as two rows, a^T x <= hi and -a^T x <= -lo;
+        # OSQP takes l <= a^T x <= u in one row, so the pair becomes one (same solution, fewer rows).
+        keep, partner = _pair_two_sided_rows(tensor, row, col, entry, sign, n_eq, n_con)
+        new_index = np.full(n_con, -1)
+        new_index[keep] = np.arange(len(keep))
+        self.n_con = n_rows = len(keep)
+        used = new_index[row] >= 0
+        self._a_map, self.a_pattern = _rows_to_csc(tensor, new_index[row[used]], col[used], n_rows, n_var,
+                                                   entry[used], sign[used])
+        self._u_map = b_map[keep]
+        paired = partner[keep] >= 0
+        self._l_rows = np.flatnonzero(paired)
+        self._l_map = -b_map[partner[keep][paired]]
+        self._is_eq = keep < n_eq
+        self.rows_merged = int(paired.sum())
+
+        q_tensor = sp.csr_matrix(program.q)
+        self._q_map = q_tensor[:n_var]
+        # Objective 1/2 x^T P x: OSQP takes the upper triangle.
+        p_tensor = sp.csr_matrix(program.P) if program.P is not None else sp.csr_matrix((n_var * n_var, 1))
+        p_tensor.eliminate_zeros()
+        nonzero = np.flatnonzero(np.diff(p_tensor.indptr))
+        row, col = nonzero % n_var, nonzero // n_var
+        upper = row <= col
+        self._p_map, self.p_pattern = _rows_to_csc(p_tensor, row[upper], col[upper], n_var, n_var,
+                                                   nonzero[upper], np.ones(int(upper.sum())))
+        # a P no parameter touches is set once
+        self._p_varies = self._p_map[:, :-1].nnz > 0
+        # one mat-vec gives everything: [Px; Ax; q; u; l of the two-sided rows] = map @ theta
+        blocks = [self._p_map, self._a_map, self._q_map, self._u_map, self._l_map]
+        ends = np.cumsum([b.shape[0] for b in blocks])
+        self._map = sp.csr_matrix(sp.vstack(blocks))
+        self._cuts = [slice(start, end) for start, end in zip(np.r_[0, ends[:-1]], ends)]
+
+        px, ax, q, lower, upper_bound = self._data()
+        self.settings = dict(verbose=False, **settings)
+        self.solver = osqp.OSQP()
+        self.solver.setup(_csc32(self._with(self.p_pattern, px)), q, _csc32(self._with(self.a_pattern, ax)),
+                          lower, upper_bound, **self.settings)
+        self.status = "unsolved"
+        self.x = np.zeros(n_var)
+        self.y = np.zeros(n_con)
+        self.iterations = 0
+        self.update_ms = 0.0
+        self.solve_ms = 0.0
+
+    @staticmethod
+    def _with(pattern: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
+        out = pattern.copy()
+        out.data = data
+        return out
+
+    def set(self, parameter: cp.Parameter, value) -> None:
+        """Write a parameter's value into theta (column-major, as CVXPY flattens it)."""
+        where, shape = self._slices[parameter.id]
+        value = np.asarray(value, dtype=float)
+        if value.shape != shape:
+            raise ValueError(f"parameter {parameter.name()} has shape {shape}, got {value.shape}")
+        self.theta[where] = value.reshape(-1, order="F")
+
+    def sync(self) -> None:
+        """Copy theta into the problem's ``cp.Parameter`` s (for a ``problem.solve`` on the same data)."""
+        for parameter in self._parameters:
+            where, shape = self._slices[parameter.id]
+            parameter.value = self.theta[where].reshape(shape, order="F")
+
+    def _data(self):
+        values = self._map @ self.theta
+        p, a, q, u, l_two_sided = (values[cut] for cut in self._cuts)
+        lower = np.where(self._is_eq, u, -_OSQP_INFINITY)
+        lower[self._l_rows] = l_two_sided
+        return p, a, q, lower, np.minimum(u, _OSQP_INFINITY)
+
+    def data(self) -> dict[str, sp.csc_matrix | np.ndarray]:
+        """OSQP's data at the current theta: P (upper triangle), q, A, l, u."""
+        px, ax, q, lower, upper = self._data()
+        return {"P": self._with(self.p_pattern, px), "q": q, "A": self._with(self.a_pattern, ax),
+                "l": lower, "u": upper}
+
+    def reset_warm_start(self) -> None:
+        """Start the next solve from zero (OSQP otherwise starts from its last solution)."""
+        self.solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
+
+    def solve(self) -> str:
+        """Update OSQP's data from theta, solve, and return its status ("solved" on success).
+
+        Calls the osqp extension object behind ``osqp.OSQP`` (``update_data_vec``,
+        ``update_data_mat``, ``solve``) as ``OSQP.update`` and ``OSQP.solve`` do,
+        without their per-call bookkeeping (derivative caches, an info namespace):
+        this is the raw OSQP call the benchmark's floor times as well.
+        """
+        start = time.perf_counter()
+        px, ax, q, lower, upper = self._data()
+        raw = self.solver._solver
+        raw.update_data_vec(q=q, l=lower, u=upper)
+        raw.update_data_mat(P_x=px if self._p_varies else None, P_i=None, A_x=ax, A_i=None)
+        middle = time.perf_counter()
+        raw.solve()
+        end = time.perf_counter()
+        self.update_ms, self.solve_ms = 1e3 * (middle - start), 1e3 * (end - middle)
+        info = raw.info
+        self.status = str(info.status)
+        self.iterations = int(info.iter)
+        if self.status == "solved":
+            self.x, self.y = raw.solution.x, raw.solution.y
+        return self.status
+
+    def value(self, variable: cp.Variable) -> np.ndarray:
+        """A variable's value in the last solution, shaped like the variable."""
+        col, size, shape = self._variables[variable.id]
+        return self.x[col:col + size].reshape(shape, order="F")
+
+
+# -- eq. (7) in joint space ---------------------------------------------------------------------
+@dataclass
+class ArmMPCResult:
+    """Outcome of one whole-arm MPC control step."""
+
+    joint_rates: np.ndarray
+    """joint-rate command (n_joints,) in rad/s, within the rate limits"""
+    ee_velocity: np.ndarray
+    """the end-effector velocity it implies to first order, J qdot (dim,) in m/s"""
+    status: str
+    """OSQP's status ("solved", ...), "invalid_input" or "solver_error\""""
+    solve_ms: float
+    """wall time of the whole step (distance queries, data update, solve, unpacking) in ms"""
+    fallback: bool
+    """True when the solve failed and ``joint_rates`` is the braking fallback"""
+    active_obstacles: int
+    """obstacles (the floor counts as one) with a constraint tight somewhere along the horizon"""
+    slack: float
+    """total constraint slack in m (0 = every link kept its margin in the plan)"""
+    predicted: np.ndarray
+    """planned end-effector positions p_0 + J dq_k, (H+1, dim), row 0 the current position"""
+    predicted_joints: np.ndarray
+    """planned joints q_0 + dq_k, (H+1, n_joints)"""
+    qp_ms: float = 0.0
+    """of ``solve_ms``: OSQP's update and solve alone"""
+
+
+def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previous_rates,
+                      terminal_weight: float, config: MPCConfig) -> cp.Expression:
+    """Eq. (7) in joint space: tracking through the linearised EE map, effort, smoothness, terminal, L1 slack.
+
+    rates (H, n) = qdot_0..qdot_{H-1}; offsets (H, n) = dq_1..dq_H = q_k - q_0;
+    slack (m,) the penalty-weighted slack, one per pair (its sum is the L1 penalty);
+    jacobian (dim, n) = J at q_0; reference_offset (dim,) = p_ref - p_0;
+    previous_rates (n,) the last applied rates; terminal_weight the scalar P_H.
+    """
+    error = offsets @ jacobian.T - cp.reshape(reference_offset, (1, reference_offset.shape[0]), order="C")
+    tracking = cp.sum_squares(error[:-1]) if offsets.shape[0] > 1 else 0.0
+    smoothness = cp.sum_squares(rates[0] - previous_rates)
+    if rates.shape[0] > 1:
+        smoothness = smoothness + cp.sum_squares(rates[1:] - rates[:-1])
+    return (config.q_track * tracking
+            + config.terminal_scale * terminal_weight * cp.sum_squares(error[-1])
+            + config.joint_effort * cp.sum_squares(rates)
+            + config.joint_smooth * smoothness
+            + cp.sum(slack) + _SLACK_CURVATURE * cp.sum_squares(slack))
+
+
+def arm_terminal_weight(config: MPCConfig, dim: int) -> float:
+    """P_H: the LQR cost-to-go of the EE as a single integrator, weights q_track and joint_effort (scalar)."""
+    ad, bd = point_model("single_integrator", dim, config.dt)
+    weight = riccati_terminal_weight(ad, bd, config.q_track * np.eye(dim),
+                                     max(config.joint_effort, 1e-9) * np.eye(dim))
+    return float(weight[0, 0])
+
+
+def predicted_obstacles(obstacles: ObstacleState, seconds: float) -> ObstacleState:
+    """The obstacles ``seconds`` ahead at constant velocity (o + t v)."""
+    return ObstacleState(obstacles.positions + seconds * obstacles.velocities, obstacles.velocities,
+                         obstacles.radii)
+
+
+def braking_joint_rates(distances: LinkDistances | None, obstacles: ObstacleState | None, margin: float,
+                        rate_limits: np.ndarray) -> np.ndarray:
+    """The safe fallback in joint space: stop, and back the links nearer than ``margin + 5 cm`` away.
+
+    Each near pair asks for a speed along its normal n (away from the obstacle)
+    of what closes the gap to ``margin + 5 cm`` in 0.2 s plus the obstacle's
+    approach speed, at most 0.3 m/s; the joint rates are the damped least-squares
+    solution of those rows ``n^T J_c qdot = v`` (zero without near pairs), scaled
+    into the rate limits. Never raises: non-finite data gives zero rates.
+    """
+    n = len(rate_limits)
+    if distances is None or distances.count == 0:
+        return np.zeros(n)
+    d = distances.distance
+    near = np.isfinite(d) & (d < margin + _ESCAPE_BAND)
+    if not near.any():
+        return np.zeros(n)
+    rows = distances.distance_jacobian()[near]
+    speed = (margin + _ESCAPE_BAND - d[near]) / 0.2
+    if obstacles is not None and obstacles.count:
+        index = distances.obstacle[near]
+        moving = index >= 0
+        approach = np.zeros(len(index))
+        velocities = obstacles.velocities[np.clip(index, 0, None)]
+        approach[moving] = np.maximum(np.einsum("md,md->m", velocities, distances.normal[near])[moving], 0.0)
+        speed = speed + approach
+    speed = np.minimum(speed, _ESCAPE_SPEED)
+    if not (np.all(np.isfinite(rows)) and np.all(np.isfinite(speed))):
+        return np.zeros(n)
+    gram = rows @ rows.T + 0.05**2 * np.eye(len(rows))
+    rates = rows.T @ np.linalg.solve(gram, speed)
+    ratio = float(np.max(np.abs(rates) / rate_limits))
+    return rates / ratio if ratio > 1.0 else rates
+
+
+def _drop_shared_points(candidates: np.ndarray, distances: LinkDistances, closest: np.ndarray,
+                        tolerance: float = 1e-3) -> np.ndarray:
+    """Candidates without the duplicates: two links whose closest points to one obstacle coincide.
+
+    Near a joint, both links meeting there have their closest point at the
+    joint itself: the same distance, normal and Jacobian, so the same
+    constraint twice. Identical active constraints have no unique
+    multipliers, which slows OSQP down badly; the nearer pair of each such
+    group is kept.
+    """
+    if len(candidates) < 2:
+        return candidates
+    order = candidates[np.argsort(closest[candidates], kind="stable")]
+    kept: list[int] = []
+    for pair in order.tolist():
+        if not any(distances.obstacle[k] == distances.obstacle[pair]
+                   and np.abs(distances.point[k] - distances.point[pair]).max() < tolerance for k in kept):
+            kept.append(pair)
+    return np.sort(np.array(kept, dtype=int))
+
+
+class ArmMPC:
+    """Receding-horizon MPC of the whole arm in joint space (eq. 7), built once per arm.
+
+    Usage::
+
+        mpc = ArmMPC(MPCConfig(), n_joints=3, dim=2, joint_low=lo, joint_high=hi, rate_limits=rl, pairs=9)
+        result = mpc.solve(q, ee, J, goal, world.obstacles, world.link_distances)
+        world.step(None, joint_rates=result.joint_rates)
+
+    ``link_distances(obstacles)`` is the world's query: the current joints
+    against the given (predicted) obstacles. Counters kept across ``reset``:
+    ``steps``, ``fallbacks``, ``solve_times_ms``.
+    """
+
+    def __init__(self, config: MPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
+                 pairs: int | None = None):
+        self.config = cfg = config if config is not None else MPCConfig()
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim}")
+        self.n, self.dim, self.horizon = n_joints, dim, cfg.horizon
+        self.pairs = int(pairs if pairs is not None else cfg.link_pairs)
+        self.joint_low = np.nan_to_num(np.asarray(joint_low, dtype=float), neginf=-_UNLIMITED, posinf=_UNLIMITED)
+        self.joint_high = np.nan_to_num(np.asarray(joint_high, dtype=float), neginf=-_UNLIMITED, posinf=_UNLIMITED)
+        rate_limits = np.asarray(rate_limits, dtype=float).reshape(-1)
+        if cfg.joint_rate_limit is not None:
+            rate_limits = np.minimum(rate_limits, cfg.joint_rate_limit)
+        if not (self.joint_low.shape == self.joint_high.shape == rate_limits.shape == (n_joints,)):
+            raise ValueError(f"joint limits and rate limits must have shape ({n_joints},)")
+        if not np.all(rate_limits > 0):
+            raise ValueError(f"every joint-rate limit must be > 0, got {rate_limits}")
+        self.rate_limits = rate_limits
+        self.speed_rows = speed_polytope(dim, cfg.speed_constraint)
+        self.terminal_weight = arm_terminal_weight(cfg, dim)
+        # the distance queries: one per block of relinearise_every steps, at the block's middle step
+        steps = np.arange(1, self.horizon + 1)
+        self._block_of_step = (steps - 1) // cfg.relinearise_every
+        blocks = [steps[self._block_of_step == b] for b in range(self._block_of_step[-1] + 1)]
+        anchors = np.array([block[(len(block) - 1) // 2] for block in blocks])
+        self._query_times = (anchors * cfg.dt).tolist()
+        self._steps_from_query = (steps - anchors[self._block_of_step]).astype(float)
+        self._gradients = np.zeros((self.horizon, self.pairs, n_joints))
+        self._rhs = np.zeros((self.horizon, self.pairs))
+        self._owner = np.zeros(self.pairs, dtype=int)
+        self.problem = self._build_problem()
+        if not (self.problem.is_dpp() and self.problem.is_dpp("dcp", quad_form_dpp="qp")):
+            raise RuntimeError("the arm MPC problem is not DPP; every solve would re-canonicalise it")
+        self.fast = ParametricOSQP(
+            self.problem, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
+            polishing=cfg.polishing, warm_starting=cfg.warm_start, check_dualgap=cfg.check_dualgap,
+            adaptive_rho_interval=cfg.adaptive_rho_interval,
+        )
+        self.steps = 0
+        self.fallbacks = 0
+        self.solve_times_ms: list[float] = []
+        self.iteration_log: list[int] = []
+        self.last_error: str | None = None
+        self.last_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self.reset()
+
+    # -- construction ------------------------------------------------------------------------
+    def _build_problem(self) -> cp.Problem:
+        cfg, n, dim, h, m = self.config, self.n, self.dim, self.horizon, self.pairs
+        self.rates = cp.Variable((h, n), name="joint_rates")
+        self.offsets = cp.Variable((h, n), name="joint_offsets")
+        # stored pre-multiplied by its penalty so that its cost coefficient is 1 like the rest's
+        # (a 1e3 entry in q would loosen OSQP's relative tolerance, which scales with ||q||)
+        self.weighted_slack = cp.Variable(m, name="weighted_slack")
+        self.jacobian = cp.Parameter((dim, n), name="ee_jacobian")
+        self.reference_offset = cp.Parameter(dim, name="reference_offset")
+        self.previous_rates = cp.Parameter(n, name="previous_rates")
+        self.room_low = cp.Parameter(n, name="joint_room_low")
+        self.room_high = cp.Parameter(n, name="joint_room_high")
+        self.speed_map = cp.Parameter((len(self.speed_rows), n), name="speed_rows_times_jacobian")
+        self.gradients = cp.Parameter((h, m * n), name="distance_gradients")
+        self.rhs = cp.Parameter((h, m), name="distance_rhs")
+
+        dt = cfg.dt
+        limit = np.tile(self.rate_limits, (h, 1))
+        group_sum = np.kron(np.eye(m), np.ones((n, 1)))
+        # n^T J_c dq_k for all pairs at once: parameter * variable elementwise keeps DPP
+        distance_change = cp.multiply(self.gradients, cp.hstack([self.offsets] * m)) @ group_sum
+        # Every row is written in metres (or radians) of motion within one step: OSQP's relative
+        # tolerance scales with the largest row value, so a row in rad/s (up to 4) or a slack
+        # weighted by its penalty (up to 1e3 x metres) would loosen the distance rows' accuracy.
+        step_rates = dt * self.rates
+        # the EE speed limit on the step that is executed (the plan beyond it is bounded by the joint
+        # rates): on every step the saturated speed rows made OSQP take 5-10x the iterations
+        step_speed = step_rates[0] @ self.speed_map.T
+        constraints = [
+            self.offsets[0] == step_rates[0],
+            step_rates <= dt * limit,
+            step_rates >= -dt * limit,
+            self.offsets >= cp.vstack([cp.reshape(self.room_low, (1, n), order="C")] * h),
+            self.offsets <= cp.vstack([cp.reshape(self.room_high, (1, n), order="C")] * h),
+            step_speed <= dt * cfg.speed_limit,
+            step_speed >= -dt * cfg.speed_limit,
+            # one slack per pair for the whole horizon: its largest violation is what the L1 penalty prices
+            distance_change + np.ones((h, 1)) @ cp.reshape(self.weighted_slack, (1, m), order="C")
+            / cfg.slack_penalty >= self.rhs,
+            self.weighted_slack / cfg.slack_penalty >= 0,
+        ]
+        if h > 1:
+            constraints.append(self.offsets[1:] == self.offsets[:-1] + step_rates[1:])
+        objective = arm_mpc_objective(self.rates, self.offsets, self.weighted_slack, self.jacobian,
+                                      self.reference_offset, self.previous_rates, self.terminal_weight, cfg)
+        return cp.Problem(cp.Minimize(objective), constraints)
+
+    def reset(self) -> None:
+        """Start of an episode: forget the warm start and the previous input; counters are kept."""
+        self.reseed(np.zeros(self.n))
+
+    def reseed(self, joint_velocities) -> None:
+        """(Re-)enter from the current state: cold start, the measured joint rates as the previous input."""
+        rates = np.asarray(joint_velocities, dtype=float).reshape(-1)
+        self._applied = np.where(np.isfinite(rates), np.clip(rates, -self.rate_limits, self.rate_limits), 0.0)
+        self._slots: dict[int, int] = {}
+        self.fast.reset_warm_start()
+
+    @property
+    def median_solve_ms(self) -> float:
+        return float(np.median(self.solve_times_ms)) if self.solve_times_ms else float("nan")
+
+    # -- one control step --------------------------------------------------------------------
+    def distance_rows(self, obstacles: ObstacleState, link_distances: Callable[..., LinkDistances]):
+        """Constraint rows for every horizon step: gradients (H, m, n), rhs (H, m), obstacle ids (m,).
+
+        The same ``pairs`` pairs hold the slots at every step (those nearest
+        somewhere along the horizon, in the world's row order), so that a
+        slot's slack covers one pair.
+        """
+        cfg = self.config
+        found = [link_distances(predicted_obstacles(obstacles, seconds)) for seconds in self._query_times]
+        gradients, rhs, owner = self._gradients, self._rhs, self._owner
+        gradients.fill(0.0)
+        rhs.fill(_INACTIVE_RHS)
+        owner.fill(-2)
+        if found[0].count == 0:
+            return gradients, rhs, owner
+        pair_obstacle = found[0].obstacle
+        velocity = np.zeros((found[0].count, self.dim))
+        moving = pair_obstacle >= 0
+        if obstacles.count:
+            velocity[moving] = obstacles.velocities[pair_obstacle[moving]]
+        normals = np.stack([f.normal for f in found])                       # (B, P, dim)
+        # within a block d_k = d_a - n^T (o_k - o_a); the floor (velocity 0) does not move
+        along = np.einsum("bpd,pd->bp", normals, velocity) * cfg.dt
+        distance = (np.stack([f.distance for f in found])[self._block_of_step]
+                    - self._steps_from_query[:, None] * along[self._block_of_step])   # (H, P)
+        closest = distance.min(axis=0)
+        candidates = np.flatnonzero(closest <= cfg.influence_distance)
+        candidates = _drop_shared_points(candidates, found[0], closest)
+        slots = self._assign_slots(candidates, closest)
+        if len(slots):
+            pairs, where = np.array(list(slots)), np.array(list(slots.values()))
+            per_block = np.stack([np.einsum("pd,pdn->pn", f.normal[pairs], f.jacobian[pairs]) for f in found])
+            gradients[:, where] = per_block[self._block_of_step]
+            rhs[:, where] = cfg.obstacle_margin - distance[:, pairs]
+            owner[where] = pair_obstacle[pairs]
+        return gradients, rhs, owner
+
+    def _assign_slots(self, candidates: np.ndarray, closest: np.ndarray) -> dict[int, int]:
+        """Pair (world row) -> constraint slot, for the nearest ``pairs`` candidates.
+
+        A pair keeps its slot from one control step to the next while it stays
+        selected, so OSQP's warm start (the previous multipliers) belongs to
+        the same pair; new pairs take the free slots.
+        """
+        m = self.pairs
+        chosen = candidates[np.argsort(closest[candidates], kind="stable")[:m]].tolist()
+        kept = {pair: slot for pair, slot in self._slots.items() if pair in chosen}
+        free = sorted(set(range(m)) - set(kept.values()))
+        for pair in chosen:
+            if pair not in kept:
+                kept[pair] = free.pop(0)
+        self._slots = kept
+        return kept
+
+    def _fallback(self, status: str, start: float, joints, ee, jacobian, obstacles, link_distances) -> ArmMPCResult:
+        distances = None
+        if obstacles is not None:
+            try:
+                distances = link_distances(obstacles)
+            except Exception:  # noqa: BLE001 - the fallback must not fail: without distances it only stops
+                distances = None
+        rates = braking_joint_rates(distances, obstacles, self.config.obstacle_margin, self.rate_limits)
+        self._applied = rates.copy()
+        self.fast.reset_warm_start()
+        self.fallbacks += 1
+        ee_velocity = jacobian @ rates if np.all(np.isfinite(jacobian)) else np.zeros(self.dim)
+        if not np.all(np.isfinite(ee_velocity)):
+            ee_velocity = np.zeros(self.dim)
+        steps = self.config.dt * np.arange(self.horizon + 1)[:, None]
+        predicted_joints = joints[None] + steps * rates[None]
+        predicted = ee[None] + steps * ee_velocity[None]
+        return self._finish(ArmMPCResult(rates, ee_velocity, status, 0.0, True, 0, 0.0, predicted,
+                                         predicted_joints), start)
+
+    def _finish(self, result: ArmMPCResult, start: float) -> ArmMPCResult:
+        result.solve_ms = 1e3 * (time.perf_counter() - start)
+        self.steps += 1
+        self.solve_times_ms.append(result.solve_ms)
+        return result
+
+    def solve(self, joints, ee_position, ee_jacobian, reference, obstacles: ObstacleState | None,
+              link_distances: Callable[..., LinkDistances]) -> ArmMPCResult:
+        """Plan the joint rates over the horizon from the measured joints and return the first.
+
+        joints (n,) rad; ee_position, reference (dim,) m; ee_jacobian (dim, n);
+        obstacles: the current obstacle state (positions, velocities, radii), or None;
+        link_distances(obstacles) -> LinkDistances at the current joints.
+        Shape errors raise ValueError; a failed solve or non-finite input never
+        raises: the result carries the braking fallback and fallback=True.
+        """
+        start = time.perf_counter()
+        n, dim, fast = self.n, self.dim, self.fast
+        joints = np.asarray(joints, dtype=float).reshape(-1)
+        ee = np.asarray(ee_position, dtype=float).reshape(-1)
+        reference = np.asarray(reference, dtype=float).reshape(-1)
+        jacobian = np.asarray(ee_jacobian, dtype=float)
+        if joints.shape != (n,) or ee.shape != (dim,) or reference.shape != (dim,) or jacobian.shape != (dim, n):
+            raise ValueError(f"joints must have shape ({n},), ee_position and reference ({dim},), ee_jacobian "
+                             f"({dim}, {n}); got {joints.shape}, {ee.shape}, {reference.shape}, {jacobian.shape}")
+        if obstacles is None:
+            obstacles = ObstacleState(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0))
+        # one sum per array: NaN or inf anywhere makes it non-finite
+        obstacles_finite = bool(np.isfinite(obstacles.positions.sum() + obstacles.velocities.sum()
+                                            + obstacles.radii.sum()))
+        known = obstacles if obstacles_finite else None
+        try:
+            if not (obstacles_finite and np.isfinite(joints.sum() + ee.sum() + reference.sum() + jacobian.sum())):
+                return self._fallback("invalid_input", start, joints, ee, jacobian, known, link_distances)
+            gradients, rhs, owner = self.distance_rows(obstacles, link_distances)
+            if not np.isfinite(gradients.sum() + rhs.sum()):
+                return self._fallback("invalid_input", start, joints, ee, jacobian, obstacles, link_distances)
+            fast.set(self.jacobian, jacobian)
+            fast.set(self.reference_offset, reference - ee)
+            fast.set(self.previous_rates, self._applied)
+            fast.set(self.room_low, np.minimum(self.joint_low - joints, 0.0))
+            fast.set(self.room_high, np.maximum(self.joint_high - joints, 0.0))
+            fast.set(self.speed_map, self.speed_rows @ jacobian)
+            fast.set(self.gradients, gradients.reshape(self.horizon, -1))
+            fast.set(self.rhs, rhs)
+            self.last_rows = (gradients.copy(), rhs.copy(), owner.copy())
+            status = fast.solve()
+            self.iteration_log.append(fast.iterations)
+        except Exception as error:  # noqa: BLE001 - a safety layer: any failure -> brake
+            self.last_error = f"{type(error).__name__}: {error}"
+            return self._fallback("solver_error", start, joints, ee, jacobian, known, link_distances)
+        if status != "solved":
+            self.last_error = f"OSQP status {status}"
+            return self._fallback(status, start, joints, ee, jacobian, obstacles, link_distances)
+
+        rates_plan = fast.value(self.rates)
+        offsets = fast.value(self.offsets)
+        rates = np.clip(rates_plan[0], -self.rate_limits, self.rate_limits)
+        if not np.all(np.isfinite(rates)):
+            self.last_error = "non-finite solution"
+            return self._fallback("invalid_solution", start, joints, ee, jacobian, obstacles, link_distances)
+        self._applied = rates.copy()
+        sigma = np.maximum(fast.value(self.weighted_slack), 0.0) / self.config.slack_penalty
+        gap = np.einsum("kmn,kn->km", gradients, offsets) + sigma[None] - rhs
+        tight = (gap <= self.config.active_tol) & (owner > -2)[None]
+        zero = np.zeros((1, n))
+        predicted_joints = joints[None] + np.vstack([zero, offsets])
+        predicted = ee[None] + np.vstack([zero, offsets]) @ jacobian.T
+        result = ArmMPCResult(
+            joint_rates=rates, ee_velocity=jacobian @ rates, status=status, solve_ms=0.0, fallback=False,
+            active_obstacles=len(np.unique(owner[tight.any(axis=0)])), slack=float(sigma.sum()), predicted=predicted,
+            predicted_joints=predicted_joints,
+            qp_ms=fast.update_ms + fast.solve_ms,
+        )
+        return self._finish(result, start)
+
+
+__all__ = [
+    "ArmMPC",
+    "ArmMPCResult",
+    "ParametricOSQP",
+    "arm_mpc_objective",
+    "arm_terminal_weight",
+    "braking_joint_rates",
+    "predicted_obstacles",
+]

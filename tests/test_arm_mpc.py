@@ -1,0 +1,194 @@
+"""Tests for shared/control/arm_mpc.py: the whole-arm joint-space MPC (eq. 7) and its OSQP fast path."""
+
+import cvxpy as cp
+import numpy as np
+import pytest
+
+from shared.control.arm_mpc import ArmMPC, ParametricOSQP, braking_joint_rates
+from shared.control.config import MPCConfig
+from shared.control.hybrid import EnvMPC, _pair_count
+from shared.task.env import ArmReachEnv
+from shared.task.scenario import ObstacleSpec, Scenario
+from shared.world.contract import LinkDistances, ObstacleState
+from shared.world.stages import get_stage
+
+
+def collision_course(stage: str, speed: float = 0.2, distance: float = 0.45, max_steps: int = 80) -> Scenario:
+    """The default start pose at rest and a ball flying at the middle of its middle link.
+
+    The goal is 0.1 m from the start, so the arm has little reason to move
+    unless the ball makes it.
+    """
+    spec = get_stage(stage)
+    q0 = np.asarray(spec.default_start_joints)
+    points = spec.link_points(q0)
+    a, b = points[len(points) // 2 - 1], points[len(points) // 2]
+    link = (b - a) / np.linalg.norm(b - a)
+    normal = np.array([-link[1], link[0]]) if spec.dim == 2 else np.cross(link, [0.0, 0.0, 1.0])
+    normal /= np.linalg.norm(normal)
+    start = 0.5 * (a + b) + distance * normal
+    goal = points[-1] + 0.1 * np.eye(spec.dim)[0 if spec.dim == 2 else 2]
+    return Scenario("collision-course-01", stage, tuple(goal), start_joints=tuple(q0), max_steps=max_steps,
+                    obstacles=(ObstacleSpec(tuple(start), 0.08, tuple(-speed * normal)),))
+
+
+def station_keeping(env: ArmReachEnv, scenario: Scenario, controller, steps: int = 60):
+    """Run ``controller(env, reference) -> action`` holding the start EE position; returns (collided, min clearance)."""
+    env.reset(options={"scenario": scenario})
+    reference = env.world.ee_position.copy()
+    collided, clearance = False, np.inf
+    for _ in range(steps):
+        _, _, terminated, _, info = env.step(controller(env, reference))
+        collided |= info["collision"]
+        clearance = min(clearance, info["clearance"])
+        if terminated:
+            break
+    return collided, clearance
+
+
+def arm_mpc_for(env: ArmReachEnv, **overrides) -> ArmMPC:
+    world = env.world
+    low, high = world.joint_limits
+    cfg = MPCConfig(**{"dt": world.control_period, **overrides})
+    return ArmMPC(cfg, world.n_joints, env.dim, low, high, world.joint_rate_limits,
+                  pairs=min(cfg.link_pairs, _pair_count(world, cfg.max_obstacles, env.dim)))
+
+
+@pytest.fixture(scope="module")
+def env2d():
+    env = ArmReachEnv("2d")
+    yield env
+    env.close()
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_mpc_alone_dodges_an_obstacle_on_collision_course_where_hold_collides(stage):
+    env = ArmReachEnv(stage)
+    scenario = collision_course(stage)
+    held, _ = station_keeping(env, scenario, lambda env, reference: np.zeros(env.dim, dtype=np.float32))
+    assert held
+    mpc = EnvMPC(MPCConfig())
+    collided, clearance = station_keeping(env, scenario, mpc.command)
+    assert not collided and clearance > 0.0
+    assert mpc.fallbacks == 0 and mpc.steps > 20
+    env.close()
+
+
+def test_problem_is_dpp_and_built_once(env2d):
+    mpc = arm_mpc_for(env2d)
+    assert mpc.problem.is_dpp() and mpc.problem.is_dpp("dcp", quad_form_dpp="qp")
+    env2d.reset(options={"scenario": collision_course("2d")})
+    world = env2d.world
+
+    def no_canonicalisation(*args, **kwargs):  # the fast path never goes through problem.solve
+        raise AssertionError("problem.solve called")
+
+    mpc.problem.solve = no_canonicalisation
+    problem, solver = mpc.problem, mpc.fast.solver
+    for _ in range(3):
+        result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal,
+                           world.obstacles, world.link_distances)
+        assert result.status == "solved" and not result.fallback
+    assert mpc.problem is problem and mpc.fast.solver is solver
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_fast_path_solution_equals_cvxpys_own_solve_on_the_same_data(stage):
+    env = ArmReachEnv(stage)
+    env.reset(options={"scenario": collision_course(stage, distance=0.2)})
+    world = env.world
+    mpc = arm_mpc_for(env, eps_abs=1e-8, eps_rel=1e-8, max_iter=200_000)
+    result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env.goal,
+                       world.obstacles, world.link_distances)
+    assert result.status == "solved"
+    assert np.any(mpc.last_rows[1] > -1.0), "some distance constraint is switched on"
+    fast_rates = mpc.fast.value(mpc.rates).copy()
+    mpc.fast.sync()
+    mpc.problem.solve(solver=cp.CLARABEL)
+    assert mpc.problem.status == cp.OPTIMAL
+    np.testing.assert_allclose(fast_rates, mpc.rates.value, atol=1e-5)
+    # the data itself: the same objective value at the same point
+    data = mpc.fast.data()
+    x = mpc.fast.x
+    osqp_objective = 0.5 * x @ (data["P"] + data["P"].T - np.diag(data["P"].diagonal())) @ x + data["q"] @ x
+    assert osqp_objective == pytest.approx(mpc.problem.value, rel=1e-5, abs=1e-6)
+    env.close()
+
+
+def test_two_sided_bounds_become_one_osqp_row():
+    x = cp.Variable(3)
+    low, high = cp.Parameter(3), cp.Parameter(3)
+    problem = cp.Problem(cp.Minimize(cp.sum_squares(x - np.array([2.0, -2.0, 0.1]))), [x >= low, x <= high])
+    fast = ParametricOSQP(problem, eps_abs=1e-9, eps_rel=1e-9, polishing=True)
+    # cvxpy writes 3 + 3 inequality rows (and 3 equalities for sum_squares' argument)
+    assert fast.rows_merged == 3 and fast.n_con == 3 + 3
+    fast.set(low, -np.ones(3))
+    fast.set(high, np.ones(3))
+    assert fast.solve() == "solved"
+    np.testing.assert_allclose(fast.value(x), [1.0, -1.0, 0.1], atol=1e-6)
+
+
+def test_start_inside_an_obstacle_still_solves_with_slack(env2d):
+    spec = get_stage("2d")
+    q0 = np.asarray(spec.default_start_joints)
+    elbow = spec.link_points(q0)[1]
+    scenario = Scenario("inside-01", "2d", (0.3, 0.9), start_joints=tuple(q0),
+                        obstacles=(ObstacleSpec(tuple(elbow + np.array([0.05, 0.0])), 0.06, (0.0, 0.0)),))
+    env2d.reset(options={"scenario": scenario})
+    world = env2d.world
+    assert world.clearance() < 0.0
+    mpc = arm_mpc_for(env2d)
+    result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal,
+                       world.obstacles, world.link_distances)
+    assert result.status == "solved" and not result.fallback and result.slack > 0.0
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_a_failing_solver_is_counted_and_the_braking_fallback_keeps_the_arm_clear(stage):
+    env = ArmReachEnv(stage)
+    mpc = EnvMPC(MPCConfig(max_iter=1))  # OSQP cannot solve in one iteration: every step falls back
+    collided, clearance = station_keeping(env, collision_course(stage), mpc.command)
+    assert mpc.fallbacks == mpc.steps > 0
+    assert mpc.last.status != "solved" and mpc.last.fallback
+    assert not collided and clearance > 0.0
+    env.close()
+
+
+def test_non_finite_input_falls_back_without_raising(env2d):
+    env2d.reset(options={"scenario": collision_course("2d")})
+    world = env2d.world
+    mpc = arm_mpc_for(env2d)
+    bad = ObstacleState(np.array([[np.nan, 0.0]]), np.zeros((1, 2)), np.array([0.1]))
+    result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal, bad,
+                       world.link_distances)
+    assert result.fallback and result.status == "invalid_input" and np.all(np.isfinite(result.joint_rates))
+    q = world.joint_positions
+    q[0] = np.nan
+    result = mpc.solve(q, world.ee_position, world.ee_jacobian(), env2d.goal, world.obstacles, world.link_distances)
+    assert result.fallback and mpc.fallbacks == 2
+    result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal, world.obstacles,
+                       world.link_distances)
+    assert not result.fallback  # and it recovers
+
+
+def test_braking_backs_near_links_away_within_the_rate_limits():
+    # one link point 1 cm from an obstacle approaching it along -x; the point moves with joint 0
+    distances = LinkDistances(distance=np.array([0.01]), normal=np.array([[1.0, 0.0]]),
+                              point=np.array([[0.5, 0.0]]), jacobian=np.array([[[2.0, 0.0, 0.0], [0.0, 0.0, 0.0]]]),
+                              link=np.array([1]), obstacle=np.array([0]))
+    obstacles = ObstacleState(np.array([[0.4, 0.0]]), np.array([[0.2, 0.0]]), np.array([0.09]))
+    rates = braking_joint_rates(distances, obstacles, margin=0.03, rate_limits=np.full(3, 0.05))
+    assert rates[0] > 0.0 and np.all(np.abs(rates) <= 0.05 + 1e-12)
+    assert np.allclose(braking_joint_rates(None, None, 0.03, np.ones(3)), 0.0)
+
+
+def test_rates_respect_joint_rate_and_ee_speed_limits(env2d):
+    env2d.reset(options={"scenario": collision_course("2d")})
+    world = env2d.world
+    mpc = arm_mpc_for(env2d, joint_rate_limit=0.5)
+    far_goal = np.array([-0.9, -0.5])
+    for _ in range(5):
+        result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), far_goal,
+                           world.obstacles, world.link_distances)
+        assert np.all(np.abs(result.joint_rates) <= 0.5 + 1e-6)
+        assert np.linalg.norm(world.ee_jacobian() @ result.joint_rates) <= mpc.config.speed_limit + 1e-3
