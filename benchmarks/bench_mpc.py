@@ -1,7 +1,24 @@
-"""Benchmark of the MPC re-solve (shared/mpc.py): CVXPY+OSQP vs CVXPY+Clarabel vs raw OSQP.
+"""Benchmark of the MPC re-solve, both models, both stages: against the raw OSQP floor on the same QP.
 
-What is timed
--------------
+Whole-arm model (``shared/control/arm_mpc.py``, the default)
+------------------------------------------------------------
+The real world of each stage (pymunk 2D, PyBullet 3D) is driven by
+``EnvMPC`` (the ``mpc`` baseline's controller) toward a sequence of random
+goals among 3 moving obstacles. Per control step, interleaved on the same QP:
+
+* ``arm_step``   the whole ``ArmMPC.solve``: distance queries against the
+                 predicted obstacles, parameters -> OSQP data, OSQP, unpacking
+* ``arm_qp``     of that, the fast path alone: theta -> data mat-vec, OSQP update and solve
+* ``raw_osqp``   the floor: a second persistent OSQP solver set up on the same
+                 data, timed on ``update`` + ``solve`` only (data precomputed)
+* ``cvxpy``      ``problem.solve(solver=OSQP, warm_start=True)`` on the same
+                 parameter values: what CVXPY's own re-solve path costs
+
+Ratio = ``arm_step`` / ``raw_osqp`` (medians). Bars (H = 10, 3 moving obstacles,
+one core): 2D median <= 1 ms, 3D median <= 2 ms, each <= 3x the floor.
+
+Point model (``shared/control/mpc.py``)
+---------------------------------------
 A closed loop of ``--steps`` control steps (default 200) in which the EE point
 chases a sequence of random goals while 3 obstacles move at constant velocity
 and bounce off the workspace walls. Three controllers solve the same
@@ -24,8 +41,18 @@ The command differences against ``cvxpy_osqp`` check that it is the same QP.
 
 Bar: CVXPY+OSQP median <= 3 ms at H = 10 with 3 obstacles, dim 2 and 3, one core.
 
-Usage: ``python -m benchmarks.bench_mpc --steps 200 --repeats 1 --json out.json``
-(the CLI runs it as ``arl bench mpc``).
+Scene suites (``--suites``)
+---------------------------
+Success and collision rates of the MPC alone (arm and point model), greedy
+and hold on ``shared.task.suites.kind_suite`` scenes of the kinds named in
+issue 10: a static blocker on the straight line, obstacles crossing the
+path, three moving obstacles, an obstacle on a collision course with the
+resting arm; ``--roles`` also runs the hybrid's two MPC roles under a fixed
+option sequence.
+
+Usage: ``python -m benchmarks.bench_mpc --steps 200 --json out.json`` (the
+CLI runs it as ``arl bench mpc``); ``--suites [--per-kind 10]`` for the
+scene suites.
 """
 
 from __future__ import annotations
@@ -63,6 +90,9 @@ from shared.control.mpc import (
 
 BAR_MS = 3.0
 CONTROLLERS = ("cvxpy_osqp", "cvxpy_clarabel", "raw_osqp")
+ARM_BARS_MS = {2: 1.0, 3: 2.0}
+ARM_BAR_RATIO = 3.0
+ARM_TIMERS = ("arm_step", "arm_qp", "raw_osqp", "cvxpy")
 
 
 class RawOSQPReference:
@@ -302,7 +332,7 @@ def _replay(controller, inputs):
 
 def run_case(dim: int, horizon: int, steps: int = 200, repeats: int = 1, seed: int = 0) -> dict:
     """Time the three controllers on the same closed-loop situations; return stats in ms."""
-    base = MPCConfig(horizon=horizon)
+    base = MPCConfig(model="point", horizon=horizon)
     low, high = -np.ones(dim), np.ones(dim)
     times = {name: [] for name in CONTROLLERS}
     fallbacks = dict.fromkeys(CONTROLLERS, 0)
@@ -356,6 +386,207 @@ def run_case(dim: int, horizon: int, steps: int = 200, repeats: int = 1, seed: i
     }
 
 
+# -- whole-arm model ----------------------------------------------------------------------------
+def _three_moving(stage: str, rng: np.random.Generator):
+    """A scenario of ``stage`` with 3 obstacles moving at 0.15 m/s around the arm, clear of it at the start."""
+    from shared.task.scenario import ObstacleSpec, Scenario
+    from shared.world.geometry import points_to_polyline_distance
+    from shared.world.stages import get_stage
+
+    spec = get_stage(stage)
+    q0 = np.asarray(spec.default_start_joints)
+    arm = np.asarray(spec.link_points(q0))
+    low, high = np.asarray(spec.workspace_low), np.asarray(spec.workspace_high)
+    obstacles = []
+    while len(obstacles) < 3:
+        centre = arm[-1] + rng.uniform(-0.5, 0.5, spec.dim)
+        radius = float(rng.uniform(0.06, 0.1))
+        if (np.any(centre < low + radius) or np.any(centre > high - radius)
+                or points_to_polyline_distance(centre[None], arm)[0] < radius + 0.2
+                or any(np.linalg.norm(centre - np.asarray(o.position)) < radius + o.radius + 0.05
+                       for o in obstacles)):
+            continue
+        heading = rng.normal(size=spec.dim)
+        obstacles.append(ObstacleSpec(tuple(centre), radius, tuple(0.15 * heading / np.linalg.norm(heading))))
+    return Scenario("bench-three-moving", stage, tuple(arm[-1]), start_joints=tuple(q0),
+                    obstacles=tuple(obstacles), max_steps=10_000)
+
+
+def _random_goal(stage: str, rng: np.random.Generator) -> np.ndarray:
+    from shared.task.suites import sample_scenario
+
+    return np.asarray(sample_scenario(stage, 0, rng).goal)
+
+
+def run_arm_case(stage: str, horizon: int, steps: int = 200, seed: int = 0, **overrides) -> dict:
+    """Time the arm MPC against the raw OSQP floor and CVXPY's own re-solve on the same QPs.
+
+    ``overrides`` are MPCConfig fields (e.g. ``link_pairs=6``)."""
+    import cvxpy as cp
+
+    from shared.control.config import MPCConfig as Config
+    from shared.control.hybrid import EnvMPC
+    from shared.task.env import ArmReachEnv
+
+    rng = np.random.default_rng(seed)
+    env = ArmReachEnv(stage)
+    env.reset(options={"scenario": _three_moving(stage, rng)})
+    env_mpc = EnvMPC(Config(horizon=horizon, **overrides))
+    goal = _random_goal(stage, rng)
+    env_mpc.command(env, goal)  # compiles the problem (not timed)
+    mpc = env_mpc.mpc
+    fast = mpc.fast
+    floor = osqp.OSQP()
+    data = fast.data()
+    floor.setup(data["P"], data["q"], data["A"], data["l"], data["u"], **fast.settings)
+    cvxpy_settings = {k: v for k, v in fast.settings.items() if k != "verbose"}
+    times = {name: [] for name in ARM_TIMERS}
+    iterations, fallbacks, collisions, differences = [], 0, 0, []
+    for _ in range(steps):
+        start = time.perf_counter()
+        action = env_mpc.command(env, goal)
+        times["arm_step"].append(1e3 * (time.perf_counter() - start))
+        result = env_mpc.last
+        times["arm_qp"].append(result.qp_ms)
+        iterations.append(fast.iterations)
+        fallbacks += int(result.fallback)
+        # the floor: the same data handed to a persistent raw OSQP solver
+        px, ax, q, lower, upper = fast._data()
+        raw = floor._solver
+        start = time.perf_counter()
+        raw.update_data_vec(q=q, l=lower, u=upper)
+        raw.update_data_mat(P_x=None, P_i=None, A_x=ax, A_i=None)
+        raw.solve()
+        times["raw_osqp"].append(1e3 * (time.perf_counter() - start))
+        # CVXPY's own path on the same parameter values
+        fast.sync()
+        start = time.perf_counter()
+        mpc.problem.solve(solver=cp.OSQP, warm_start=True, **cvxpy_settings)
+        times["cvxpy"].append(1e3 * (time.perf_counter() - start))
+        if mpc.rates.value is not None and not result.fallback:
+            differences.append(float(np.abs(mpc.rates.value[0] - result.joint_rates).max()))
+        _, _, terminated, _, info = env.step(action)
+        collisions += int(info["collision"])
+        if np.linalg.norm(env.world.ee_position - goal) < 0.05 or terminated:
+            goal = _random_goal(stage, rng)
+    env.close()
+    stats = {name: {"median_ms": float(np.median(t)), "p95_ms": float(np.percentile(t, 95))}
+             for name, t in times.items()}
+    dim = 2 if stage == "2d" else 3
+    ratio = stats["arm_step"]["median_ms"] / stats["raw_osqp"]["median_ms"]
+    return {
+        "model": "arm", "stage": stage, "dim": dim, "horizon": horizon, "obstacles": 3, "steps": steps,
+        **stats, "ratio_step_over_raw": ratio,
+        "ratio_qp_over_raw": stats["arm_qp"]["median_ms"] / stats["raw_osqp"]["median_ms"],
+        "ratio_cvxpy_over_raw": stats["cvxpy"]["median_ms"] / stats["raw_osqp"]["median_ms"],
+        "osqp_iterations_median": float(np.median(iterations)),
+        "osqp_iterations_p95": float(np.percentile(iterations, 95)),
+        "qp_size": {"variables": fast.n_var, "constraints": fast.n_con, "nnz_A": int(fast.a_pattern.nnz)},
+        "fallbacks": fallbacks, "collision_steps": collisions,
+        "max_rate_diff_vs_cvxpy": float(np.max(differences)) if differences else None,
+        "meets_bar": horizon != 10 or (stats["arm_step"]["median_ms"] <= ARM_BARS_MS[dim]
+                                       and ratio <= ARM_BAR_RATIO),
+    }
+
+
+def format_arm_table(cases: list[dict]) -> str:
+    """Markdown table of ``run_arm_case`` results."""
+    lines = ["| stage | H | MPC step med / p95 ms | fast path (data+OSQP) | raw OSQP floor | CVXPY solve "
+             "| step / floor | CVXPY / floor | OSQP iters med / p95 | fallbacks |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for c in cases:
+        cells = [c["stage"], str(c["horizon"])]
+        for name in ARM_TIMERS:
+            cells.append(f"{c[name]['median_ms']:.2f} / {c[name]['p95_ms']:.2f}")
+        if c["horizon"] == 10:
+            cells[2] += " ok" if c["meets_bar"] else " OVER BAR"
+        cells += [f"{c['ratio_step_over_raw']:.1f}x", f"{c['ratio_cvxpy_over_raw']:.1f}x",
+                  f"{c['osqp_iterations_median']:.0f} / {c['osqp_iterations_p95']:.0f}", str(c["fallbacks"])]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+# -- scene suites -------------------------------------------------------------------------------
+SUITE_KINDS = ("blocker", "crossing", "three-moving", "collision-course")
+
+
+def run_suites(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0,
+               controllers=("mpc", "mpc-point", "greedy", "hold")) -> dict:
+    """Success and collision rates per scene kind of the MPC alone (both models), greedy and hold."""
+    from shared.control.config import point_mpc_config
+    from shared.runs.evaluation import evaluate
+    from shared.runs.registry import make_controller
+    from shared.task.suites import kind_suite
+
+    rows = []
+    for stage in stages:
+        dim = 2 if stage == "2d" else 3
+        for kind in SUITE_KINDS:
+            suite = kind_suite(stage, [kind], per_kind=per_kind, seed=seed)
+            for name in controllers:
+                controller = (make_controller("mpc", dim, config=point_mpc_config()) if name == "mpc-point"
+                              else make_controller(name, dim))
+                summary = evaluate(controller, suite, stage=stage)["summary"]
+                rows.append({"stage": stage, "kind": kind, "controller": name, "episodes": summary["episodes"],
+                             "success_rate": summary["success_rate"], "collision_rate": summary["collision_rate"],
+                             "episode_length": summary["episode_length"],
+                             "mpc_solve_ms_median": summary.get("mpc_solve_ms_median"),
+                             "mpc_fallbacks": summary.get("mpc_fallbacks")})
+    return {"benchmark": "mpc-suites", "per_kind": per_kind, "seed": seed, "rows": rows}
+
+
+def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0) -> dict:
+    """The hybrid's MPC roles ("filter", "switch") under one fixed option sequence on the same scenes.
+
+    The high level is a stand-in for a learned policy: Move to Waypoint toward
+    the goal with a 5-step duration, every decision (what an untrained agent
+    that has learned only to head for the goal does).
+    """
+    from shared.control.config import HybridConfig
+    from shared.control.hybrid import HybridLowLevel
+    from shared.control.options import OptionsConfig, OptionsWrapper
+    from shared.task.env import ArmReachEnv
+    from shared.task.suites import kind_suite
+
+    rows = []
+    for stage in stages:
+        dim = 2 if stage == "2d" else 3
+        decision = np.zeros(dim + 2, dtype=np.float32)
+        decision[-1] = 5
+        for role in ("filter", "switch"):
+            for kind in SUITE_KINDS:
+                low = HybridLowLevel(HybridConfig(mpc_role=role))
+                env = OptionsWrapper(ArmReachEnv(stage), OptionsConfig(low_level=low))
+                outcomes = []
+                for scenario in kind_suite(stage, [kind], per_kind=per_kind, seed=seed):
+                    env.reset(seed=scenario.seed, options={"scenario": scenario})
+                    collided = success = False
+                    while True:
+                        _, _, terminated, truncated, info = env.step(decision)
+                        collided |= info["collision"]
+                        success |= info["is_success"]
+                        if terminated or truncated:
+                            break
+                    outcomes.append((success, collided))
+                env.close()
+                rows.append({"stage": stage, "role": role, "kind": kind, "episodes": len(outcomes),
+                             "success_rate": float(np.mean([s for s, _ in outcomes])),
+                             "collision_rate": float(np.mean([c for _, c in outcomes])),
+                             "mpc_fallbacks": low.diagnostics()["mpc_fallbacks"]})
+    return {"benchmark": "mpc-roles", "per_kind": per_kind, "seed": seed, "rows": rows}
+
+
+def format_rows(rows: list[dict], key: str) -> str:
+    lines = [f"| stage | kind | {key} | success | collisions | length | MPC ms | fallbacks |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ms = r.get("mpc_solve_ms_median")
+        lines.append(f"| {r['stage']} | {r['kind']} | {r[key]} | {100 * r['success_rate']:.0f} % "
+                     f"| {100 * r['collision_rate']:.0f} % | {r.get('episode_length', float('nan')):.0f} "
+                     f"| {'-' if ms is None else f'{ms:.2f}'} | {r.get('mpc_fallbacks') or 0} |")
+    return "\n".join(lines)
+
+
 def run_benchmark(
     steps: int = 200, repeats: int = 1, dims=(2, 3), horizons=(10, 20), seed: int = 0
 ) -> dict:
@@ -364,10 +595,12 @@ def run_benchmark(
     import cvxpy
 
     cases = [run_case(d, h, steps, repeats, seed) for d in dims for h in horizons]
+    arm_cases = [run_arm_case("2d" if d == 2 else "3d", h, steps, seed) for d in dims for h in horizons]
     return {
+        "arm_cases": arm_cases,
         "benchmark": "mpc",
         "bar_ms": BAR_MS,
-        "config": asdict(MPCConfig()),
+        "config": asdict(MPCConfig(model="point")),
         "versions": {
             "python": platform.python_version(),
             "cvxpy": cvxpy.__version__,
@@ -417,7 +650,20 @@ def main(argv=None) -> dict:
     parser.add_argument("--json", metavar="OUT", help="also write the results to this JSON file")
     parser.add_argument("--all-cores", action="store_true",
                         help="do not pin the process to one core")
+    parser.add_argument("--suites", action="store_true",
+                        help="instead: success/collision rates on the scene suites (MPC alone vs greedy/hold)")
+    parser.add_argument("--roles", action="store_true", help="with --suites: the hybrid's filter vs switch")
+    parser.add_argument("--per-kind", type=int, default=10, help="scenes per kind for --suites")
     args = parser.parse_args(argv)
+    stages = tuple("2d" if d == 2 else "3d" for d in args.dims)
+    if args.suites:
+        results = run_roles(stages, args.per_kind, args.seed) if args.roles else \
+            run_suites(stages, args.per_kind, args.seed)
+        print(format_rows(results["rows"], "role" if args.roles else "controller"))
+        if args.json:
+            with open(args.json, "w") as f:
+                json.dump(results, f, indent=2)
+        return results
 
     pinned = None
     if not args.all_cores and hasattr(os, "sched_setaffinity"):
@@ -431,6 +677,11 @@ def main(argv=None) -> dict:
         if pinned is not None:
             os.sched_setaffinity(0, pinned)
 
+    print("whole-arm model (default):")
+    print(format_arm_table(results["arm_cases"]))
+    print("bars (H=10, 3 moving obstacles): 2D median <= 1 ms, 3D <= 2 ms, each <= 3x the raw OSQP floor; "
+          f"{'met' if all(c['meets_bar'] for c in results['arm_cases']) else 'NOT met'}")
+    print("\npoint model:")
     print(format_table(results))
     print(f"bar: CVXPY+OSQP median <= {BAR_MS} ms at H=10 with 3 obstacles; "
           f"{'met' if all(c['meets_bar'] for c in results['cases']) else 'NOT met'}")

@@ -102,7 +102,7 @@ def test_fast_path_solution_equals_cvxpys_own_solve_on_the_same_data(stage):
                        world.obstacles, world.link_distances)
     assert result.status == "solved"
     assert np.any(mpc.last_rows[1] > -1.0), "some distance constraint is switched on"
-    fast_rates = mpc.fast.value(mpc.rates).copy()
+    fast_rates = mpc.planned_rates().copy()
     mpc.fast.sync()
     mpc.problem.solve(solver=cp.CLARABEL)
     assert mpc.problem.status == cp.OPTIMAL

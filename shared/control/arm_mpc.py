@@ -306,6 +306,10 @@ class ParametricOSQP:
             raise ValueError(f"parameter {parameter.name()} has shape {shape}, got {value.shape}")
         self.theta[where] = value.reshape(-1, order="F")
 
+    def put(self, parameter: cp.Parameter, value: np.ndarray) -> None:
+        """:meth:`set` without the checks, for a float array of the parameter's shape (the hot path)."""
+        self.theta[self._slices[parameter.id][0]] = value.ravel(order="F")
+
     def sync(self) -> None:
         """Copy theta into the problem's ``cp.Parameter`` s (for a ``problem.solve`` on the same data)."""
         for parameter in self._parameters:
@@ -390,20 +394,23 @@ def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previou
                       terminal_weight: float, config: MPCConfig) -> cp.Expression:
     """Eq. (7) in joint space: tracking through the linearised EE map, effort, smoothness, terminal, L1 slack.
 
-    rates (H, n) = qdot_0..qdot_{H-1}; offsets (H, n) = dq_1..dq_H = q_k - q_0;
+    rates (H n,) = qdot_0..qdot_{H-1} stacked step by step; offsets (H, n) = dq_1..dq_H = q_k - q_0;
     slack (m,) the penalty-weighted slack, one per pair (its sum is the L1 penalty);
     jacobian (dim, n) = J at q_0; reference_offset (dim,) = p_ref - p_0;
     previous_rates (n,) the last applied rates; terminal_weight the scalar P_H.
     """
+    h, n = offsets.shape
     error = offsets @ jacobian.T - cp.reshape(reference_offset, (1, reference_offset.shape[0]), order="C")
     tracking = cp.sum_squares(error[:-1]) if offsets.shape[0] > 1 else 0.0
-    smoothness = cp.sum_squares(rates[0] - previous_rates)
-    if rates.shape[0] > 1:
-        smoothness = smoothness + cp.sum_squares(rates[1:] - rates[:-1])
+    # effort and smoothness are one constant quadratic form in the rates (no auxiliary variables for
+    # CVXPY to add): ||qdot_0 - qdot_prev||^2 + sum_k ||qdot_k - qdot_{k-1}||^2 = v^T (D^T D x I) v
+    # - 2 qdot_prev^T qdot_0 + const, with v the rates stacked step by step and D the first difference
+    difference = np.eye(h) - np.eye(h, k=-1)
+    weight = config.joint_effort * np.eye(h * n) + config.joint_smooth * np.kron(difference.T @ difference, np.eye(n))
     return (config.q_track * tracking
             + config.terminal_scale * terminal_weight * cp.sum_squares(error[-1])
-            + config.joint_effort * cp.sum_squares(rates)
-            + config.joint_smooth * smoothness
+            + cp.quad_form(rates, weight)
+            - 2.0 * config.joint_smooth * (previous_rates @ rates[:n])
             + cp.sum(slack) + _SLACK_CURVATURE * cp.sum_squares(slack))
 
 
@@ -469,12 +476,11 @@ def _drop_shared_points(candidates: np.ndarray, distances: LinkDistances, closes
     if len(candidates) < 2:
         return candidates
     order = candidates[np.argsort(closest[candidates], kind="stable")]
-    kept: list[int] = []
-    for pair in order.tolist():
-        if not any(distances.obstacle[k] == distances.obstacle[pair]
-                   and np.abs(distances.point[k] - distances.point[pair]).max() < tolerance for k in kept):
-            kept.append(pair)
-    return np.sort(np.array(kept, dtype=int))
+    points, obstacle = distances.point[order], distances.obstacle[order]
+    same = (obstacle[:, None] == obstacle[None, :]) & (
+        np.abs(points[:, None, :] - points[None, :, :]).max(axis=-1) < tolerance)
+    duplicate = np.triu(same, k=1).any(axis=0)  # a nearer pair (earlier in order) has the same point
+    return np.sort(order[~duplicate])
 
 
 class ArmMPC:
@@ -539,7 +545,10 @@ class ArmMPC:
     # -- construction ------------------------------------------------------------------------
     def _build_problem(self) -> cp.Problem:
         cfg, n, dim, h, m = self.config, self.n, self.dim, self.horizon, self.pairs
-        self.rates = cp.Variable((h, n), name="joint_rates")
+        # the rates are one flat variable, step by step, so that the effort and smoothness form
+        # applies to it directly (a quad_form of an expression costs CVXPY an auxiliary copy)
+        self.rate_variable = cp.Variable(h * n, name="joint_rates")
+        self.rates = cp.reshape(self.rate_variable, (h, n), order="C")
         self.offsets = cp.Variable((h, n), name="joint_offsets")
         # stored pre-multiplied by its penalty so that its cost coefficient is 1 like the rest's
         # (a 1e3 entry in q would loosen OSQP's relative tolerance, which scales with ||q||)
@@ -580,9 +589,13 @@ class ArmMPC:
         ]
         if h > 1:
             constraints.append(self.offsets[1:] == self.offsets[:-1] + step_rates[1:])
-        objective = arm_mpc_objective(self.rates, self.offsets, self.weighted_slack, self.jacobian,
+        objective = arm_mpc_objective(self.rate_variable, self.offsets, self.weighted_slack, self.jacobian,
                                       self.reference_offset, self.previous_rates, self.terminal_weight, cfg)
         return cp.Problem(cp.Minimize(objective), constraints)
+
+    def planned_rates(self) -> np.ndarray:
+        """qdot_0..qdot_{H-1} of the last fast-path solution, (H, n_joints)."""
+        return self.fast.value(self.rate_variable).reshape(self.horizon, self.n)
 
     def reset(self) -> None:
         """Start of an episode: forget the warm start and the previous input; counters are kept."""
@@ -620,19 +633,25 @@ class ArmMPC:
         moving = pair_obstacle >= 0
         if obstacles.count:
             velocity[moving] = obstacles.velocities[pair_obstacle[moving]]
-        normals = np.stack([f.normal for f in found])                       # (B, P, dim)
         # within a block d_k = d_a - n^T (o_k - o_a); the floor (velocity 0) does not move
-        along = np.einsum("bpd,pd->bp", normals, velocity) * cfg.dt
-        distance = (np.stack([f.distance for f in found])[self._block_of_step]
-                    - self._steps_from_query[:, None] * along[self._block_of_step])   # (H, P)
+        if len(found) == 1:
+            along = (found[0].normal * velocity).sum(axis=1) * cfg.dt
+            distance = found[0].distance[None] - self._steps_from_query[:, None] * along[None]   # (H, P)
+        else:
+            along = np.einsum("bpd,pd->bp", np.stack([f.normal for f in found]), velocity) * cfg.dt
+            distance = (np.stack([f.distance for f in found])[self._block_of_step]
+                        - self._steps_from_query[:, None] * along[self._block_of_step])
         closest = distance.min(axis=0)
         candidates = np.flatnonzero(closest <= cfg.influence_distance)
         candidates = _drop_shared_points(candidates, found[0], closest)
         slots = self._assign_slots(candidates, closest)
         if len(slots):
             pairs, where = np.array(list(slots)), np.array(list(slots.values()))
-            per_block = np.stack([np.einsum("pd,pdn->pn", f.normal[pairs], f.jacobian[pairs]) for f in found])
-            gradients[:, where] = per_block[self._block_of_step]
+            if len(found) == 1:
+                gradients[:, where] = np.einsum("pd,pdn->pn", found[0].normal[pairs], found[0].jacobian[pairs])
+            else:
+                per_block = np.stack([np.einsum("pd,pdn->pn", f.normal[pairs], f.jacobian[pairs]) for f in found])
+                gradients[:, where] = per_block[self._block_of_step]
             rhs[:, where] = cfg.obstacle_margin - distance[:, pairs]
             owner[where] = pair_obstacle[pairs]
         return gradients, rhs, owner
@@ -711,15 +730,16 @@ class ArmMPC:
             gradients, rhs, owner = self.distance_rows(obstacles, link_distances)
             if not np.isfinite(gradients.sum() + rhs.sum()):
                 return self._fallback("invalid_input", start, joints, ee, jacobian, obstacles, link_distances)
-            fast.set(self.jacobian, jacobian)
-            fast.set(self.reference_offset, reference - ee)
-            fast.set(self.previous_rates, self._applied)
-            fast.set(self.room_low, np.minimum(self.joint_low - joints, 0.0))
-            fast.set(self.room_high, np.maximum(self.joint_high - joints, 0.0))
-            fast.set(self.speed_map, self.speed_rows @ jacobian)
-            fast.set(self.gradients, gradients.reshape(self.horizon, -1))
-            fast.set(self.rhs, rhs)
-            self.last_rows = (gradients.copy(), rhs.copy(), owner.copy())
+            put = fast.put
+            put(self.jacobian, jacobian)
+            put(self.reference_offset, reference - ee)
+            put(self.previous_rates, self._applied)
+            put(self.room_low, np.minimum(self.joint_low - joints, 0.0))
+            put(self.room_high, np.maximum(self.joint_high - joints, 0.0))
+            put(self.speed_map, self.speed_rows @ jacobian)
+            put(self.gradients, gradients.reshape(self.horizon, -1))
+            put(self.rhs, rhs)
+            self.last_rows = (gradients, rhs, owner)  # this step's rows (buffers reused by the next)
             status = fast.solve()
             self.iteration_log.append(fast.iterations)
         except Exception as error:  # noqa: BLE001 - a safety layer: any failure -> brake
@@ -729,7 +749,7 @@ class ArmMPC:
             self.last_error = f"OSQP status {status}"
             return self._fallback(status, start, joints, ee, jacobian, obstacles, link_distances)
 
-        rates_plan = fast.value(self.rates)
+        rates_plan = self.planned_rates()
         offsets = fast.value(self.offsets)
         rates = np.clip(rates_plan[0], -self.rate_limits, self.rate_limits)
         if not np.all(np.isfinite(rates)):
@@ -737,15 +757,14 @@ class ArmMPC:
             return self._fallback("invalid_solution", start, joints, ee, jacobian, obstacles, link_distances)
         self._applied = rates.copy()
         sigma = np.maximum(fast.value(self.weighted_slack), 0.0) / self.config.slack_penalty
-        gap = np.einsum("kmn,kn->km", gradients, offsets) + sigma[None] - rhs
-        tight = (gap <= self.config.active_tol) & (owner > -2)[None]
-        zero = np.zeros((1, n))
-        predicted_joints = joints[None] + np.vstack([zero, offsets])
-        predicted = ee[None] + np.vstack([zero, offsets]) @ jacobian.T
+        gap = (gradients * offsets[:, None, :]).sum(axis=2) + sigma[None] - rhs
+        tight = ((gap <= self.config.active_tol).any(axis=0)) & (owner > -2)
+        plan = np.zeros((self.horizon + 1, n))
+        plan[1:] = offsets
         result = ArmMPCResult(
             joint_rates=rates, ee_velocity=jacobian @ rates, status=status, solve_ms=0.0, fallback=False,
-            active_obstacles=len(np.unique(owner[tight.any(axis=0)])), slack=float(sigma.sum()), predicted=predicted,
-            predicted_joints=predicted_joints,
+            active_obstacles=len(set(owner[tight].tolist())), slack=float(sigma.sum()),
+            predicted=ee[None] + plan @ jacobian.T, predicted_joints=joints[None] + plan,
             qp_ms=fast.update_ms + fast.solve_ms,
         )
         return self._finish(result, start)

@@ -70,7 +70,7 @@ class MPCConfig:
     link_pairs: int = 12
     """arm model only: distance constraints per horizon step, the nearest link x obstacle (and floor)
     pairs; a stage with fewer pairs uses all of them"""
-    relinearise_every: int = 5
+    relinearise_every: int = 10
     """arm model only: horizon steps between the world's distance queries against the predicted
     obstacles (1: every step); in between d is moved by the obstacle's predicted motion along n"""
     influence_distance: float = 0.3
