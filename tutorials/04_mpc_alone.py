@@ -1,23 +1,29 @@
-"""Tutorial 04: the MPC alone steering the end effector among obstacles (paper section IV-D, eq. 7).
+"""Tutorial 04: the MPC alone, point model vs whole-arm model (paper section III-C, eq. 7).
 
 Run:  python tutorials/04_mpc_alone.py [--quick] [--out outputs/tutorials]
 
     min_{a_0..a_{H-1}}  sum_{t=0}^{H-1} c(s_t, a_t) + c_f(s_H)   s.t.  s_{t+1} = f(s_t, a_t)     (7)
 
 In the paper the MPC is the hybrid controller's local layer, "activated for
-precise positioning near the goal and for obstacle avoidance". Before mixing
-it with a policy, look at it on its own (the ``mpc`` baseline, which the
-paper does not report):
-1. what it is here: a point model of the end effector, horizon H = 10, every
-   obstacle predicted at constant velocity and linearised into a half-space,
-   a QP solved by OSQP every control step (shared/mpc.py);
-2. one scenario with moving obstacles, greedy (straight line) vs the MPC, with
-   the MPC's planned horizon drawn every few steps (receding horizon);
-3. the suite: greedy vs MPC on every difficulty level, and what the MPC's
-   collisions are -- it plans for the end-effector POINT, so the links behind
-   it can still hit an obstacle (shared/hybrid.py says so); that is the gap
-   the RL policy is meant to cover;
-4. solve time per step: is eq. (7) cheap enough for a 20 Hz control loop?
+precise positioning near the goal and for obstacle avoidance". Eq. (7) leaves
+open what the state s is. This tutorial puts two answers side by side:
+
+* ``mpc.model = "point"`` (shared/control/mpc.py): s is the end-effector POINT
+  (position and velocity); the obstacles are kept away from that point, and
+  the arm's links follow whatever damped least squares makes of the point's
+  velocity command -- they are not in the model, so they can hit;
+* ``mpc.model = "arm"`` (shared/control/arm_mpc.py, the default): s is the
+  joint vector q, the input the joint rates; every link x obstacle pair is one
+  linearised constraint d + n^T J_c (q_k - q_0) >= margin (distance, normal,
+  the closest point's Jacobian), each obstacle predicted at constant velocity.
+
+Steps:
+1. the two models' settings;
+2. one scene with an obstacle flying at the resting arm's middle link: what
+   each model does (pictures, with the planned horizon);
+3. greedy vs point model vs arm model on the scene kinds of issue 10, and for
+   the point model's collisions, how far the end effector itself was;
+4. the price: solve time per control step of both.
 """
 
 from __future__ import annotations
@@ -31,10 +37,14 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from shared.runs.evaluation import evaluate, format_summary_table, run_episode  # noqa: E402
+from shared.control.config import MPCConfig, point_mpc_config  # noqa: E402
+from shared.runs.evaluation import evaluate, run_episode  # noqa: E402
 from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.suites import default_suite  # noqa: E402
+from shared.task.suites import kind_suite  # noqa: E402
+from shared.world.stages import get_stage  # noqa: E402
+
+KINDS = ("blocker", "crossing", "three-moving", "collision-course")
 
 
 def ee_clearance(env: ArmReachEnv) -> float:
@@ -46,22 +56,27 @@ def ee_clearance(env: ArmReachEnv) -> float:
     return float(gaps.min() - env.stage.link_radius)
 
 
-def draw_episode(ax, trajectory, title, plans=(), collided=False):
+def draw_episode(ax, trajectory, title, plans=(), arm_plans=(), collided=False):
+    """Arm poses over time (faint to dark), obstacle paths, the EE path and the MPC's plans."""
     links, ee, obst = trajectory["links"], trajectory["ee"], trajectory["obstacles"]
-    for t in np.linspace(0, len(links) - 1, min(len(links), 6)).astype(int):
+    for t in np.linspace(0, len(links) - 1, min(len(links), 7)).astype(int):
         ax.plot(links[t][:, 0], links[t][:, 1], "-o", color="tab:blue", lw=2, ms=3,
                 alpha=0.15 + 0.85 * t / max(len(links) - 1, 1))
     for j in range(obst.shape[1]):
         ax.plot(obst[:, j, 0], obst[:, j, 1], ":", color="tab:red", lw=1)
-        ax.add_patch(plt.Circle(obst[-1, j], trajectory["radii"][j], color="tab:red", alpha=0.3))
+        for t in (0, len(obst) - 1):
+            ax.add_patch(plt.Circle(obst[t, j], trajectory["radii"][j], color="tab:red",
+                                    alpha=0.12 if t == 0 else 0.35))
     ax.plot(ee[:, 0], ee[:, 1], "-", color="black", lw=1.5, label="end effector")
     for k, plan in enumerate(plans):
-        ax.plot(plan[:, 0], plan[:, 1], "-", color="tab:orange", lw=1, alpha=0.8,
-                label="MPC plan (H = 10)" if k == 0 else None)
+        ax.plot(plan[:, 0], plan[:, 1], "-", color="tab:orange", lw=1.2, alpha=0.9,
+                label="planned EE (H steps)" if k == 0 else None)
+    for k, poses in enumerate(arm_plans):
+        ax.plot(poses[:, 0], poses[:, 1], "--", color="tab:green", lw=1, alpha=0.8,
+                label="planned arm at step H" if k == 0 else None)
     if collided:
         ax.plot(links[-1][:, 0], links[-1][:, 1], "-o", color="tab:red", lw=3, ms=4, label="arm at the collision")
     ax.plot(*trajectory["goal"], "*", color="tab:green", ms=14, label="goal")
-    # zoom on what moved (the workspace is 2.6 m wide; the action is in a corner of it)
     points = np.concatenate([links.reshape(-1, 2), obst.reshape(-1, 2), np.asarray(trajectory["goal"])[None]])
     centre = (points.min(axis=0) + points.max(axis=0)) / 2
     half = (points.max(axis=0) - points.min(axis=0)).max() / 2 + 0.15
@@ -72,118 +87,123 @@ def draw_episode(ax, trajectory, title, plans=(), collided=False):
     ax.legend(fontsize=7, loc="lower left")
 
 
+def outcome(episode) -> str:
+    return "success" if episode["success"] else ("collision" if episode["collided"] else "timeout")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="5 scenarios per level instead of 10")
+    parser.add_argument("--quick", action="store_true", help="3 scenes per kind instead of 10")
     parser.add_argument("--out", default="outputs/tutorials")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    spec = get_stage("2d")
 
-    print("Step 1. The MPC controller (shared/mpc.py, set up for the arm in shared/hybrid.py).")
-    mpc = make_controller("mpc", 2)
-    cfg = mpc.env_mpc.base_config
-    print(f"  model {cfg.model} (state: EE position and velocity, input: acceleration), horizon H = {cfg.horizon},")
-    print(f"  dt = {cfg.dt} s; stage cost c = q ||p - p_goal||^2 + r ||a||^2 + smoothness (q = {cfg.q_track});")
-    print("  terminal cost c_f from the Riccati equation; speed, acceleration and workspace limits;")
-    print(f"  each obstacle predicted at constant velocity, inflated by {cfg.obstacle_margin} m plus the link")
-    print("  half-thickness, and linearised into a half-space so that eq. (7) stays a QP (OSQP).")
+    print("Step 1. Two models for the state s of eq. (7).")
+    arm_cfg, point_cfg = MPCConfig(), point_mpc_config()
+    print(f"  arm   (default): joint rates of the {spec.n_joints}-joint arm over H = {arm_cfg.horizon} steps of "
+          f"{arm_cfg.dt} s; every link x obstacle distance >= {arm_cfg.obstacle_margin} m, linearised at the")
+    print("                   current joints; joint limits, joint-rate limits, the EE speed limit; slack with an")
+    print("                   L1 penalty so the QP is always feasible (shared/control/arm_mpc.py)")
+    print(f"  point          : the EE point as a {point_cfg.point_dynamics}; each obstacle inflated by "
+          f"{point_cfg.obstacle_margin} m + the link half-thickness")
+    print("                   around that point only; the links follow damped least squares (shared/control/mpc.py)")
 
-    suite = default_suite("2d", per_level=10, seed=0)
-    by_name = {s.name: s for s in suite}
     env = ArmReachEnv("2d")
-    greedy = make_controller("greedy", 2)
+    course = kind_suite("2d", ["collision-course"], per_kind=1, seed=2)[0]
+    print(f"\nStep 2. Scene {course.name}: the arm starts at rest and a disc flies at one of its links.")
+    pictures = {}
+    for name, cfg in (("point", point_cfg), ("arm", arm_cfg)):
+        controller = make_controller("mpc", 2, config=cfg)
+        plans, arm_plans = [], []
 
-    print("\nStep 2. Scenario moving-06 (two moving obstacles): greedy drives straight, the MPC plans.")
-    scenario = by_name["moving-06"]
-    episode_g, traj_g = run_episode(env, greedy, scenario, record=True)
-    plans, times, active = [], [], []
+        def keep_plan(info, controller=controller, plans=plans, arm_plans=arm_plans):
+            last = controller.env_mpc.last
+            if len(plans) < 12 and controller.env_mpc.steps % 6 == 1:
+                plans.append(np.asarray(last.predicted))
+                if hasattr(last, "predicted_joints"):  # the arm model plans every joint: draw its pose at H
+                    arm_plans.append(spec.link_points(last.predicted_joints[-1]))
 
-    def keep_plan(info):
-        last = mpc.env_mpc.last
-        times.append(last.solve_ms)
-        active.append(last.active_obstacles)
-        if len(times) % 6 == 1:
-            plans.append(last.predicted.copy())
+        episode, trajectory = run_episode(env, controller, course, record=True, step_hook=keep_plan)
+        pictures[name] = (episode, trajectory, plans, arm_plans)
+        print(f"  {name:5s} model: {outcome(episode)} after {episode['steps']} steps, "
+              f"min clearance {episode['min_clearance']:+.3f} m")
+    print("  The point model sees the disc only when it comes near the END EFFECTOR; the link it flies at is not")
+    print("  in its model. The arm model has a constraint for that link and moves it out of the way.")
 
-    episode_m, traj_m = run_episode(env, mpc, scenario, record=True, step_hook=keep_plan)
-    for name, ep in (("greedy", episode_g), ("mpc", episode_m)):
-        outcome = "reached the goal" if ep["success"] else ("collided" if ep["collided"] else "timed out")
-        print(f"  {name:6s} {outcome} after {ep['steps']} steps, min clearance {ep['min_clearance']:+.3f} m")
-    print("  Only the first planned input is applied; the plan is redone at the next step from the")
-    print("  measured state (the orange lines are plans made at different steps).")
+    per_kind = 3 if args.quick else 10
+    suite = kind_suite("2d", KINDS, per_kind=per_kind, seed=0, max_steps=300)
+    print(f"\nStep 3. Greedy vs point vs arm on {len(suite)} scenes ({per_kind} per kind: {', '.join(KINDS)}).")
+    results, controllers = {}, {}
+    for name, make in (("greedy", lambda: make_controller("greedy", 2)),
+                       ("point", lambda: make_controller("mpc", 2, config=point_cfg)),
+                       ("arm", lambda: make_controller("mpc", 2, config=arm_cfg))):
+        controllers[name] = make()
+        results[name] = evaluate(controllers[name], suite, stage="2d")
+    print(f"  {'kind':18s}" + "".join(f"{name:>22s}" for name in results))
+    print(f"  {'':18s}" + "".join(f"{'success / collisions':>22s}" for _ in results))
+    for kind in KINDS:
+        cells = []
+        for name in results:
+            group = results[name]["groups"][kind]
+            cells.append(f"{100 * group['success_rate']:5.0f} % / {100 * group['collision_rate']:3.0f} %")
+        print(f"  {kind:18s}" + "".join(f"{c:>22s}" for c in cells))
+    link_hits, collisions, link_example = 0, 0, None
+    for scenario, episode in zip(suite, results["point"]["episodes"]):
+        if not episode["collided"]:
+            continue
+        collisions += 1
+        _, trajectory = run_episode(env, controllers["point"], scenario, record=True)
+        if ee_clearance(env) > 0:
+            link_hits += 1
+            link_example = link_example or (scenario, trajectory)
+    print(f"  {link_hits} of the point model's {collisions} collisions were links, with the end effector clear:")
+    print("  the point model keeps its point out of the obstacles, which is all it models.")
 
-    episodes = 5 if args.quick else 10
-    small = [s for s in suite if int(s.name.rsplit("-", 1)[1]) <= episodes]
-    print(f"\nStep 3. Greedy vs MPC on {len(small)} scenarios ({episodes} per level: open, static, moving, fast).")
-    results = {}
-    for name, controller in (("greedy", greedy), ("mpc", mpc)):
-        results[name] = evaluate(controller, small, stage="2d")  # resets the MPC's solve-time log first
-        print(format_summary_table(results[name], f"\n  {name}"))
-    all_ms = np.asarray(mpc.env_mpc.solve_ms)  # the suite's MPC steps only
-    print("\n  Why does the MPC still collide? For every MPC episode that ended in a collision, how far was")
-    print("  the end effector itself from the obstacle when the arm touched it?")
-    link_hits, link_example = 0, None
-    collisions = [s for s, e in zip(small, results["mpc"]["episodes"]) if e["collided"]]
-    for s in collisions:
-        episode, trajectory = run_episode(env, mpc, s, record=True)
-        gap = ee_clearance(env)
-        link_hits += gap > 0
-        if gap > 0 and link_example is None:
-            link_example = (s, trajectory)
-        print(f"    {s.name}: end effector {gap:+.3f} m from the obstacle -> "
-              + ("a link behind it hit" if gap > 0 else "the end effector hit"))
-    print(f"  {link_hits} of {len(collisions)} MPC collisions were links, with the end effector clear: the MPC")
-    print("  keeps its point out of the obstacles (that is all eq. (7) models); the rest of the arm is the")
-    print("  RL policy's job in the hybrid controller (tutorial 05-06).")
+    print("\nStep 4. The price of the whole arm: solve time per control step (median / 95th percentile).")
+    times = {name: np.asarray(controllers[name].env_mpc.solve_ms) for name in ("point", "arm")}
+    for name, ms in times.items():
+        print(f"  {name:5s}: {np.median(ms):.2f} / {np.percentile(ms, 95):.2f} ms over {ms.size} steps")
+    print("  The arm model's QP is bigger (joint rates x horizon, one row per link x obstacle x step) yet not slower:")
+    print("  CVXPY canonicalises it once and each step only rewrites OSQP's data in place; the point model goes")
+    print("  through problem.solve every step (python -m benchmarks.bench_mpc compares both with raw OSQP).")
 
-    print("\nStep 4. Solve time of eq. (7) per control step.")
-    print(f"  {all_ms.size} MPC steps of step 3: median {np.median(all_ms):.2f} ms, "
-          f"95th percentile {np.percentile(all_ms, 95):.2f} ms, max {all_ms.max():.1f} ms")
-    print(f"  The control period is {env.world.control_period * 1000:.0f} ms, so the MPC uses a small part of it")
-    print("  (rare slow steps: the first solves of a process, or a busy machine). The first solve (step 2) compiled the cvxpy")
-    print(f"  problem: {times[0]:.0f} ms; after that cvxpy's DPP only maps new parameters into the built problem")
-    print("  (ANCHORS.md: ~2.5 ms per step, of which the raw OSQP solve is ~0.3 ms).")
-
-    fig, axes = plt.subplots(1, 3, figsize=(16, 5.5))
-    draw_episode(axes[0], traj_g, f"greedy on {scenario.name}: "
-                 + ("success" if episode_g["success"] else "collision"), collided=episode_g["collided"])
-    draw_episode(axes[1], traj_m, f"MPC on {scenario.name}: " + ("success" if episode_m["success"] else "collision"),
-                 plans=plans, collided=episode_m["collided"])
+    fig, axes = plt.subplots(1, 3, figsize=(17, 5.8))
+    for ax, name in zip(axes[:2], ("point", "arm")):
+        episode, trajectory, plans, arm_plans = pictures[name]
+        draw_episode(ax, trajectory, f"{name} model on {course.name}: {outcome(episode)}", plans=plans,
+                     arm_plans=arm_plans, collided=episode["collided"])
     if link_example is not None:
-        s, trajectory = link_example
-        draw_episode(axes[2], trajectory, f"MPC on {s.name}: a link hits, the end effector is clear",
+        scenario, trajectory = link_example
+        draw_episode(axes[2], trajectory, f"point model on {scenario.name}: a link hits, the EE is clear",
                      collided=True)
     else:
         axes[2].set_axis_off()
     fig.tight_layout()
-    picture = out / "04_mpc_trajectories.png"
+    picture = out / "04_mpc_point_vs_arm.png"
     fig.savefig(picture, dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    axes[0].hist(all_ms, bins=40, color="tab:purple", alpha=0.8)
-    for q, style in ((50, "-"), (95, "--")):
-        axes[0].axvline(np.percentile(all_ms, q), color="black", linestyle=style, label=f"{q}th percentile")
-    axes[0].set_xlabel("solve time per control step (ms)")
-    axes[0].set_ylabel("MPC steps")
-    axes[0].set_title(f"eq. (7) solve times over {len(small)} scenarios")
-    axes[0].legend()
-    axes[1].plot(times, "-o", ms=3, color="tab:purple", label="solve time (ms)")
-    axes[1].set_xlabel(f"control step in {scenario.name}")
-    axes[1].set_ylabel("ms")
-    ax2 = axes[1].twinx()
-    ax2.step(range(len(active)), active, where="mid", color="tab:red", alpha=0.6, label="active obstacle constraints")
-    ax2.set_ylabel("active obstacle constraints")
-    ax2.set_yticks(range(max(active) + 2 if active else 2))
-    axes[1].set_title("one episode: the first solve compiles, constraints cost little")
-    axes[1].legend(loc="upper right", fontsize=8)
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, colour in (("point", "tab:purple"), ("arm", "tab:green")):
+        ax.hist(times[name], bins=40, range=(0, np.percentile(np.concatenate(list(times.values())), 99)),
+                color=colour, alpha=0.6, label=f"{name} model (median {np.median(times[name]):.2f} ms)")
+    ax.set_xlabel("solve time per control step (ms)")
+    ax.set_ylabel("MPC steps")
+    ax.set_title("eq. (7) solve times on the suite of step 3")
+    ax.legend()
     fig.tight_layout()
     timing = out / "04_mpc_solve_times.png"
     fig.savefig(timing, dpi=110)
     plt.close(fig)
     env.close()
     print(f"\nPictures: {picture}, {timing}")
+    print("\nYou should see: the point model's links meet obstacles its end effector avoided; the arm model keeps")
+    print("every link clear, and solves faster (step 4). A disc dead ahead can still stop it in front of the disc:")
+    print("a local minimum that only planning (the learned high level) gets out of.")
+    print("Try next: --set-style experiments in code: MPCConfig(obstacle_margin=0.0) or horizon=3 for the arm model,")
+    print("and see where its collisions come back; HybridConfig(mpc_role='switch') under the options (tutorial 05).")
 
 
 if __name__ == "__main__":
