@@ -1,21 +1,24 @@
 """Tutorial 02: the reward terms of eq. (8) along an episode, and a weakness of the paper's weights.
 
-Run:  python tutorials/02_reward_terms.py [--quick] [--out outputs/tutorials]
+Run:  python tutorials/02_reward_terms.py [--quick] [--w-coll 100] [--out outputs/tutorials]
 
     r = r_dist + r_prog + r_goal + r_time + r_coll + r_move + r_expl        (8)
 
 1. One greedy episode: every term per step, plotted (info carries each term).
-2. A measurement: three behaviours an untrained agent can stumble on --
-   *crash* (drive into the nearest obstacle), *wander* (random commands for the
-   whole episode) and *reach* (greedy to the goal) -- scored with the paper's
-   weights and with the toolkit's. With the paper's weights and termination on
-   collision, crashing beats wandering, so the first thing PPO can learn is to
-   crash. The toolkit preset reverses that order.
+2. A measurement: behaviours an untrained agent can stumble on -- *crash*
+   (drive into the nearest obstacle), *wander* (random commands for the whole
+   episode) -- beside two that reach for the goal: *greedy* (a straight line,
+   which the obstacle may block) and the *MPC* of eq. (7) (which goes round).
+   Each is scored with the paper's weights and with the toolkit's (one run, rescored: every
+   term is linear in its weight), with its success / collision / timeout counts. With the paper's weights and
+   termination on collision, crashing beats wandering, so the first thing PPO
+   can learn is to crash. The toolkit preset reverses that order.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -23,12 +26,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from expected_output import WhatYouShouldSee, mean_spread  # noqa: E402
 
+from shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
 from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig  # noqa: E402
 from shared.task.observation import unpack_observation  # noqa: E402
 from shared.task.reward import PAPER, TOOLKIT  # noqa: E402
 from shared.task.suites import generate_suite  # noqa: E402
+from shared.viz.replay import save_replay  # noqa: E402
 
 
 class CrashController:
@@ -48,70 +54,160 @@ class CrashController:
         return d / max(np.linalg.norm(d), 1e-9)
 
 
-def episode_return(env, controller, scenario):
-    obs, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
-    controller.reset(env)
-    total, done, info = 0.0, False, {}
-    while not done:
-        obs, r, te, tr, info = env.step(controller.act(obs, info))
-        total += r
-        done = te or tr
-    return total, info
+BEHAVIOURS = {"crash": lambda: CrashController(), "wander (random)": lambda: make_controller("random", 2),
+              "reach (greedy)": lambda: make_controller("greedy", 2), "reach (mpc)": lambda: make_controller("mpc", 2)}
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="fewer scenarios (under a minute)")
+    parser.add_argument("--quick", action="store_true", help="4 scenarios instead of 12")
+    parser.add_argument("--w-coll", type=float, default=PAPER.w_coll,
+                        help=f"collision penalty of the 'paper' column (the paper's: {PAPER.w_coll:g})")
     parser.add_argument("--out", default="outputs/tutorials")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    see = WhatYouShouldSee()
+    paper = replace(PAPER, w_coll=args.w_coll)
 
     print("Step 1. The terms of eq. (8) along one greedy episode (paper weights).")
-    env = ArmReachEnv("2d", EnvConfig(reward=PAPER))
+    env = ArmReachEnv("2d", EnvConfig(reward=paper))
     scenario = generate_suite("2d", 0, 1, seed=1)[0]
-    obs, info = env.reset(seed=0, options={"scenario": scenario})
-    greedy = make_controller("greedy", 2)
-    greedy.reset(env)
-    rows, done = [], False
-    while not done:
-        obs, r, te, tr, info = env.step(greedy.act(obs, info))
-        rows.append([info[k] for k in REWARD_TERMS])
-        done = te or tr
+    rows = []
+    episode, trajectory = run_episode(env, make_controller("greedy", 2), scenario, record=True,
+                                      step_hook=lambda info: rows.append([info[k] for k in REWARD_TERMS]))
     rows = np.array(rows)
     fig, axes = plt.subplots(len(REWARD_TERMS), 1, figsize=(6, 9), sharex=True)
     for ax, name, col in zip(axes, REWARD_TERMS, rows.T):
         ax.plot(col, color="tab:blue")
         ax.set_ylabel(name, rotation=0, ha="right", fontsize=8)
     axes[-1].set_xlabel("control step")
-    fig.suptitle("eq. (8) terms along a greedy episode (paper weights)", fontsize=10)
+    fig.suptitle(f"eq. (8) terms along a greedy episode on {scenario.name} (paper weights)", fontsize=10)
     fig.tight_layout()
     fig.savefig(out / "02_reward_terms.png", dpi=100)
     plt.close(fig)
-    for name, col in zip(REWARD_TERMS, rows.T):
-        print(f"  {name:<7} sum {col.sum():+9.2f}")
+    sums = dict(zip(REWARD_TERMS, rows.sum(axis=0)))
+    for name, total in sums.items():
+        print(f"  {name:<7} sum {total:+9.2f}")
+    print(f"  total   {rows.sum():+9.2f} = the episode's return {episode['return']:+.2f} "
+          f"({outcome_of(episode)} after {episode['steps']} steps)")
     print(f"  picture: {out / '02_reward_terms.png'}")
+    print(f"  replay:  {save_replay(trajectory, out / '02_greedy_episode.gif', title=f'greedy on {scenario.name}')}")
 
-    print("\nStep 2. Crash, wander or reach: which scores best? (mean episode return)")
     n = 4 if args.quick else 12
     suite = generate_suite("2d", 1, n, seed=7)
-    behaviours = {"crash": lambda: CrashController(), "wander": lambda: make_controller("random", 2),
-                  "reach (greedy)": lambda: make_controller("greedy", 2)}
-    table = {}
-    for preset_name, weights in (("paper", PAPER), ("toolkit", TOOLKIT)):
-        env = ArmReachEnv("2d", EnvConfig(reward=weights))
-        for label, make in behaviours.items():
-            returns = [episode_return(env, make(), s)[0] for s in suite]
-            table[(preset_name, label)] = float(np.mean(returns))
-    print(f"  {'behaviour':<16} {'paper weights':>14} {'toolkit weights':>16}")
-    for label in behaviours:
-        print(f"  {label:<16} {table[('paper', label)]:>14.1f} {table[('toolkit', label)]:>16.1f}")
-    paper_crash_wins = table[("paper", "crash")] > table[("paper", "wander")]
-    toolkit_crash_wins = table[("toolkit", "crash")] > table[("toolkit", "wander")]
-    print(f"\n  With the paper's weights crashing {'BEATS' if paper_crash_wins else 'does not beat'} wandering;"
+    print(f"\nStep 2. Crash, wander or reach: which scores best? {n} scenarios of level 1 ({suite[0].group}), "
+          "mean episode return and outcomes")
+    if args.w_coll != PAPER.w_coll:
+        print(f"  (the 'paper' column uses w_coll = {args.w_coll:g} instead of the paper's {PAPER.w_coll:g})")
+    # every term of eq. (8) is its weight times a quantity of the episode, and the weights do not change what
+    # the arm does: run each behaviour once (paper weights) and rescore its term sums with the toolkit's
+    presets = {"paper": paper, "toolkit": TOOLKIT}
+    env = ArmReachEnv("2d", EnvConfig(reward=paper))
+    runs: dict[str, list[dict]] = {}
+    for label, make in BEHAVIOURS.items():
+        runs[label] = []
+        for s in suite:
+            term_sums = dict.fromkeys(REWARD_TERMS, 0.0)
+
+            def add(info, term_sums=term_sums):
+                for k in REWARD_TERMS:
+                    term_sums[k] += info[k]
+            record = run_episode(env, make(), s, step_hook=add)[0]
+            runs[label].append({**record, "terms": term_sums})
+    env.close()
+
+    def rescored(e, weights):
+        out = 0.0
+        for term, value in e["terms"].items():
+            w_run, w_new = getattr(paper, "w" + term[1:]), getattr(weights, "w" + term[1:])
+            assert w_run != 0 or w_new == 0, f"cannot rescore {term}: it was weighted 0 in the run"
+            out += value * (w_new / w_run if w_run else 0.0)
+        return out
+    table = {(p, label): [rescored(e, w) for e in eps] for p, w in presets.items() for label, eps in runs.items()}
+    assert all(abs(r - e["return"]) < 1e-6 for label, eps in runs.items()
+               for r, e in zip(table[("paper", label)], eps)), "rescoring with the run's own weights is the return"
+
+    def mean(preset, label):
+        return float(np.mean(table[(preset, label)]))
+
+    def counts(label):  # outcomes do not depend on the weights: the same commands in the same scenes
+        eps = runs[label]
+        s, c = sum(e["success"] for e in eps), sum(e["collided"] for e in eps)
+        return s, c, len(eps) - s - c
+
+    print(f"  {'behaviour':<16} {'paper weights':>14} {'toolkit weights':>16}   success collision timeout")
+    for label in BEHAVIOURS:
+        s, c, t = counts(label)
+        print(f"  {label:<16} {mean('paper', label):>14.1f} {mean('toolkit', label):>16.1f}   "
+              f"{s:>7} {c:>9} {t:>7}   (of {n})")
+    crash_p, wander_p = mean("paper", "crash"), mean("paper", "wander (random)")
+    crash_t, wander_t = mean("toolkit", "crash"), mean("toolkit", "wander (random)")
+    paper_crash_wins, toolkit_crash_wins = crash_p > wander_p, crash_t > wander_t
+    which = "the paper's weights" if args.w_coll == PAPER.w_coll else f"the paper's weights with w_coll {args.w_coll:g}"
+    print(f"\n  With {which} crashing {'BEATS' if paper_crash_wins else 'does not beat'} wandering;"
           f" with the toolkit's it {'still beats' if toolkit_crash_wins else 'does not'}.")
-    print("  Why: r_dist = -10 d is paid every step, so 400 steps far from the goal cost thousands,")
-    print("  while a crash costs -100 once and ends the episode. Use --preset paper to train with them anyway.")
+    print(f"  Why: r_dist = -{paper.w_dist:g} d is paid every step, so {suite[0].max_steps} steps far from the goal "
+          f"cost thousands, while a crash costs -{paper.w_coll:g} once and ends the episode.")
+
+    # the replay of the behaviour the paper's weights reward: the crash
+    env = ArmReachEnv("2d", EnvConfig(reward=paper))
+    _, crash_trajectory = run_episode(env, CrashController(), suite[0], record=True)
+    env.close()
+    crash_gif = save_replay(crash_trajectory, out / "02_crash.gif", title=f"crash on {suite[0].name}")
+    print(f"  replay of a crash: {crash_gif}")
+
+    wander_paper, crash_paper = table[("paper", "wander (random)")], table[("paper", "crash")]
+    see.check(f"Step 1's terms sum to the episode's return ({rows.sum():+.2f})",
+              abs(rows.sum() - episode["return"]) < 1e-6, "eq. (8) is exactly the sum of its seven terms")
+    see.check(f"r_goal pays {sums['r_goal']:+.0f} once, at the step the end effector comes within "
+              f"{env.config.delta_goal:g} m of the goal", sums["r_goal"] == paper.w_goal and episode["success"])
+    see.number(f"paper weights: crash {mean_spread(crash_paper)}",
+               "a crash costs w_coll once plus a few steps of r_dist: every crash scores about the same")
+    see.number(f"paper weights: wander {mean_spread(wander_paper)}",
+               f"wandering pays r_dist = -{paper.w_dist:g} x distance for all {suite[0].max_steps} steps: "
+               "thousands, spread by how far from the goal the random walk drifts")
+    check = see.check if args.w_coll == PAPER.w_coll else (lambda text, holds, meaning="": see.number(text, meaning))
+    check(f"with the paper's weights crashing beats wandering ({crash_p:.1f} > {wander_p:.1f})", paper_crash_wins,
+          "so a policy that has not yet found the goal gains by crashing sooner: the weakness this tutorial shows")
+    see.check(f"with the toolkit's weights (w_dist {TOOLKIT.w_dist:g}, w_coll {TOOLKIT.w_coll:g}) crashing is "
+              f"worse than wandering ({crash_t:.1f} < {wander_t:.1f})", not toolkit_crash_wins)
+    s_g, c_g, t_g = counts("reach (greedy)")
+    s_m, c_m, t_m = counts("reach (mpc)")
+    greedy_words = ("every greedy episode ended in the obstacle: on this level the straight line scores like a crash"
+                    if c_g == n else f"greedy got past the obstacle {s_g} time(s): the obstacle is near, not always "
+                    "on, its straight line")
+    mpc_words = (f"the MPC goes round the obstacle and collects the goal bonus {s_m} time(s)"
+                 + (f"; its {t_m} timeout(s) are stalls behind the obstacle, a local minimum of eq. (7)'s short "
+                    "horizon with no plan around it" if t_m else "")
+                 + (f"; its {c_m} collision(s) are links it did not keep clear (tutorials 04 and 09 show which links "
+                    "its model protects)" if c_m else ""))
+    see.number(f"reach (greedy): {s_g} success, {c_g} collisions, {t_g} timeouts of {n}; reach (mpc): {s_m} success, "
+               f"{c_m} collisions, {t_m} timeouts", f"{greedy_words}; {mpc_words}")
+    reached = [e["return"] for label in BEHAVIOURS for e in runs[label] if e["success"]]
+    if reached:
+        see.check(f"every successful episode ({len(reached)}) outscores the mean crash and the mean wander under "
+                  f"the paper's weights (lowest success {min(reached):.1f})", min(reached) > max(crash_p, wander_p),
+                  "reaching is always best; the weights only decide which failure is less bad")
+    see.noise(f"{n} scenarios: one episode moves a count by 1 and a mean by ~1/{n} of its spread; the crash/wander "
+              "gap is thousands against a spread of hundreds, so it is not noise")
+    see.exercise(f"the paper's collision penalty w_coll (now {args.w_coll:g}).",
+                 f"wandering costs about {-wander_p:.0f}; a crash costs about w_coll + {-(crash_p + paper.w_coll):.0f}, "
+                 "so crashing stops paying once w_coll exceeds their difference (careful: a wander that collides pays "
+                 "w_coll too). Work that number out first.",
+                 "python tutorials/02_reward_terms.py --w-coll 2000",
+                 "which of 'BEATS' / 'does not beat' Step 2 prints, and your break-even estimate.")
+    see.exercise("train with the paper's reward weights instead of the toolkit's.",
+                 "the collision rate during training rises: the agent learns to crash early.",
+                 "arl train --algo ppo --timesteps 20000 --set env.reward.w_dist=10 env.reward.w_coll=100 "
+                 "--out runs/ex02_paper_weights",
+                 "arl evaluate --controller ppo --checkpoint runs/ex02_paper_weights against the same run without "
+                 "--set (collision rate and average reward).")
+    see.exercise("turn on the exploration bonus r_expl (off by default).",
+                 "wandering now earns w_expl / sqrt(visits) per step: its return rises, a crash's barely changes.",
+                 "arl train --algo ppo --timesteps 20000 --set env.reward.w_expl=0.5 --out runs/ex02_expl",
+                 "the return_mean column of runs/ex02_expl/progress.csv against a run without it.")
+    see.show()
 
 
 if __name__ == "__main__":

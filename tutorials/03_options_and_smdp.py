@@ -1,6 +1,6 @@
 """Tutorial 03: options (macro-actions) and the SMDP by hand (paper sections III-A and IV-C, eqs. 5-6).
 
-Run:  python tutorials/03_options_and_smdp.py [--quick] [--out outputs/tutorials]
+Run:  python tutorials/03_options_and_smdp.py [--quick] [--gamma 0.99] [--avoid-param 0.5 -0.5] [--out DIR]
 
 The SMDP agent does not pick a velocity every 0.05 s. It picks a macro-action
 (an *option*: Move to Waypoint or Avoid Obstacle), its parameter and a
@@ -10,12 +10,22 @@ and the agent sees ONE transition whose reward is
     R(s, a, d, s') = sum_{i=0}^{d-1} gamma^i r(s_i, a)                      (6)
 
 Here you play the agent yourself:
-1. the wrapper's action vector [o, param_x, param_y, d];
+1. the wrapper's action vector [o, param_x, param_y, d] and where each option
+   steers (``shared.control.options``):
+   * Move to Waypoint: the waypoint ``goal + c |goal - ee| clip1(param)`` with
+     c = ``waypoint_contraction`` = 0.8 -- always within 0.8 x the goal
+     distance of the goal -- fixed when the option starts; the option ends
+     when the end effector reaches it (``waypoint_reached``);
+   * Avoid Obstacle: a point on the circle of FIXED radius r + ``avoid_margin``
+     round the nearest obstacle, in the direction ``unit(t + param)``: t is the
+     tangent at the end effector's bearing toward the goal's side, and the
+     parameter TILTS that direction (it does not change the radius);
 2. one macro-action run step by step with the executor, eq. (6) computed by
    hand, and the same macro-action through ``OptionsWrapper`` (same number);
 3. R for every duration d = 1..8 beside the plain sum, and gamma^d, the
-   discount of the next state's value in SMDP GAE;
-4. a macro-action cut short: an obstacle entering the safety radius ends the
+   discount of the next state's value in SMDP GAE (tutorial 06 works it);
+4. Move to Waypoint ending at its waypoint, before its duration;
+5. a macro-action cut short: an obstacle entering the safety radius ends the
    option early (the rolling-horizon re-evaluation), then Avoid Obstacle and
    Move to Waypoint finish the reach -- or, with another parameter, crash.
 """
@@ -31,26 +41,56 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from expected_output import WhatYouShouldSee  # noqa: E402
 
-from shared.control.options import OPTION_NAMES, OptionExecutor, OptionsConfig, OptionsWrapper  # noqa: E402
+from shared.control.options import (  # noqa: E402
+    OPTION_NAMES,
+    OptionExecutor,
+    OptionsConfig,
+    OptionsWrapper,
+    avoid_obstacle_target,
+    move_to_waypoint_target,
+)
 from shared.rl.smdp import smdp_return  # noqa: E402
+from shared.runs.evaluation import TrajectoryRecorder  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
 from shared.task.scenario import ObstacleSpec  # noqa: E402
 from shared.task.suites import generate_suite  # noqa: E402
+from shared.viz.replay import save_replay  # noqa: E402
 from shared.world.stages import get_stage  # noqa: E402
 
-GAMMA = 0.99  # PPO's gamma; training ties eq. (6)'s gamma to it (shared.runs.training.options_for)
+GAMMA = 0.99  # PPO's gamma; training ties eq. (6)'s gamma to it (shared.runs.vector_env.options_for)
 
 
-def run_macro_action(env: ArmReachEnv, executor: OptionExecutor, decision) -> dict:
+class HandPlayer:
+    """You, as the agent: what TrajectoryRecorder reads from a controller (the executor, the layer, decisions)."""
+
+    name = "by hand"
+
+    def __init__(self, executor: OptionExecutor):
+        self.executor = executor
+        self.decisions = 0
+
+    @property
+    def layer(self):
+        return self.executor.layer
+
+
+def run_macro_action(env: ArmReachEnv, executor: OptionExecutor, decision, recorder=None, player=None) -> dict:
     """One macro-action, primitive step by primitive step: what OptionsWrapper.step does inside."""
     executor.begin(env, decision)
+    if player is not None:
+        player.decisions += 1
     rewards, path, waypoints = [], [env.world.ee_position.copy()], []
     done = False
     while True:
         action = executor.action(env)
         waypoints.append(executor.waypoint.copy())
+        if recorder is not None:
+            recorder.record_action(player)
         _, reward, terminated, truncated, info = env.step(action)
+        if recorder is not None:
+            recorder.record(info)
         rewards.append(float(reward))
         path.append(env.world.ee_position.copy())
         done = terminated or truncated
@@ -61,7 +101,8 @@ def run_macro_action(env: ArmReachEnv, executor: OptionExecutor, decision) -> di
                     - env.stage.link_radius if len(obstacles.radii) else np.inf)
     return {"rewards": rewards, "path": np.array(path), "waypoints": np.array(waypoints), "done": done,
             "ended_by": executor.ended_by, "clearance": info["clearance"], "ee_clearance": ee_clearance,
-            "arm": env.world.link_points().copy(), "option": executor.option}
+            "arm": env.world.link_points().copy(), "option": executor.option,
+            "goal_distance": info["goal_distance"]}
 
 
 def blocked_scenario():
@@ -73,15 +114,21 @@ def blocked_scenario():
 
 
 def play(env, executor, scenario, plan):
-    """Reset on ``scenario`` and run the macro-actions of ``plan`` (then keep moving to the goal)."""
-    env.reset(seed=scenario.seed, options={"scenario": scenario})
+    """Reset on ``scenario`` and run the macro-actions of ``plan`` (then keep moving to the goal);
+    returns the per-option log and the recorded trajectory (for the replay)."""
+    _, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
+    player = HandPlayer(executor)
+    recorder = TrajectoryRecorder(env, player)
+    recorder.record(info)
     log = []
     for decision in plan + [[0, 0.0, 0.0, 8]] * 10:
-        step = run_macro_action(env, executor, decision)
+        step = run_macro_action(env, executor, decision, recorder, player)
         log.append(step)
         if step["done"]:
             break
-    return log
+    trajectory = recorder.result()
+    trajectory["outcome"] = {"success": "success", "collision": "collision"}.get(log[-1]["ended_by"], "timeout")
+    return log, trajectory
 
 
 def describe(log) -> str:
@@ -91,63 +138,105 @@ def describe(log) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="(this tutorial is always quick)")
+    parser.add_argument("--gamma", type=float, default=GAMMA, help=f"discount of eq. (6) (default {GAMMA})")
+    parser.add_argument("--avoid-param", type=float, nargs=2, default=(0.5, -0.5), metavar=("PX", "PY"),
+                        help="the Avoid Obstacle parameter of Step 5's first plan (default 0.5 -0.5)")
     parser.add_argument("--out", default="outputs/tutorials")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    config = OptionsConfig(gamma=GAMMA)
+    gamma = args.gamma
+    config = OptionsConfig(gamma=gamma)
+    see = WhatYouShouldSee()
 
     print("Step 1. Wrap the 2D env so that one step() is one macro-action (section III-A: the action")
     print("        space is {Move to Waypoint, Avoid Obstacle}, each temporally extended).")
     wrapped = OptionsWrapper(ArmReachEnv("2d"), config)
     print(f"  action space {wrapped.action_space}: [option o, param_x, param_y, duration d]")
     print(f"  o rounds to 0 = {OPTION_NAMES[0]}, 1 = {OPTION_NAMES[1]}; d rounds to 1..{config.max_duration}.")
-    print(f"  Move to Waypoint steers to goal + param * {config.waypoint_scale} m; param 0 means the goal itself.")
-
-    print("\nStep 2. Run 'Move to Waypoint, param 0, d = 8' by hand and apply eq. (6) to its rewards.")
+    c = config.waypoint_contraction
+    print(f"  Move to Waypoint steers to goal + {c} |goal - ee| clip1(param): param 0 is the goal itself, and")
+    print(f"  any param puts the waypoint within {c} x the goal distance of the goal. Avoid Obstacle steers to")
+    print(f"  a point at the FIXED distance r + {config.avoid_margin} m from the nearest obstacle's centre; its")
+    print("  parameter tilts the direction of that point away from the tangent toward the goal's side.")
     scenario = generate_suite("2d", 0, 1, seed=1)[0]
     env = ArmReachEnv("2d")
+    env.reset(seed=scenario.seed, options={"scenario": scenario})
+    ee, goal = env.world.ee_position.copy(), np.asarray(env.goal, dtype=float)
+    distance = float(np.linalg.norm(goal - ee))
+    print(f"  On {scenario.name} (goal distance {distance:.3f} m) the Move to Waypoint waypoints of a few params:")
+    offsets = []
+    for param in ((0.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.7, 0.7), (1.0, 1.0)):
+        w = move_to_waypoint_target(ee, goal, np.array(param), config)
+        offsets.append(float(np.linalg.norm(w - goal)))
+        print(f"    param {param}: waypoint ({w[0]:+.3f}, {w[1]:+.3f}), {offsets[-1]:.3f} m from the goal "
+              f"= {offsets[-1] / distance:.2f} x the goal distance")
+    centre, radius = np.array([0.0, 0.55]), 0.08  # a made-up obstacle, only to show the geometry
+    radii = []
+    for param in ((0.0, 0.0), (0.5, -0.5), (-1.0, 1.0)):
+        w = avoid_obstacle_target(ee, goal, centre, radius, np.array(param), config)
+        radii.append(float(np.linalg.norm(w - centre)))
+        print(f"    Avoid Obstacle round a made-up obstacle at ({centre[0]:g}, {centre[1]:g}), r {radius}, param {param}: point "
+              f"({w[0]:+.3f}, {w[1]:+.3f}), {radii[-1]:.3f} m from its centre")
+
+    print("\nStep 2. Run 'Move to Waypoint, param 0, d = 8' by hand and apply eq. (6) to its rewards.")
     executor = OptionExecutor(config, 2)
     env.reset(seed=scenario.seed, options={"scenario": scenario})
     by_hand = run_macro_action(env, executor, [0, 0.0, 0.0, 8])
     rewards = by_hand["rewards"]
     for i, r in enumerate(rewards):
-        print(f"  i={i}  r_i = {r:+8.3f}   gamma^i r_i = {GAMMA ** i * r:+8.3f}")
-    R = smdp_return(rewards, GAMMA)
+        print(f"  i={i}  r_i = {r:+8.3f}   gamma^i r_i = {gamma ** i * r:+8.3f}")
+    R = smdp_return(rewards, gamma)
     print(f"  eq. (6): R = {R:.4f}   (plain sum {sum(rewards):.4f}; ended by {by_hand['ended_by']!r})")
     wrapped.reset(seed=scenario.seed, options={"scenario": scenario})
     _, R_wrapper, _, _, info = wrapped.step(np.array([0, 0.0, 0.0, 8]))
     print(f"  OptionsWrapper.step returns reward {R_wrapper:.4f}, info['duration'] = {info['duration']}, "
           f"info['undiscounted_reward'] = {info['undiscounted_reward']:.4f}")
-    assert abs(R - R_wrapper) < 1e-9, "the wrapper computes exactly eq. (6)"
 
-    print("\nStep 3. The same start, every duration d = 1..8. What does the discount change?")
+    print(f"\nStep 3. The same start, every duration d = 1..{config.max_duration}. What does the discount change?")
     print("   d   plain sum   eq.(6) R   gamma^d (next value's discount in SMDP GAE)")
     table = []
     for d in range(1, config.max_duration + 1):
         env.reset(seed=scenario.seed, options={"scenario": scenario})
         rs = run_macro_action(env, executor, [0, 0.0, 0.0, d])["rewards"]
-        table.append((d, sum(rs), smdp_return(rs, GAMMA), GAMMA ** len(rs)))
-        print(f"  {d:2d}   {sum(rs):9.3f}  {table[-1][2]:9.3f}   {GAMMA ** len(rs):.4f}")
-    print("  With gamma 0.99 and d <= 8 eq. (6) trims R by under 8 %; the bigger effect of a long")
-    print("  macro-action is gamma^d on the next state's value (shared/smdp.py: smdp_gae), and one")
+        table.append((d, sum(rs), smdp_return(rs, gamma), gamma ** len(rs)))
+        print(f"  {d:2d}   {sum(rs):9.3f}  {table[-1][2]:9.3f}   {gamma ** len(rs):.4f}")
+    d_max, plain_max, R_max, g_max = table[-1]
+    trim = 1.0 - R_max / plain_max
+    print(f"  With gamma {gamma} and d = {d_max} eq. (6) trims R by {100 * trim:.1f} %; the bigger effect of a long")
+    print("  macro-action is gamma^d on the next state's value (shared/rl/smdp.py: smdp_gae), and one")
     print("  decision replacing d -- fewer, longer decisions is the point of temporal abstraction.")
 
-    print("\nStep 4. A macro-action cut short. An obstacle sits on the straight line to the goal.")
+    print("\nStep 4. Move to Waypoint ends at its waypoint (its termination condition), not at d.")
+    env.reset(seed=scenario.seed, options={"scenario": scenario})
+    toward_ee = (ee - goal) / distance  # the param that puts the waypoint nearest the end effector
+    near = run_macro_action(env, executor, [0, *toward_ee, 8])
+    print(f"  param ({toward_ee[0]:+.3f}, {toward_ee[1]:+.3f}) (unit, pointing from the goal back at the end effector): the")
+    print(f"  waypoint lies {c} x {distance:.3f} = {c * distance:.3f} m from the goal, {(1 - c) * distance:.3f} m ahead of the")
+    print(f"  end effector. Asked for d = 8, it ran {len(near['rewards'])} steps, ended by {near['ended_by']!r}: the end "
+          f"effector came within {config.waypoint_reached} m of the waypoint;")
+    print(f"  the goal distance went {distance:.3f} -> {near['goal_distance']:.3f} m (<= {c} x, plus the "
+          f"{config.waypoint_reached} m tolerance). A deterministic policy cannot park its waypoint short of")
+    print("  the goal: each reached waypoint is at least 20 % closer, so the next decision starts nearer.")
+
+    print("\nStep 5. A macro-action cut short. An obstacle sits on the straight line to the goal.")
     blocked = blocked_scenario()
     print(f"  Options end early when the arm's clearance falls below safety_radius = {config.safety_radius} m")
     print("  (having started outside it): the agent re-decides instead of driving on blindly.")
-    plans = {"avoid with param (0.5, -0.5)": [[0, 0.0, 0.0, 8], [1, 0.5, -0.5, 4], [1, 0.5, -0.5, 4]],
+    px, py = args.avoid_param
+    plans = {f"avoid with param ({px:g}, {py:g})": [[0, 0.0, 0.0, 8], [1, px, py, 4], [1, px, py, 4]],
              "avoid with param (0, 0)": [[0, 0.0, 0.0, 8], [1, 0.0, 0.0, 4], [1, 0.0, 0.0, 4]]}
-    logs = {}
-    for name, plan in plans.items():
-        logs[name] = play(env, executor, blocked, plan)
+    logs, replays = {}, {}
+    for k, (name, plan) in enumerate(plans.items()):
+        logs[name], trajectory = play(env, executor, blocked, plan)
         outcome = logs[name][-1]["ended_by"]
         print(f"  {name}: {describe(logs[name])} -> {outcome}")
-    first = logs["avoid with param (0.5, -0.5)"][0]
-    assert first["ended_by"] == "safety" and len(first["rewards"]) < 8, "the safety radius ends the option early"
-    print("  The first Move to Waypoint asked for 8 steps and ran "
-          f"{len(first['rewards'])}: the arm's clearance fell to {first['clearance']:.3f} m.")
+        replays[name] = save_replay(trajectory, out / f"03_plan_{k + 1}.gif", title=f"{name}: {outcome}")
+        print(f"    replay: {replays[name]} (the cross is the running option's waypoint)")
+    first_name = next(iter(plans))
+    first = logs[first_name][0]
+    print(f"  The first Move to Waypoint asked for 8 steps and ran {len(first['rewards'])}: the arm's clearance "
+          f"fell to {first['clearance']:.3f} m.")
     if first["ee_clearance"] - first["clearance"] > 1e-3:
         print(f"  The end effector itself was {first['ee_clearance']:.3f} m clear: clearance counts every link.")
     else:
@@ -158,9 +247,10 @@ def main(argv=None):
             who = "the end effector's own link" if last["ee_clearance"] <= 0.0 else "a link behind the end effector"
             print(f"  {name}: at the collision the end effector was {last['ee_clearance']:+.3f} m from the obstacle,")
             print(f"  so {who} touched it.")
-    print("  Which Avoid parameter works depends on the state: the orbit radius and side decide whether")
-    print("  the arm clears the obstacle. Choosing option, parameter and duration per state is exactly")
-    print("  what the SMDP agent learns (eq. 5: pi(a, d | s) = pi_a(a | s) pi_d(d | s)).")
+    print(f"  Both plans orbit at the same radius r + {config.avoid_margin} m; the parameter only tilts the")
+    print("  direction of the point the arm steers to, and so the path it takes on the way. Choosing option,")
+    print("  parameter and duration per state is exactly what the SMDP agent learns")
+    print("  (eq. 5: pi(a, d | s) = pi_a(a | s) pi_d(d | s); tutorial 06 draws its network).")
     env.close()
     wrapped.close()
 
@@ -168,7 +258,7 @@ def main(argv=None):
     ax = axes[0]
     i = np.arange(len(rewards))
     ax.bar(i - 0.2, rewards, width=0.4, label="r_i (per step)")
-    ax.bar(i + 0.2, GAMMA ** i * np.asarray(rewards), width=0.4, label="gamma^i r_i")
+    ax.bar(i + 0.2, gamma ** i * np.asarray(rewards), width=0.4, label="gamma^i r_i")
     ax.set_xlabel("primitive step i inside the macro-action")
     ax.set_ylabel("reward")
     ax.set_title(f"eq. (6): one macro-action, R = {R:.2f} (sum {sum(rewards):.2f})")
@@ -190,6 +280,8 @@ def main(argv=None):
     ring = obstacle.radius + get_stage("2d").link_radius + config.safety_radius
     ax.add_patch(plt.Circle(obstacle.position, ring, color="tab:red", fill=False, linestyle="--",
                             label="safety radius (+ link half-thickness)"))
+    ax.add_patch(plt.Circle(obstacle.position, obstacle.radius + config.avoid_margin, color="tab:orange", fill=False,
+                            linestyle=":", label=f"Avoid Obstacle's circle, r + {config.avoid_margin} m"))
     arm = first["arm"]
     ax.plot(arm[:, 0], arm[:, 1], "-o", color="gray", lw=3, ms=4, alpha=0.6, label="arm when the option ended")
     ax.plot(*blocked.goal, "*", color="tab:green", ms=16, label="goal")
@@ -209,6 +301,48 @@ def main(argv=None):
     fig.savefig(path, dpi=110)
     plt.close(fig)
     print(f"\nPicture: {path}")
+
+    see.check(f"every Move to Waypoint waypoint lies within {c} x the goal distance of the goal (largest "
+              f"{max(offsets) / distance:.2f} x)", max(offsets) <= c * distance + 1e-9,
+              "param is clipped to the unit ball and scaled by c |goal - ee|; param 0 is the goal")
+    see.check(f"Avoid Obstacle's point is {radii[0]:.3f} m from the centre for every param (r + avoid_margin = "
+              f"{radius + config.avoid_margin:.3f})", max(abs(r - radius - config.avoid_margin) for r in radii) < 1e-9,
+              "the parameter tilts the direction, never the radius")
+    see.check(f"eq. (6) by hand, R = {R:.4f}, is OptionsWrapper's reward to 1e-9 (difference "
+              f"{abs(R - R_wrapper):.1e})", abs(R - R_wrapper) < 1e-9)
+    see.check(f"at d = {d_max}, gamma^d = {g_max:.4f} and eq. (6) keeps {100 * (1 - trim):.1f} % of the plain sum "
+              f"(trims {100 * trim:.1f} %)", 0.0 <= trim <= 1.0 - gamma ** (d_max - 1) + 1e-9,
+              f"with positive rewards the trim is at most 1 - gamma^{d_max - 1} = {1 - gamma ** (d_max - 1):.1%}")
+    see.check(f"Move to Waypoint toward the end effector ended by 'waypoint' after {len(near['rewards'])} of 8 steps,"
+              f" the goal distance {distance:.3f} -> {near['goal_distance']:.3f} m",
+              near["ended_by"] == "waypoint" and len(near["rewards"]) < 8
+              and near["goal_distance"] <= c * distance + config.waypoint_reached + 1e-9)
+    see.check(f"the first option of Step 5 was cut by the safety radius after {len(first['rewards'])} of 8 steps",
+              first["ended_by"] == "safety" and len(first["rewards"]) < 8)
+    outcomes = {name: log[-1]["ended_by"] for name, log in logs.items()}
+    if tuple(args.avoid_param) == (0.5, -0.5):
+        see.check(f"the two Avoid parameters end differently: {outcomes}",
+                  sorted(outcomes.values()) == ["collision", "success"],
+                  "same radius, different tilt: the tilt decides whether the links clear the obstacle")
+    else:
+        see.number(f"your Avoid parameter {tuple(args.avoid_param)}: {outcomes[first_name]} "
+                   f"(param (0, 0): {outcomes['avoid with param (0, 0)']})")
+    see.number("everything here is deterministic: one scene, no sampling, so no spread to report")
+    see.exercise("the discount of eq. (6), --gamma 0.9.",
+                 f"with positive rewards R keeps between gamma^7 = {0.9 ** 7:.0%} and 100 % of the plain sum "
+                 f"(now {100 * (1 - trim):.0f} %), and gamma^8 = {0.9 ** 8:.2f} discounts the next state's value.",
+                 "python tutorials/03_options_and_smdp.py --gamma 0.9",
+                 "the Step 3 table and the middle panel of 03_options_and_smdp.png.")
+    see.exercise("the Avoid Obstacle parameter, e.g. --avoid-param -0.5 0.5 (tilt toward the other side).",
+                 "sketch the circle and the tangent first: does the tilt send the arm round the obstacle or into it?",
+                 "python tutorials/03_options_and_smdp.py --avoid-param -0.5 0.5",
+                 "Step 5's outcome line and 03_plan_1.gif.")
+    see.exercise("train the SMDP agent with one-step options (max_duration 1: every decision lasts one step).",
+                 "decisions per episode = episode length (no temporal abstraction), and slower learning per step.",
+                 "arl train --algo ppo-smdp --timesteps 20000 --set options.max_duration=1 --out runs/ex03_d1",
+                 "arl evaluate --controller ppo-smdp --checkpoint runs/ex03_d1: the 'decisions' column against a "
+                 "default run's.")
+    see.show()
 
 
 if __name__ == "__main__":

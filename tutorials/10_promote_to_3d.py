@@ -1,19 +1,19 @@
-"""Tutorial 08: promote the 2D run to the 3D KUKA and train it there (paper sections V, VII).
+"""Tutorial 10: promote the 2D run to the 3D KUKA and train it there (paper sections V, VII).
 
-Run:  python tutorials/08_promote_to_3d.py [--quick] [--out outputs/tutorials]
+Run:  python tutorials/10_promote_to_3d.py [--quick] [--out outputs/tutorials]
 
 The paper develops on a planar arm and moves to the 3D KUKA "with the same core
 promoted unchanged". `arl promote RUN_2D --out DIR` does that for one run:
-1. take tutorial 05's 2D run (``OUT/run_05``; without it, train a small one here);
+1. take tutorial 07's 2D run (``OUT/run_07``; without it, train a small one here);
 2. lift its networks to 3D: every 2D vector of the state gets z = 0, and the new
    weights are set so the 3D network computes the 2D network's function on the
    z = 0 plane (the table in ``shared.experiments.promotion``); check that, number by number;
-3. watch the lifted agent act in 3D before any 3D training;
+3. watch the lifted agent act in 3D before any 3D training (and replay one episode);
 4. train the promoted run on the 3D stage (the same ``train()``) and evaluate it.
 
---quick: a 10k-step 2D run if tutorial 05's is missing, 10k 3D steps (under a
+--quick: a 10k-step 2D run if tutorial 07's is missing, 10k 3D steps (under a
 minute). Without it: the 3D quick preset's 100k steps (~2-3 min for ppo-smdp).
-Tutorial 09 compares the promoted run with a 3D run trained from scratch.
+Tutorial 11 compares the promoted run with a 3D run trained from scratch.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from expected_output import WhatYouShouldSee, compare_counts, sample
 
 from shared.experiments.promotion import (
     embed_observation,
@@ -35,20 +36,21 @@ from shared.experiments.promotion import (
 from shared.runs.agents import load_agent, make_policy_controller
 from shared.runs.checkpoints import read_checkpoint
 from shared.runs.config import TrainConfig, make_preset
-from shared.runs.evaluation import evaluate, format_summary_table
+from shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode
 from shared.runs.training import train
 from shared.task.env import ArmReachEnv
 from shared.task.observation import observation_labels
 from shared.task.suites import default_suite
 from shared.viz.curves import plot_learning_curves, read_progress
+from shared.viz.replay import save_replay
 
 
 def source_2d_run(out: Path, quick: bool) -> tuple[Path, str]:
-    """Tutorial 05's run if it is there, else a 2D run trained here (reused when run again)."""
-    run_05 = out / "run_05"
-    if (run_05 / "checkpoints" / "latest.pt").exists() and read_checkpoint(run_05)["config"]["stage"] == "2d":
-        return run_05, "tutorial 05's run"
-    run = out / "run_08_2d"
+    """Tutorial 07's run if it is there, else a 2D run trained here (reused when run again)."""
+    run_07 = out / "run_07"
+    if (run_07 / "checkpoints" / "latest.pt").exists() and read_checkpoint(run_07)["config"]["stage"] == "2d":
+        return run_07, "tutorial 07's run"
+    run = out / "run_10_2d"
     config = make_preset("quick", "ppo-smdp", "2d")
     if quick:  # a small run: 10k steps, evaluated every 5k so it has a curve
         config = replace(config, total_timesteps=10_000, eval_every=5_000)
@@ -56,7 +58,7 @@ def source_2d_run(out: Path, quick: bool) -> tuple[Path, str]:
     if latest.exists() and read_checkpoint(latest)["timesteps"] >= config.total_timesteps:
         return run, "the 2D run this tutorial trained before"
     train(config, run, resume=latest.exists(), progress=True)
-    return run, f"a {config.total_timesteps:,}-step ppo-smdp 2D run trained just now (tutorial 05's is not in --out)"
+    return run, f"a {config.total_timesteps:,}-step ppo-smdp 2D run trained just now (tutorial 07's is not in --out)"
 
 
 def outputs(agent, obs_norm: np.ndarray) -> dict[str, np.ndarray]:
@@ -81,6 +83,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    see = WhatYouShouldSee()
 
     print("Step 1. The 2D run to promote.")
     run_2d, what = source_2d_run(out, args.quick)
@@ -98,7 +101,7 @@ def main(argv=None):
     print("  action (or option-parameter) heads: x, y rows copied, z row 0; the new log-std copies the mean")
     print("  of the 2D ones; hidden layers, critics, option selector and duration head copied unchanged.")
     steps_3d = 10_000 if args.quick else make_preset("quick", config_2d.algo, "3d").total_timesteps
-    run = out / "run_08_promoted"
+    run = out / "run_10_promoted"
     latest = run / "checkpoints" / "latest.pt"
     if not latest.exists():
         start_promoted_run(run_2d, run, timesteps=steps_3d)
@@ -114,24 +117,35 @@ def main(argv=None):
     before = outputs(agent_2d, agent_2d.obs_rms.normalize(obs2))
     after = outputs(lifted, lifted.obs_rms.normalize(embed_observation(obs2)))
     print(f"  check on {len(obs2)} real 2D states embedded with z = 0 (largest |2D - lifted| per output):")
+    gaps = {}
     for name, value in before.items():
         lifted_value = after[name]
         if lifted_value.shape != value.shape:  # the action-like outputs gained a z entry: compare x, y
             lifted_value = lifted_value[..., :2]
-        print(f"    {name:<16} {np.abs(lifted_value - value).max():.1e}")
+        gaps[name] = float(np.abs(lifted_value - value).max())
+        print(f"    {name:<16} {gaps[name]:.1e}")
     print("  (float rounding only: on the plane the 3D network is the 2D network)")
 
     print("\nStep 3. The lifted agent in 3D, before any 3D training.")
     config = TrainConfig.from_dict(read_checkpoint(run)["config"])
     suite = default_suite("3d", per_level=2 if args.quick else 5, seed=0, levels=tuple(config.curriculum.levels))
     env_config = replace(config.env, max_steps=None)
-    zero_shot = evaluate(make_policy_controller(run / "checkpoints" / "step_00000000.pt"), suite, env_config, "3d")
+    lifted_controller = make_policy_controller(run / "checkpoints" / "step_00000000.pt")
+    zero_shot = evaluate(lifted_controller, suite, env_config, "3d")
     print(format_summary_table(zero_shot, f"  lifted {config.algo}, no 3D training ({len(suite)} 3D scenarios)"))
+    env_3d = ArmReachEnv("3d", env_config)
+    shown = next((s for s in suite if s.obstacles), suite[0])
+    replays = []
+    episode, trajectory = run_episode(env_3d, lifted_controller, shown, record=True)
+    replays.append(save_replay(trajectory, out / f"10_lifted_{shown.name}.gif",
+                               title=f"lifted {config.algo}, no 3D training, on {shown.name}: {outcome_of(episode)}"))
+    print(f"  replay of the lifted agent on {shown.name} ({outcome_of(episode)}): {replays[-1]}")
     if config.algo == "ppo":
         print("  Flat PPO commands z velocity 0 at first: it can only reach goals at its start height.")
     else:
-        print("  The options agent picks waypoints, not velocities: Move to Waypoint aims at goal + param * 0.3 m")
-        print("  with param_z = 0, i.e. at the goal's own height, so the 2D policy already reaches in 3D.")
+        print("  The options agent picks waypoints, not velocities: Move to Waypoint aims at")
+        print("  goal + 0.8 |goal - ee| clip1(param) with param_z = 0, i.e. level with the goal, so the 2D policy")
+        print("  already reaches open goals in 3D.")
 
     print(f"\nStep 4. Train the promoted run on the 3D stage ({steps_3d:,} steps).")
     state = read_checkpoint(run)
@@ -144,22 +158,63 @@ def main(argv=None):
     trained_steps = read_checkpoint(run)["timesteps"]
     trained = evaluate(make_policy_controller(run), suite, env_config, "3d")
     print(format_summary_table(trained, f"  promoted {config.algo} after {trained_steps:,} 3D steps"))
-    curve = plot_learning_curves([run], out / "08_promoted_learning_curve.png", labels=[f"{config.algo}, promoted"],
+    curve = plot_learning_curves([run], out / "10_promoted_learning_curve.png", labels=[f"{config.algo}, promoted"],
                                  title="the promoted run on the 3D KUKA: training return")
-    before_s, after_s = zero_shot["summary"]["success_rate"], trained["summary"]["success_rate"]
+    trained_controller = make_policy_controller(run)
+    episode, trajectory = run_episode(env_3d, trained_controller, shown, record=True)
+    replays.append(save_replay(trajectory, out / f"10_promoted_{shown.name}.gif",
+                               title=f"promoted {config.algo} after {trained_steps:,} 3D steps on {shown.name}: "
+                                     f"{outcome_of(episode)}"))
+    print(f"  replay of the trained agent on {shown.name} ({outcome_of(episode)}): {replays[-1]}")
+    env_3d.close()
+    n = len(suite)
+    k_before = sum(e["success"] for e in zero_shot["episodes"])
+    k_after = sum(e["success"] for e in trained["episodes"])
     progress = read_progress(run)
     returns = progress["return_mean"][~np.isnan(progress["return_mean"])]
     quarter = max(1, len(returns) // 4)
-    print(f"\n  success on the 3D suite: {before_s:.2f} lifted as is, {after_s:.2f} after 3D training")
-    print(f"  training return (stochastic policy): {returns[:quarter].mean():.0f} in the first quarter of the"
-          f" run, {returns[-quarter:].mean():.0f} in the last")
-    if after_s < before_s and config.algo != "ppo":
-        print("  The stochastic policy improved, the deterministic one got worse: the mean policy stops")
-        print("  0.1-0.2 m from the goal (its mean waypoint parameter is off the goal; sampled ones still get")
-        print("  there). shared.runs.training.quick_preset_3d documents this; the hybrid (ppo-smdp-mpc) hands")
-        print("  the last 0.15 m to the MPC and does not suffer from it.")
+    early, late = float(returns[:quarter].mean()), float(returns[-quarter:].mean())
+    print(f"\n  success on the 3D suite: {k_before}/{n} lifted as is, {k_after}/{n} after 3D training")
+    print(f"  training return (stochastic policy): {early:.0f} in the first quarter of the run, {late:.0f} in the last")
+    timeouts = sum(outcome_of(e) == "timeout" for e in trained["episodes"])
+    if k_after < k_before and late > early and config.algo != "ppo":
+        fail = trained["summary"]["goal_distance_unsuccessful"]
+        print("  The stochastic policy improved, the deterministic one got worse: "
+              f"{timeouts} timeout(s), failed episodes ending {fail:.2f} m from the goal on average")
+        print("  (the mean decision is not what the sampled ones were rewarded for; see the docstring of")
+        print("  shared.runs.config.quick_preset_3d).")
+
+    see.check(f"the lifted network computes the 2D network's outputs on z = 0 states (largest gap "
+              f"{max(gaps.values()):.1e} over {', '.join(gaps)})", max(gaps.values()) < 1e-5,
+              "promotion copies the 2D weights and zeroes the z columns: same function on the plane")
+    see.number(f"lifted, before any 3D training: {sample(k_before, n)}")
+    see.number(f"after {trained_steps:,} 3D steps: {sample(k_after, n)}")
+    words = compare_counts("after", k_after, "before", k_before, n)
+    if "larger than the noise" in words:
+        see.number(words)
+    else:
+        see.noise(words)
+    see.number(f"training return (stochastic policy): {early:.0f} in the first quarter, {late:.0f} in the last "
+               f"({len(returns)} updates)",
+               "the training return is the sampled policy on the curriculum's level; the success above is the "
+               "deterministic one on the held-out suite, so the two can move apart")
+    see.exercise("the 3D budget: train the promoted run to the 3D quick preset's 100k steps.",
+                 "deterministic success on the obstacle scenes rises; open stays high.",
+                 f"arl promote {run_2d} --out runs/ex10_promoted --timesteps 100000",
+                 "arl evaluate --stage 3d --controller ppo-smdp --checkpoint runs/ex10_promoted --episodes 20 against "
+                 "this tutorial's numbers.")
+    see.exercise("the starting weights: the control run, same config and seed, fresh weights.",
+                 "without the lifted weights the agent starts from 0 % and needs the 3D steps to learn reaching.",
+                 f"arl promote {run_2d} --out runs/ex10_scratch --timesteps 10000 --from-scratch",
+                 "runs/ex10_scratch/progress.csv against this run's (tutorial 11 draws both).")
+    see.exercise("which 2D run is promoted: a flat PPO one instead of the options agent.",
+                 "flat PPO commands z velocity 0 at first, so the lifted agent only reaches goals at its start height.",
+                 "arl train --algo ppo --timesteps 20000 --out runs/ex10_ppo_2d",
+                 "then arl promote runs/ex10_ppo_2d --out runs/ex10_ppo_3d --timesteps 10000 and its zero-shot "
+                 "evaluation.")
     print(f"Picture: {curve}")
-    print(f"Run directory (tutorial 09 compares it with a from-scratch run): {run.resolve()}")
+    print(f"Run directory (tutorial 11 compares it with a from-scratch run): {run.resolve()}")
+    see.show()
 
 
 if __name__ == "__main__":
