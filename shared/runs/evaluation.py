@@ -274,6 +274,11 @@ def format_summary_table(results: dict[str, Any], title: str = "") -> str:
     for name, s in rows:
         vals = " ".join(f"{(f.format(s[k]) if s.get(k) is not None else '-'):>10}" for k, _, f in cols)
         lines.append(f"{name:<10} {s['episodes']:>4} {vals}")
+    summary = results["summary"]
+    if summary.get("mpc_steps"):  # the MPC's own counters (shared.control.hybrid.EnvMPC.diagnostics)
+        median = summary.get("mpc_solve_ms_median")
+        lines.append(f"MPC: {summary['mpc_steps']} solves, median {'-' if median is None else f'{median:.2f}'} ms, "
+                     f"{summary.get('mpc_fallbacks', 0)} braking fallbacks (failed QP)")
     return "\n".join(lines)
 
 
