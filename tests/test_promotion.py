@@ -112,8 +112,10 @@ def test_promoted_config_inherits_the_2d_config_with_the_stage_switched(runs_2d,
     c2 = TrainConfig.from_dict(json.loads((runs_2d["ppo-smdp"] / "config.json").read_text())).to_dict()
     c3 = json.loads((run / "config.json").read_text())
     assert c3["stage"] == "3d" and c3["total_timesteps"] == 1234
-    for key in ("algo", "seed", "ppo", "options", "hybrid", "curriculum", "n_steps", "num_envs"):
+    for key in ("algo", "seed", "options", "hybrid", "curriculum", "n_steps", "num_envs"):
         assert c3[key] == c2[key], key
+    # the 3D preset's learning rate (the 2D one makes flat PPO collapse in 3D), every other PPO setting kept
+    assert c3["ppo"] == {**c2["ppo"], "learning_rate": make_preset("quick", "ppo-smdp", "3d").ppo.learning_rate}
     assert {k: v for k, v in c3["env"].items() if k != "world"} == {k: v for k, v in c2["env"].items()
                                                                       if k != "world"}
     assert info["promoted_from"] == str(runs_2d["ppo-smdp"].resolve()) and not info["from_scratch"]
