@@ -44,11 +44,13 @@ Bar: CVXPY+OSQP median <= 3 ms at H = 10 with 3 obstacles, dim 2 and 3, one core
 Scene suites (``--suites``)
 ---------------------------
 Success and collision rates of the MPC alone (arm and point model), greedy
-and hold on ``shared.task.suites.kind_suite`` scenes of the kinds named in
-issue 10: a static blocker on the straight line, obstacles crossing the
-path, three moving obstacles, an obstacle on a collision course with the
-resting arm; ``--roles`` also runs the hybrid's two MPC roles under a fixed
-option sequence.
+and hold per scene kind of the committed held-out suites
+(``suites/heldout_<stage>.json``, what results are reported on; ``--draw``
+draws ``kind_suite`` scenes instead): a static blocker on the straight line,
+obstacles crossing the path, three moving obstacles, an obstacle on a
+collision course with the resting arm (issue 10), and the wall and open
+kinds; ``--roles`` runs the hybrid's two MPC roles under a fixed option
+sequence instead.
 
 Usage: ``python -m benchmarks.bench_mpc --steps 200 --json out.json`` (the
 CLI runs it as ``arl bench mpc``); ``--suites [--per-kind 10]`` for the
@@ -507,22 +509,38 @@ def format_arm_table(cases: list[dict]) -> str:
 
 
 # -- scene suites -------------------------------------------------------------------------------
-SUITE_KINDS = ("blocker", "crossing", "three-moving", "collision-course")
+SUITE_KINDS = ("blocker", "crossing", "three-moving", "collision-course", "wall", "open")
+
+
+def _kind_scenes(stage: str, kind: str, per_kind: int, seed: int, source: str):
+    """The scenes of one kind: from the committed held-out suite (``source="heldout"``) or drawn anew."""
+    from pathlib import Path
+
+    from shared.task.scenario import load_suite_for_stage
+    from shared.task.suites import kind_suite
+
+    if source == "heldout":
+        path = Path(__file__).resolve().parent.parent / "suites" / f"heldout_{stage}.json"
+        return [s for s in load_suite_for_stage(path, stage) if s.group == kind][:per_kind]
+    return kind_suite(stage, [kind], per_kind=per_kind, seed=seed)
 
 
 def run_suites(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0,
-               controllers=("mpc", "mpc-point", "greedy", "hold")) -> dict:
-    """Success and collision rates per scene kind of the MPC alone (both models), greedy and hold."""
+               controllers=("mpc", "mpc-point", "greedy", "hold"), source: str = "heldout") -> dict:
+    """Success and collision rates per scene kind of the MPC alone (both models), greedy and hold.
+
+    ``source="heldout"`` (default): the committed ``suites/heldout_<stage>.json``
+    (what results are reported on, suites/README.md); ``"draw"``: ``kind_suite(seed)``.
+    """
     from shared.control.config import point_mpc_config
     from shared.runs.evaluation import evaluate
     from shared.runs.registry import make_controller
-    from shared.task.suites import kind_suite
 
     rows = []
     for stage in stages:
         dim = 2 if stage == "2d" else 3
         for kind in SUITE_KINDS:
-            suite = kind_suite(stage, [kind], per_kind=per_kind, seed=seed)
+            suite = _kind_scenes(stage, kind, per_kind, seed, source)
             for name in controllers:
                 controller = (make_controller("mpc", dim, config=point_mpc_config()) if name == "mpc-point"
                               else make_controller(name, dim))
@@ -532,10 +550,10 @@ def run_suites(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0,
                              "episode_length": summary["episode_length"],
                              "mpc_solve_ms_median": summary.get("mpc_solve_ms_median"),
                              "mpc_fallbacks": summary.get("mpc_fallbacks")})
-    return {"benchmark": "mpc-suites", "per_kind": per_kind, "seed": seed, "rows": rows}
+    return {"benchmark": "mpc-suites", "source": source, "per_kind": per_kind, "seed": seed, "rows": rows}
 
 
-def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0) -> dict:
+def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0, source: str = "heldout") -> dict:
     """The hybrid's MPC roles ("filter", "switch") under one fixed option sequence on the same scenes.
 
     The high level is a stand-in for a learned policy: Move to Waypoint toward
@@ -546,7 +564,6 @@ def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0) -> dict:
     from shared.control.hybrid import HybridLowLevel
     from shared.control.options import OptionsConfig, OptionsWrapper
     from shared.task.env import ArmReachEnv
-    from shared.task.suites import kind_suite
 
     rows = []
     for stage in stages:
@@ -558,7 +575,7 @@ def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0) -> dict:
                 low = HybridLowLevel(HybridConfig(mpc_role=role))
                 env = OptionsWrapper(ArmReachEnv(stage), OptionsConfig(low_level=low))
                 outcomes = []
-                for scenario in kind_suite(stage, [kind], per_kind=per_kind, seed=seed):
+                for scenario in _kind_scenes(stage, kind, per_kind, seed, source):
                     env.reset(seed=scenario.seed, options={"scenario": scenario})
                     collided = success = False
                     while True:
@@ -567,13 +584,14 @@ def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0) -> dict:
                         success |= info["is_success"]
                         if terminated or truncated:
                             break
-                    outcomes.append((success, collided))
+                    outcomes.append((success, collided, info["primitive_steps"]))
                 env.close()
                 rows.append({"stage": stage, "role": role, "kind": kind, "episodes": len(outcomes),
-                             "success_rate": float(np.mean([s for s, _ in outcomes])),
-                             "collision_rate": float(np.mean([c for _, c in outcomes])),
+                             "success_rate": float(np.mean([s for s, _, _ in outcomes])),
+                             "collision_rate": float(np.mean([c for _, c, _ in outcomes])),
+                             "episode_length": float(np.mean([t for _, _, t in outcomes])),
                              "mpc_fallbacks": low.diagnostics()["mpc_fallbacks"]})
-    return {"benchmark": "mpc-roles", "per_kind": per_kind, "seed": seed, "rows": rows}
+    return {"benchmark": "mpc-roles", "source": source, "per_kind": per_kind, "seed": seed, "rows": rows}
 
 
 def format_rows(rows: list[dict], key: str) -> str:
@@ -654,11 +672,14 @@ def main(argv=None) -> dict:
                         help="instead: success/collision rates on the scene suites (MPC alone vs greedy/hold)")
     parser.add_argument("--roles", action="store_true", help="with --suites: the hybrid's filter vs switch")
     parser.add_argument("--per-kind", type=int, default=10, help="scenes per kind for --suites")
+    parser.add_argument("--draw", action="store_true",
+                        help="with --suites: draw kind_suite(--seed) scenes instead of the held-out suites")
     args = parser.parse_args(argv)
     stages = tuple("2d" if d == 2 else "3d" for d in args.dims)
     if args.suites:
-        results = run_roles(stages, args.per_kind, args.seed) if args.roles else \
-            run_suites(stages, args.per_kind, args.seed)
+        source = "draw" if args.draw else "heldout"
+        results = run_roles(stages, args.per_kind, args.seed, source=source) if args.roles else \
+            run_suites(stages, args.per_kind, args.seed, source=source)
         print(format_rows(results["rows"], "role" if args.roles else "controller"))
         if args.json:
             with open(args.json, "w") as f:

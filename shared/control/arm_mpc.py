@@ -49,7 +49,9 @@ model): what the arm is to first order where J has full row rank.
 Each obstacle is predicted at constant velocity, o_k = o + k dt v_o, and the
 world measures the links against the predicted positions
 (``world.link_distances(predicted)``, same joints q_0). That query runs once
-every ``relinearise_every`` horizon steps, at the middle step of each block;
+every ``relinearise_every`` horizon steps, at the middle step of each block
+(default once per control step: 1, 5 and 10 gave the same success and
+collisions on the scene suites of both stages);
 within a block the distance follows the obstacle's predicted motion to first
 order, d_k = d_a - n^T (o_k - o_a). Only the ``link_pairs`` pairs nearest
 somewhere along the horizon, within ``influence_distance``, hold a constraint
@@ -75,23 +77,37 @@ The problem is written once in CVXPY with ``cp.Parameter`` s and is DPP, so
 its canonical data (P, q, A, l, u) is an affine function of the parameter
 vector theta; CVXPY keeps that function as sparse tensors in the parametrised
 program that ``problem.get_problem_data(cp.OSQP)`` returns. :class:`ParametricOSQP`
-reads those tensors once, reorders them into OSQP's CSC layout (equalities
-first, inequalities negated, every entry a parameter can touch kept in the
-sparsity pattern) and sets up one persistent ``osqp.OSQP`` solver. A solve is
-then three sparse mat-vecs (Ax, q, l/u from theta), ``update(q=, l=, u=,
-Ax=)`` and ``solve()`` with OSQP's own warm start. ``problem.solve`` does the
-same canonicalisation every call but also rebuilds its data objects, compares
-them with the cached ones and inverts the solution through its reduction chain:
-that bookkeeping is what made the point model cost 3-6x raw OSQP
-(``python -m benchmarks.bench_mpc`` measures both models against raw OSQP).
+reads those tensors once and turns them into one sparse matrix whose product
+with theta is OSQP's data in OSQP's own layout (equalities first, inequalities
+negated, every entry a parameter can touch kept in the sparsity pattern, and
+each two-sided bound that CVXPY writes as two rows merged back into one
+``l <= a^T x <= u`` row); it sets up one persistent ``osqp.OSQP`` solver. A
+re-solve is one mat-vec, the in-place ``update`` of q, l, u and A, and
+``solve`` with OSQP's warm start. ``problem.solve`` re-does the parameter
+mapping too, but also rebuilds and compares its data objects and inverts the
+solution through its reduction chain every call.
 
-CVXPYgen (generated C code) would remove even the mat-vecs, but it needs a C
-compiler and a build step at install time, which ``make test`` on a fresh
-machine does not have (it is not in constraints.txt), while the in-place
-update only needs cvxpy and osqp, already installed; the benchmark shows the
-update path within a small factor of the raw OSQP call, so CVXPYgen would buy
-little. ``tests/test_arm_mpc.py`` checks that the fast path solves exactly the
-problem ``problem.solve`` solves.
+Measured (``python -m benchmarks.bench_mpc``, 3 moving obstacles, H = 10,
+one core of the shared 2-core machine): the whole control step (distance
+query, data, OSQP, unpacking) 0.60 ms in 2D and 1.22 ms in 3D, against 0.22
+and 0.65 ms for raw OSQP's update + solve on the same data (2.7x and 1.9x;
+the fast path alone is 1.2x and 1.1x); ``problem.solve`` on the same
+parameters takes 1.71 and 2.34 ms.
+
+The formulation matters as much as the interface. Rows are scaled to metres
+(or radians) of motion per step, since OSQP's relative tolerance scales with
+the largest row; effort and smoothness are one constant quadratic form of the
+flat rate variable, which spares CVXPY an auxiliary copy per term (30 % fewer
+rows, a quarter of the iterations); the EE speed rows only on the executed
+step; one slack per pair.
+
+Why not CVXPYgen (generated C code): it would remove the last mat-vec and
+the Python around the call, but it needs a C build of every problem (per
+stage, horizon and pair count) at install or first use, a package that is
+not in constraints.txt and a compiler on every machine that runs ``make
+test``; with the fast path within 1.1-1.2x of the raw OSQP call, what is left
+to win is the Python around it. Not measured here. ``tests/test_arm_mpc.py``
+checks that the fast path solves exactly the problem ``problem.solve`` solves.
 
 You should know
 ---------------

@@ -72,7 +72,8 @@ class MPCConfig:
     pairs; a stage with fewer pairs uses all of them"""
     relinearise_every: int = 10
     """arm model only: horizon steps between the world's distance queries against the predicted
-    obstacles (1: every step); in between d is moved by the obstacle's predicted motion along n"""
+    obstacles (1: every step); in between d is moved by the obstacle's predicted motion along n
+    (1, 5 and 10 measured the same on the scene suites; 10 is one query per control step at H = 10)"""
     influence_distance: float = 0.3
     """arm model only: pairs farther apart than this (m) at the query get no constraint"""
     solver: str = "OSQP"

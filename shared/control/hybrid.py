@@ -29,12 +29,17 @@ otherwise                                   ``option``     (the option's own P-c
 ==========================================  =============  ===========================
 
 Why "filter" is the default: with "switch" the option's P-control drives the
-arm straight at the waypoint until an obstacle is 0.2 m away and then hands a
-fast-moving arm to the MPC, which may no longer be able to stop; an obstacle
-moving toward a link that the P-control does not see arrives unopposed.
-``python -m benchmarks.bench_mpc --suites --roles`` measures both on the same
-scenes with the same option sequence (benchmarks/bench_mpc.py has the
-figures).
+arm straight at its waypoint until an obstacle is within ``obstacle_distance``
+and only then hands the arm to the MPC, often head-on in front of the
+obstacle, where the linearised constraints hold it at the margin (a local
+minimum); the filter plans around the obstacle from afar. Measured under one
+fixed option sequence (Move to Waypoint toward the goal, 5 steps a decision)
+on the committed held-out suites, 10 scenes per kind in 2D, 6 in 3D
+(``python -m benchmarks.bench_mpc --suites --roles``): 2D blockers 60 %
+success with "filter" against 40 % with "switch"; every other kind, and every
+kind in 3D, the same success (crossing, three moving, collision course 100 %;
+3D walls 83 %; 2D walls 0 % either way); no collision in either role. The
+filter costs an MPC solve on every step (about 0.6 ms in 2D, 1.2 ms in 3D).
 
 Hand-back: whenever the MPC acts after a step in which it did not (the option
 layer acted, or the episode is new), its plan is re-seeded from the current
