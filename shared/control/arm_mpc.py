@@ -510,7 +510,7 @@ class ArmMPC:
 
     ``link_distances(obstacles)`` is the world's query: the current joints
     against the given (predicted) obstacles. Counters kept across ``reset``:
-    ``steps``, ``fallbacks``, ``solve_times_ms``.
+    ``steps``, ``fallbacks``, ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
     """
 
     def __init__(self, config: MPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
