@@ -19,8 +19,6 @@ ROOT = Path(__file__).resolve().parent.parent
 TUTORIAL_DIR = ROOT / "tutorials"
 TUTORIALS = sorted(TUTORIAL_DIR.glob("[0-9][0-9]_*.py"))
 README = TUTORIAL_DIR / "README.md"
-#: tutorials another change is rewriting (issue 15): their block may still be missing; remove once it lands
-PENDING = {"04_mpc_alone"}
 
 
 def _markers():
@@ -32,11 +30,6 @@ def _markers():
 
 
 MARK = _markers()
-
-
-def _pending(script: Path, problem: str) -> None:
-    if script.stem in PENDING:
-        pytest.xfail(f"{script.name} is being rewritten: {problem}")
 
 
 def check_command(command: str) -> None:
@@ -87,8 +80,6 @@ def test_tutorial_runs_in_quick_mode_and_ends_with_what_you_should_see_and_exerc
                           capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     assert list(tmp_path.glob("*.png")), "a tutorial ends in a picture"
-    if MARK.WHAT_YOU_SHOULD_SEE not in proc.stdout:
-        _pending(script, "no 'what you should see' block yet")
     assert MARK.WHAT_YOU_SHOULD_SEE in proc.stdout and MARK.EXERCISES in proc.stdout
     assert MARK.FAILED not in proc.stdout, proc.stdout.split(MARK.WHAT_YOU_SHOULD_SEE, 1)[1]
     bullets, exercises = blocks(proc.stdout)
@@ -141,8 +132,6 @@ def test_tutorials_cite_only_files_and_modules_in_the_repository(path):
     outside = [bad for bad in ("../shared", "ANCHORS.md", "/work/") if bad in text]
     missing = [p for p in CITED_PATH.findall(text) if not (ROOT / p).exists() and "*" not in p]
     unknown = sorted({m for m in CITED_MODULE.findall(text) if not _resolves(m)})
-    if outside or missing or unknown:
-        _pending(path, f"cites {outside + missing + unknown}")
     assert not outside, f"{path.name} cites files outside the repository: {outside}"
     assert not missing, f"{path.name} cites paths that do not exist: {missing}"
     assert not unknown, f"{path.name} cites module paths that do not resolve: {unknown}"

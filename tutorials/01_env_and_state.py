@@ -6,7 +6,9 @@ What you will see:
 1. the gymnasium env ``ARL/PlanarArmReach-v0`` built on the pymunk 3-link arm;
 2. the observation, index by index: the paper's state
    S_t = {end-effector position, obstacle positions, goal position, velocity}
-   plus the occupancy mask this toolkit adds for absent obstacles;
+   plus the occupancy mask this toolkit adds for absent obstacles (and, when
+   ``EnvConfig.extended_obs`` is on, the relative vectors, obstacle velocities
+   and radii the paper's state leaves the network to infer);
 3. the greedy baseline (a straight line toward the goal) on an open scene and
    on a scene with obstacles, drawn as pictures and saved as GIF replays.
 """
@@ -23,7 +25,7 @@ from expected_output import WhatYouShouldSee
 import shared  # noqa: F401  (registers ARL/PlanarArmReach-v0)
 from shared.runs.evaluation import outcome_of, run_episode
 from shared.runs.registry import make_controller
-from shared.task.observation import observation_labels, unpack_observation
+from shared.task.observation import observation_labels, observation_size, unpack_observation
 from shared.task.suites import generate_suite
 from shared.viz.replay import save_replay
 from shared.viz.scenes import plot_trajectory
@@ -50,12 +52,17 @@ def main(argv=None):
     print(f"\nStep 2. Reset on scenario {scenario.name} (level {args.level}, seed {args.seed}, "
           f"{n_obstacles} obstacle{'s' if n_obstacles != 1 else ''}) and read the state vector.")
     obs, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
-    for i, (label, value) in enumerate(zip(observation_labels(2), obs)):
-        print(f"  obs[{i:2d}] {label:<14} {value:+.3f}")
+    extended = bool(env.unwrapped.config.extended_obs)
+    labels = observation_labels(2, extended)
+    for i, (label, value) in enumerate(zip(labels, obs)):
+        print(f"  obs[{i:2d}] {label:<18} {value:+.3f}")
     parts = unpack_observation(obs, 2)
     ee_at_reset = env.unwrapped.world.ee_position.copy()
-    print("  The first 12 values are the paper's state; the last 3 say which obstacle slots are used,")
-    print("  so an obstacle slot at (0, 0) with mask 0 means 'absent', not 'an obstacle at the origin'.")
+    print("  obs[0:12] is the paper's state; obs[12:15] say which obstacle slots are used, so an obstacle")
+    print("  slot at (0, 0) with mask 0 means 'absent', not 'an obstacle at the origin'.")
+    if extended:
+        print(f"  obs[15:{len(obs)}] (EnvConfig.extended_obs, on here): goal - ee, obstacle - ee per slot, obstacle")
+        print("  velocities and radii -- what a single frame of the paper's state cannot show.")
     print(f"  Goal distance {info['goal_distance']:.3f} m, clearance {info['clearance']:.3f} m "
           "(the smallest gap between any link's surface and any obstacle's surface).")
 
@@ -76,8 +83,9 @@ def main(argv=None):
     env.close()
 
     greedy_open, greedy_obst = episodes[open_scene.name], episodes[scenario.name]
-    see.check(f"the observation has {len(obs)} values: 12 of the paper's state + 3 mask entries",
-              len(obs) == 15)
+    see.check(f"the observation has {len(obs)} values: 12 of the paper's state + 3 mask entries"
+              + (f" + {len(obs) - 15} extended ones" if extended else ""),
+              len(obs) == observation_size(2, extended) == len(labels) and observation_size(2) == 15)
     see.check(f"the mask marks {int(parts['mask'].sum())} of 3 slots used = the scene's {n_obstacles} obstacle(s)",
               int(parts["mask"].sum()) == n_obstacles)
     see.check("obs[0:2] is the end effector's position and obs[8:10] the goal: their distance "

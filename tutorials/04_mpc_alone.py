@@ -1,6 +1,6 @@
 """Tutorial 04: the MPC alone, point model vs whole-arm model (paper section III-C, eq. 7).
 
-Run:  python tutorials/04_mpc_alone.py [--quick] [--out outputs/tutorials]
+Run:  python tutorials/04_mpc_alone.py [--quick] [--horizon H] [--margin M] [--out outputs/tutorials]
 
     min_{a_0..a_{H-1}}  sum_{t=0}^{H-1} c(s_t, a_t) + c_f(s_H)   s.t.  s_{t+1} = f(s_t, a_t)     (7)
 
@@ -24,11 +24,15 @@ Steps:
 3. greedy vs point model vs arm model on the scene kinds of issue 10, and for
    the point model's collisions, how far the end effector itself was;
 4. the price: solve time per control step of both.
+
+``--horizon`` and ``--margin`` change the arm model's H and obstacle margin
+(the exercises at the end use them).
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 from pathlib import Path
 
 import matplotlib
@@ -36,12 +40,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from expected_output import WhatYouShouldSee, sample  # noqa: E402
 
 from shared.control.config import MPCConfig, point_mpc_config  # noqa: E402
 from shared.runs.evaluation import evaluate, run_episode  # noqa: E402
 from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
 from shared.task.suites import kind_suite  # noqa: E402
+from shared.viz.replay import save_replay  # noqa: E402
 from shared.world.stages import get_stage  # noqa: E402
 
 KINDS = ("blocker", "crossing", "three-moving", "collision-course")
@@ -94,14 +100,22 @@ def outcome(episode) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 scenes per kind instead of 10")
+    parser.add_argument("--horizon", type=int, help="the arm model's horizon H (default: MPCConfig's)")
+    parser.add_argument("--margin", type=float, help="the arm model's obstacle margin in m (default: MPCConfig's)")
     parser.add_argument("--out", default="outputs/tutorials")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     spec = get_stage("2d")
+    see = WhatYouShouldSee()
+    changed = args.horizon is not None or args.margin is not None
 
     print("Step 1. Two models for the state s of eq. (7).")
     arm_cfg, point_cfg = MPCConfig(), point_mpc_config()
+    if args.horizon is not None:
+        arm_cfg = replace(arm_cfg, horizon=args.horizon)
+    if args.margin is not None:
+        arm_cfg = replace(arm_cfg, obstacle_margin=args.margin)
     print(f"  arm   (default): joint rates of the {spec.n_joints}-joint arm over H = {arm_cfg.horizon} steps of "
           f"{arm_cfg.dt} s; every link x obstacle distance >= {arm_cfg.obstacle_margin} m, linearised at the")
     print("                   current joints; joint limits, joint-rate limits, the EE speed limit; slack with an")
@@ -127,8 +141,10 @@ def main(argv=None):
 
         episode, trajectory = run_episode(env, controller, course, record=True, step_hook=keep_plan)
         pictures[name] = (episode, trajectory, plans, arm_plans)
+        replay = save_replay(trajectory, out / f"04_{name}_model_{course.name}.gif",
+                             title=f"{name} model on {course.name}: {outcome(episode)}")
         print(f"  {name:5s} model: {outcome(episode)} after {episode['steps']} steps, "
-              f"min clearance {episode['min_clearance']:+.3f} m")
+              f"min clearance {episode['min_clearance']:+.3f} m; replay: {replay}")
     print("  The point model sees the disc only when it comes near the END EFFECTOR; the link it flies at is not")
     print("  in its model. The arm model has a constraint for that link and moves it out of the way.")
 
@@ -199,11 +215,55 @@ def main(argv=None):
     plt.close(fig)
     env.close()
     print(f"\nPictures: {picture}, {timing}")
-    print("\nYou should see: the point model's links meet obstacles its end effector avoided; the arm model keeps")
-    print("every link clear, and solves faster (step 4). A disc dead ahead can still stop it in front of the disc:")
-    print("a local minimum that only planning (the learned high level) gets out of.")
-    print("Try next: --set-style experiments in code: MPCConfig(obstacle_margin=0.0) or horizon=3 for the arm model,")
-    print("and see where its collisions come back; HybridConfig(mpc_role='switch') under the options (tutorial 05).")
+
+    point_2, arm_2 = pictures["point"][0], pictures["arm"][0]
+
+    def check(text, holds, meaning=""):  # the defaults' claims; other settings only report them
+        return see.number(f"{text} ({'holds' if holds else 'does not hold'})", meaning) if changed else \
+            see.check(text, holds, meaning)
+    if changed:
+        see.number(f"your arm model: horizon {arm_cfg.horizon}, obstacle margin {arm_cfg.obstacle_margin} m "
+                   "(the claims below are reported, not checked, for settings other than the defaults)")
+    check(f"{course.name}: the point model ends in a {outcome(point_2)}, the arm model in a {outcome(arm_2)}",
+          point_2["collided"] and not arm_2["collided"],
+          "the disc flies at a link, not at the end effector: only the arm model has a constraint for it")
+    n = len(suite)
+    for name in results:
+        episodes = results[name]["episodes"]
+        k = sum(e["success"] for e in episodes)
+        c = sum(e["collided"] for e in episodes)
+        see.number(f"{name}: success {sample(k, n)}; {c} collision(s)")
+    if collisions:
+        check(f"all {collisions} of the point model's collisions were links, with the end effector clear "
+              f"({link_hits} of {collisions})", link_hits == collisions,
+              "the point model keeps its point out of the obstacles, which is all it models")
+    arm_collisions = sum(e["collided"] for e in results["arm"]["episodes"])
+    arm_timeouts = sum(outcome(e) == "timeout" for e in results["arm"]["episodes"])
+    check(f"the arm model keeps every link clear on all {n} scenes ({arm_collisions} collisions)", arm_collisions == 0,
+          (f"its {arm_timeouts} timeout(s) are stalls in front of an obstacle: a local minimum of the short horizon "
+           "that only planning (the learned high level) gets out of") if arm_timeouts else
+          "and it reached every goal")
+    see.noise(f"{per_kind} scenes per kind: one episode = {100 / per_kind:.3g} % of a kind's success; the per-kind "
+              "table shows which kinds fail, not rates to compare closely")
+    med = {name: float(np.median(ms)) for name, ms in times.items()}
+    see.number(f"median solve time per step: point {med['point']:.2f} ms, arm {med['arm']:.2f} ms: the arm model is "
+               f"{'faster' if med['arm'] < med['point'] else 'slower'} by {max(med.values()) / min(med.values()):.1f}x",
+               "wall-clock on a shared machine: compare the ratio, not the milliseconds")
+    see.exercise("the arm model's obstacle margin, to 0 m (--margin 0).",
+                 "the plan may now touch the obstacles, and touching already counts as a collision (the "
+                 "constraint is also only linearised): how many of the 12 scenes still succeed?",
+                 "python tutorials/04_mpc_alone.py --quick --margin 0",
+                 "the arm column of Step 3 and its collision count in the block.")
+    see.exercise("the arm model's horizon, to 3 steps (--horizon 3: 0.15 s of look-ahead).",
+                 "a shorter look-ahead sees less of the way round an obstacle: more stalls (timeouts), perhaps a "
+                 "collision with a fast obstacle, and shorter solve times.",
+                 "python tutorials/04_mpc_alone.py --quick --horizon 3",
+                 "Step 3's arm column and Step 4's solve times against the default run.")
+    see.exercise("the scenes: the arm model alone on 8 built-in scenes, recorded.",
+                 "no collisions; any failure is a timeout in front of an obstacle.",
+                 "arl evaluate --controller mpc --episodes 8 --record outputs/ex04",
+                 "the GIFs in outputs/ex04/ (the arm's colour marks the MPC layer).")
+    see.show()
 
 
 if __name__ == "__main__":

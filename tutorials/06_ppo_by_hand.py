@@ -52,7 +52,7 @@ from shared.rl.ppo import PPOConfig, clipped_surrogate_loss, gae, ppo_losses  # 
 from shared.rl.smdp import smdp_gae  # noqa: E402
 from shared.runs.agents import make_policy_controller  # noqa: E402
 from shared.runs.checkpoints import read_checkpoint  # noqa: E402
-from shared.runs.config import make_preset  # noqa: E402
+from shared.runs.config import TrainConfig, make_preset  # noqa: E402
 from shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
 from shared.runs.training import train  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
@@ -372,7 +372,9 @@ def main(argv=None):
     print(f"  picture: {curves}")
     agent = make_policy_controller(run, "ppo")
     open_scene = generate_suite("2d", 0, 1, seed=2)[0]
-    episode, trajectory = run_episode(env, agent, open_scene, record=True)
+    run_env = ArmReachEnv("2d", TrainConfig.from_dict(read_checkpoint(run)["config"]).env)  # the run's own settings
+    episode, trajectory = run_episode(run_env, agent, open_scene, record=True)
+    run_env.close()
     replay = save_replay(trajectory, out / "06_short_run_agent.gif",
                          title=f"flat PPO after {int(progress['timesteps'][-1]):,} steps on {open_scene.name}")
     print(f"  its deterministic policy on {open_scene.name}: {outcome_of(episode)} after {episode['steps']} steps; "

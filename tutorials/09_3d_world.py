@@ -40,7 +40,7 @@ from shared.control.hybrid import MPCBaselineController  # noqa: E402
 from shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
 from shared.runs.registry import make_controller  # noqa: E402
 from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.observation import observation_labels  # noqa: E402
+from shared.task.observation import observation_labels, observation_size  # noqa: E402
 from shared.task.scenario import ObstacleSpec, Scenario  # noqa: E402
 from shared.task.suites import default_suite  # noqa: E402
 from shared.viz.replay import save_replay  # noqa: E402
@@ -104,11 +104,14 @@ def main(argv=None):
     scenario = next(s for s in suite if s.obstacles)
     print(f"\nStep 2. Reset on {scenario.name} (from the suite of Step 4) and read the state vector.")
     obs, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
-    for i, (label, value) in enumerate(zip(observation_labels(3), obs)):
-        print(f"  obs[{i:2d}] {label:<14} {value:+.3f}")
+    extended = bool(kuka.config.extended_obs)
+    for i, (label, value) in enumerate(zip(observation_labels(3, extended), obs)):
+        print(f"  obs[{i:2d}] {label:<18} {value:+.3f}")
     print("  The first 18 values are the paper's state S_t = {EE position, 3 obstacle positions, goal,")
-    print("  EE velocity} in 3D (12 in 2D); the last 3 mark which obstacle slots are used. Same layout as")
-    print(f"  tutorial 01 with a z after every x, y. Goal distance {info['goal_distance']:.3f} m, "
+    print("  EE velocity} in 3D (12 in 2D); obs[18:21] mark which obstacle slots are used"
+          + (f", and obs[21:{len(obs)}] are the extended values (relative vectors, velocities, radii)." if extended
+             else "."))
+    print(f"  Same layout as tutorial 01 with a z after every x, y. Goal distance {info['goal_distance']:.3f} m, "
           f"clearance {info['clearance']:.3f} m.")
 
     print(f"\nStep 3. A greedy episode on {scenario.name}, pictured by PyBullet's TinyRenderer (no display needed).")
@@ -192,8 +195,9 @@ def main(argv=None):
     suite_names = [s.name for s in scenes]
     see.check(f"{len(suite_names)} scenes, each name once ({', '.join(suite_names)})",
               len(set(suite_names)) == len(suite_names))
-    see.check(f"the observation has {len(obs)} values: 18 of the paper's state (3-vectors) + 3 mask entries",
-              len(obs) == 21)
+    see.check(f"the observation has {len(obs)} values: 18 of the paper's state (3-vectors) + 3 mask entries"
+              + (f" + {len(obs) - 21} extended ones (EnvConfig.extended_obs)" if extended else ""),
+              len(obs) == observation_size(3, extended) and observation_size(3) == 21)
     see.check(f"Step 3 captured {len(frames)} TinyRenderer frames and the picture shows {n_show} of them",
               len(picks) == n_show == min(4, len(frames)))
     greedy_coll = sum(e["collided"] for e in rows["greedy"][:-1])

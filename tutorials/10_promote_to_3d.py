@@ -92,11 +92,12 @@ def main(argv=None):
     print(f"  {run_2d}: {what}; {config_2d.algo}, {state_2d['timesteps']:,} steps, seed {config_2d.seed}")
 
     print("\nStep 2. Lift the networks from 2D to 3D (shared.experiments.promotion).")
-    index_map = observation_index_map()
-    labels2, labels3 = observation_labels(2), observation_labels(3)
+    extended = bool(config_2d.env.extended_obs)  # the run's observation layout (tutorial 01)
+    index_map = observation_index_map(extended)
+    labels2, labels3 = observation_labels(2, extended), observation_labels(3, extended)
     print("  2D index -> 3D index of the same quantity (z entries are new):")
     print("   " + "  ".join(f"{labels2[i]}:{i}->{j}" for i, j in enumerate(index_map)))
-    print("   new z inputs: " + ", ".join(f"{labels3[j]}:{j}" for j in new_observation_indices()))
+    print("   new z inputs: " + ", ".join(f"{labels3[j]}:{j}" for j in new_observation_indices(extended)))
     print("  input layers: 2D columns copied, z columns 0; normaliser: z mean 0, var 1 (so z = 0 stays 0);")
     print("  action (or option-parameter) heads: x, y rows copied, z row 0; the new log-std copies the mean")
     print("  of the 2D ones; hidden layers, critics, option selector and duration head copied unchanged.")
@@ -115,7 +116,7 @@ def main(argv=None):
     obs2 = np.array([env_2d.reset(options={"scenario": s})[0] for s in default_suite("2d", 2, seed=1)])
     env_2d.close()
     before = outputs(agent_2d, agent_2d.obs_rms.normalize(obs2))
-    after = outputs(lifted, lifted.obs_rms.normalize(embed_observation(obs2)))
+    after = outputs(lifted, lifted.obs_rms.normalize(embed_observation(obs2, extended)))
     print(f"  check on {len(obs2)} real 2D states embedded with z = 0 (largest |2D - lifted| per output):")
     gaps = {}
     for name, value in before.items():
