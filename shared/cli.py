@@ -167,8 +167,40 @@ def _report_run(run: Path) -> None:
 def cmd_plot(args) -> int:
     from shared.viz.curves import plot_learning_curves
 
+    if args.options:
+        return _plot_options(args)
     path = plot_learning_curves(args.runs, args.out, labels=args.labels, column=args.column)
     print(f"learning curves written to {path}")
+    return 0
+
+
+def _plot_options(args) -> int:
+    """``arl plot RUN --options``: option shares and durations over training, plus a map and a histogram
+    of the final policy's decisions on the run's validation scenarios."""
+    from shared.control.options import OPTION_NAMES
+    from shared.runs.agents import make_policy_controller
+    from shared.runs.checkpoints import read_checkpoint
+    from shared.runs.config import TrainConfig
+    from shared.runs.evaluation import run_episode
+    from shared.runs.training import validation_suite
+    from shared.task.env import ArmReachEnv
+    from shared.viz.curves import read_progress
+    from shared.viz.options import plot_options
+
+    if len(args.runs) != 1:
+        raise ToolkitError(f"--options draws one run; got {len(args.runs)}")
+    run = Path(args.runs[0])
+    progress = read_progress(run)
+    config = TrainConfig.from_dict(read_checkpoint(run)["config"], f"{run}/checkpoints/latest.pt (config)")
+    if not config.smdp:
+        raise ToolkitError(f"{run} is a {config.algo} run; --options needs ppo-smdp or ppo-smdp-mpc")
+    controller = make_policy_controller(run)
+    env = ArmReachEnv(config.stage, replace(config.env, max_steps=None))
+    suite = validation_suite(config)[: args.episodes]
+    trajectories = [run_episode(env, controller, scenario, record=True)[1] for scenario in suite]
+    env.close()
+    path = plot_options(progress, trajectories, args.out, OPTION_NAMES, title=f"{run.name} ({config.algo})")
+    print(f"option inspection written to {path} ({len(trajectories)} evaluation episodes)")
     return 0
 
 
@@ -506,6 +538,10 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--out", required=True)
     pl.add_argument("--labels", nargs="+")
     pl.add_argument("--column", default="return_mean", help="progress.csv column to draw")
+    pl.add_argument("--options", action="store_true",
+                    help="an options run: option shares, durations and MPC share over training, where each "
+                         "option is chosen and the duration histogram (from evaluation episodes)")
+    pl.add_argument("--episodes", type=int, default=8, help="with --options: validation episodes to map")
     pl.set_defaults(func=cmd_plot)
 
     _add_compare_parser(sub)

@@ -186,3 +186,18 @@ def test_tensorboard_logs_the_same_final_scalars_as_progress_csv(tmp_path):
         scalar = events.Scalars(tag)[-1]
         assert scalar.step == int(last["timesteps"])
         assert scalar.value == pytest.approx(float(last[column]), rel=1e-5)
+
+
+def test_arl_plot_options_draws_an_smdp_run_and_refuses_flat_ppo(tmp_path, tiny_run):
+    import subprocess
+    import sys
+
+    run = train(tiny("ppo-smdp", eval_episodes=2), tmp_path / "smdp", progress=False)
+    out = tmp_path / "options.png"
+    proc = subprocess.run([sys.executable, "-m", "shared.cli", "plot", str(run), "--options", "--episodes", "2",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert out.stat().st_size > 10_000
+    proc = subprocess.run([sys.executable, "-m", "shared.cli", "plot", str(tiny_run), "--options",
+                           "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 2 and "needs ppo-smdp or ppo-smdp-mpc" in proc.stderr
