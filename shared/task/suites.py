@@ -12,10 +12,12 @@ kind                   geometry
 =====================  ==================================================================
 ``open``               no obstacle; goal 0.2-0.6 reach from the start
 ``blocker``            one static obstacle centred on the straight path (40-65 % along it)
-``wall``               three static obstacles in a row across the path with a way round
-                       one end. 2D: adjacent/overlapping discs (spacing 1.7-2 r) in a
-                       straight row. 3D: overlapping spheres (spacing 1.4-1.7 r) bent
-                       into a cup whose open side faces the start, just before the goal
+``wall``               three static obstacles across the path with a way round. 2D:
+                       adjacent/overlapping discs (spacing 1.7-2 r) in a straight row
+                       across the path, 50-70 % along it. 3D: overlapping spheres
+                       (spacing 1.3-1.6 r) in a triangle across the path just before
+                       the goal, a concave shield: the straight path runs into the
+                       dimple where the three meet
 ``crossing``           one or two moving obstacles, each timed to cross the straight path
                        when the end effector would pass there (``NOMINAL_EE_SPEED``)
 ``three-moving``       three moving obstacles, timed to cross the path one after another
@@ -35,7 +37,7 @@ and no goal that obstacles cover from the earliest moment the end effector
 could arrive until the episode ends. Otherwise the scene is drawn again.
 
 :data:`LEVELS` is the difficulty ladder the curriculum climbs, one kind per
-level and then all of them mixed; :func:`generate_suite` draws a reproducible
+level and then all of them mixed (plus ``starter``, the registered envs' default mix); :func:`generate_suite` draws a reproducible
 suite from one level and :func:`kind_suite` one of given kinds.
 """
 
@@ -88,9 +90,13 @@ LEVELS: tuple[Level, ...] = (
     Level("wall", ("wall",)),
     Level("collision-course", ("collision-course",)),
     Level("mixed", KINDS),
+    Level("starter", ("open", "blocker", "crossing")),
 )
-"""The ladder: open reaching, then one hard case per level (reactive ones first, then the static wall
-that needs planning and the obstacle coming at the arm), then every kind mixed."""
+"""The ladder (0-6): open reaching, then one hard case per level (reactive ones first, then the static
+wall that needs planning and the obstacle coming at the arm), then every kind mixed. Level 7,
+``starter``, is off the ladder: the registered envs' default (``EnvConfig.difficulty``), a third of
+its scenes open, the rest one static blocker or one or two crossing obstacles -- what a standard PPO
+learns from without a curriculum (``benchmarks/bench_sb3_defaults.py``)."""
 
 
 @dataclass(frozen=True)
@@ -334,22 +340,28 @@ def _blocker(f: _Frame, rng) -> list[ObstacleSpec] | None:
 def _wall(f: _Frame, rng) -> list[ObstacleSpec] | None:
     r = f.radius(rng)
     e = _perpendicular(f.u, rng)
+    ee_radius = f.spec.ee_radius if f.spec.ee_radius is not None else f.spec.link_radius
+    clear = r + ee_radius + 0.05                       # the end effector passing a sphere's surface
     if f.spec.dim == 2:
         spacing = rng.uniform(1.7, 2.0) * r            # 2 r: discs touching; less: overlapping
         middle = f.start + rng.uniform(0.5, 0.7) * f.path + rng.uniform(-0.5, 0.5) * spacing * e
         centres = [middle + k * spacing * e for k in (-1, 0, 1)]
+        rim = [centres[0] - clear * e, centres[2] + clear * e]                      # past either end
     else:
-        spacing = rng.uniform(1.4, 1.7) * r            # overlapping spheres
-        bend = rng.uniform(0.3, 0.6) * r               # the side spheres stand closer to the start: a cup
+        # a triangle of overlapping spheres across the path: seen from the start, a bowl whose bottom
+        # (where the three meet) is what the straight path runs into
+        spacing = rng.uniform(1.3, 1.6) * r
+        e2 = np.cross(f.u, e)
         middle = f.goal - (r + GOAL_CLEARANCE + rng.uniform(0.01, 0.05)) * f.u
-        centres = [middle + k * spacing * e - abs(k) * bend * f.u for k in (-1, 0, 1)]
+        angles = rng.uniform(0.0, 2.0 * np.pi) + 2.0 * np.pi * np.arange(3) / 3
+        centres = [middle + spacing / np.sqrt(3) * (np.cos(a) * e + np.sin(a) * e2) for a in angles]
+        rim = [middle + (spacing / np.sqrt(3) + clear) * (np.cos(a) * e + np.sin(a) * e2)
+               for a in angles + np.pi / 3]                                         # between two spheres
     if not all(f.inside(c, r) for c in centres):
         return None
-    # a way round: past at least one end of the wall, the end effector still fits inside the box and reach
-    ee_radius = f.spec.ee_radius if f.spec.ee_radius is not None else f.spec.link_radius
+    # a way round: past the shield's rim somewhere, the end effector still fits inside the box and reach
     lo, hi = f.spec.goal_radii or (0.25 * f.spec.reach, 0.92 * f.spec.reach)
-    ways = [c + side * (r + ee_radius + 0.05) * e for c, side in ((centres[0], -1), (centres[2], 1))]
-    if not any(f.inside(w, ee_radius) and lo < np.linalg.norm(w - np.asarray(f.spec.base)) < hi for w in ways):
+    if not any(f.inside(w, ee_radius) and lo < np.linalg.norm(w - np.asarray(f.spec.base)) < hi for w in rim):
         return None
     return [_static(c, r) for c in centres]
 
