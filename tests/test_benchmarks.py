@@ -6,16 +6,17 @@ import pytest
 import shared  # noqa: F401 - registers the env ids
 from benchmarks import bench_hybrid, bench_throughput
 from shared.config import config_to_dict
+from shared.task.env import EnvConfig
 
 
 def test_throughput_benchmark_trains_both_sides_on_the_same_task_and_settings():
     ours = bench_throughput.our_config(8192)
     env = bench_throughput.make_sb3_env()
     assert bench_throughput.our_settings(ours) == bench_throughput.sb3_settings(bench_throughput.sb3_kwargs(), env)
-    # the task is the registered env's own: difficulty 2 (moving obstacles), no curriculum on our side
+    # the task is the registered env's own (its default difficulty), no curriculum on our side
     registered = gym.make("ARL/PlanarArmReach-v0").unwrapped
     assert config_to_dict(ours.env) == config_to_dict(env.config) == config_to_dict(registered.config)
-    assert ours.env.difficulty == 2 and not ours.curriculum.enabled
+    assert ours.env.difficulty == EnvConfig().difficulty and not ours.curriculum.enabled
     assert (ours.num_envs, ours.n_steps, ours.ppo.batch_size, ours.ppo.n_epochs) == (1, 2048, 64, 10)
     env.close()
 

@@ -22,8 +22,8 @@ def test_observation_holds_the_paper_state_in_fixed_slots():
     env = ArmReachEnv("2d")
     scenario = Scenario("o", "2d", (0.6, 0.4), obstacles=(ObstacleSpec((0.3, -0.5), 0.08, (0.1, 0.0)),))
     obs, _ = env.reset(seed=0, options={"scenario": scenario})
-    assert obs.shape == (observation_size(2),) == (15,)
-    assert len(observation_labels(2)) == 15
+    assert obs.shape == (observation_size(2, extended=True),) == (32,)  # the default: the extended layout
+    assert len(observation_labels(2)) == 15                          # of which the paper's state and mask come first
     parts = unpack_observation(obs, 2)
     np.testing.assert_allclose(parts["ee"], env.world.ee_position, atol=1e-6)
     np.testing.assert_allclose(parts["goal"], [0.6, 0.4], atol=1e-6)

@@ -65,11 +65,11 @@ def test_observation_index_map_embeds_every_vector_block_with_z_zero():
         new = new_observation_indices(extended)
         assert all(labels3[i].endswith("_z") or labels3[i].endswith("_vz") for i in new)
         assert len(m) + len(new) == len(labels3)
-    obs2 = real_2d_observations(4)
-    obs3 = embed_observation(obs2)
-    assert obs3.shape == (4, 21)
-    np.testing.assert_array_equal(obs3[:, observation_index_map()], obs2)
-    assert not obs3[:, new_observation_indices()].any()
+    obs2 = real_2d_observations(4)   # the default observation: the extended layout
+    obs3 = embed_observation(obs2, extended=True)
+    assert obs3.shape == (4, 45)
+    np.testing.assert_array_equal(obs3[:, observation_index_map(extended=True)], obs2)
+    assert not obs3[:, new_observation_indices(extended=True)].any()
 
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo-smdp"])
@@ -77,10 +77,10 @@ def test_lifted_network_computes_the_2d_function_on_z0_inputs(runs_2d, tmp_path,
     run, _ = start_promoted_run(runs_2d[algo], tmp_path / "promoted", timesteps=1000)
     a2, _ = load_agent(runs_2d[algo])
     a3, c3 = load_agent(run)
-    assert c3.stage == "3d" and (a2.obs_dim, a3.obs_dim) == (15, 21)
+    assert c3.stage == "3d" and (a2.obs_dim, a3.obs_dim) == (32, 45)  # the default, extended layout
     obs2 = real_2d_observations()
     x2 = torch.from_numpy(a2.obs_rms.normalize(obs2))
-    x3 = torch.from_numpy(a3.obs_rms.normalize(embed_observation(obs2)))
+    x3 = torch.from_numpy(a3.obs_rms.normalize(embed_observation(obs2, extended=True)))
     p2, p3 = a2.policy, a3.policy
     close = dict(atol=1e-6, rtol=0)
     with torch.no_grad():

@@ -54,7 +54,8 @@ def test_observation_is_the_paper_state_in_3_vectors_then_the_mask():
     env = ArmReachEnv("3d")
     scenario = Scenario("o", "3d", (0.5, 0.2, 0.5), obstacles=(ObstacleSpec((0.3, -0.5, 0.4), 0.08, (0.1, 0.0, 0.0)),))
     obs, info = env.reset(seed=0, options={"scenario": scenario})
-    assert obs.shape == (observation_size(3),) == (21,) and len(observation_labels(3)) == 21
+    assert obs.shape == (observation_size(3, extended=True),) == (45,)  # the default: the extended layout
+    assert len(observation_labels(3)) == 21 and len(observation_labels(3, extended=True)) == 45
     parts = unpack_observation(obs, 3)
     np.testing.assert_allclose(parts["ee"], env.world.ee_position, atol=1e-6)
     np.testing.assert_allclose(parts["goal"], [0.5, 0.2, 0.5], atol=1e-6)

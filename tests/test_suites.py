@@ -12,6 +12,7 @@ from shared.runs.evaluation import evaluate
 from shared.runs.registry import make_controller
 from shared.runs.training import validation_suite
 from shared.task.curriculum import CurriculumConfig
+from shared.task.env import EnvConfig
 from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
 from shared.task.suites import (
     KINDS,
@@ -146,9 +147,13 @@ def test_the_ladder_starts_open_and_the_default_curriculum_reaches_every_kind():
     assert LEVELS[0].kinds == ("open",)
     reached = {k for i in CurriculumConfig().levels for k in LEVELS[i].kinds}
     assert reached == set(KINDS)
-    mixed = generate_suite("2d", len(LEVELS) - 1, 2 * len(KINDS), seed=0)
+    names = [lvl.name for lvl in LEVELS]
+    mixed = generate_suite("2d", names.index("mixed"), 2 * len(KINDS), seed=0)
     assert [s.group for s in mixed] == list(KINDS) * 2   # every kind in turn, each numbered on its own
     assert mixed[len(KINDS)].name == "open-02"
+    # the registered envs' default draws the starter mix, off the ladder
+    assert LEVELS[EnvConfig().difficulty].kinds == ("open", "blocker", "crossing")
+    assert EnvConfig().difficulty not in CurriculumConfig().levels
 
 
 def _contents(scenario: Scenario) -> str:

@@ -57,7 +57,7 @@ def test_checkpoint_round_trip_restores_weights_and_normaliser(tiny_run):
         assert torch.equal(agent.policy.state_dict()[k], v)
     np.testing.assert_array_equal(agent.obs_rms.mean, state["agent"]["obs_rms"]["mean"])
     assert agent.obs_rms.count == state["agent"]["obs_rms"]["count"] > 100  # really trained statistics
-    obs = np.random.default_rng(0).normal(size=(4, 15)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(4, agent.obs_dim)).astype(np.float32)
     again, _ = load_agent(tiny_run / "checkpoints" / "latest.pt")
     np.testing.assert_array_equal(agent.act(agent.obs_rms.normalize(obs), True)[0],
                                   again.act(again.obs_rms.normalize(obs), True)[0])

@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 from shared.config import Section
 from shared.task.observation import build_observation, observation_size
-from shared.task.reward import TOOLKIT, RewardConfig, VisitCounter, reward_terms, total_reward
+from shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
 from shared.task.scenario import Scenario
 from shared.task.suites import sample_scenario
 from shared.world.kinematics import clip_speed
@@ -39,12 +39,15 @@ class EnvConfig(Section):
     """End the episode at the first collision (the paper's rule)."""
     max_steps: int | None = None
     """Override every scenario's ``max_steps`` (control steps); None keeps the scenario's."""
-    extended_obs: bool = False
-    """Append relative vectors, obstacle velocities and radii to the observation."""
-    difficulty: int = 2
-    """Level of the generated scenarios when no suite is given (see ``shared.task.suites.LEVELS``)."""
-    reward: RewardConfig = field(default_factory=lambda: TOOLKIT)
-    """Reward weights, eq. (8); ``shared.task.reward.PAPER`` holds the paper's."""
+    extended_obs: bool = True
+    """Append relative vectors, obstacle velocities and radii to the observation (False: the paper's
+    state and the mask only, in which a moving obstacle's velocity and every radius are unobservable)."""
+    difficulty: int = 7
+    """Level of the generated scenarios when no suite is given (see ``shared.task.suites.LEVELS``;
+    7, ``starter``: open scenes, a static blocker, or one or two obstacles crossing the path)."""
+    reward: RewardConfig = field(default_factory=lambda: SHAPED)
+    """Reward weights, eq. (8): ``shared.task.reward.SHAPED`` (returns of order 10); ``PAPER`` holds the
+    paper's, ``TOOLKIT`` the training presets'."""
     world: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for the stage's world (physics settings; stage-specific, checked by the world)."""
 
@@ -54,7 +57,7 @@ class ArmReachEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(shape=(6*dim + 3,))`` in the plain layout (15 values in 2D, 21 in 3D):
+    ``Box(shape=(13*dim + 6,))`` by default (32 values in 2D, 45 in 3D), ``d = dim``:
 
     | index            | observation                            | min  | max | unit |
     |------------------|----------------------------------------|------|-----|------|
@@ -63,10 +66,15 @@ class ArmReachEnv(gym.Env):
     | 4d .. 5d-1       | goal position                          | -5   | 5   | m    |
     | 5d .. 6d-1       | end-effector velocity                  | -5   | 5   | m/s  |
     | 6d .. 6d+2       | obstacle slot occupied (mask)          | 0    | 1   |      |
+    | 6d+3 .. 7d+2     | goal - end effector                    | -5   | 5   | m    |
+    | 7d+3 .. 10d+2    | obstacle 1..3 centre - end effector    | -5   | 5   | m    |
+    | 10d+3 .. 13d+2   | obstacle 1..3 velocity (0 if absent)   | -5   | 5   | m/s  |
+    | 13d+3 .. 13d+5   | obstacle 1..3 radius (0 if absent)     | 0    | 5   | m    |
 
-    With ``extended_obs`` another ``d + 6d + 3`` values follow: ``goal - ee``,
-    ``obstacle_k - ee``, obstacle velocities and radii (see
-    :mod:`shared.task.observation`).
+    The first ``6d`` values are the paper's state (section III-A). With
+    ``extended_obs=False`` the observation stops after the mask (``6d + 3``
+    values: 15 in 2D, 21 in 3D); a single such frame holds no obstacle
+    velocity or radius (see :mod:`shared.task.observation`).
 
     ## Action Space
 
@@ -82,18 +90,34 @@ class ArmReachEnv(gym.Env):
 
     Eq. (8): ``r_dist + r_prog + r_goal + r_time + r_coll + r_move + r_expl``
     (:mod:`shared.task.reward`). ``info`` holds every term under its name.
+    Weights of the presets (``config.reward``; ``d`` goal distance in m):
+
+    | term                                  | ``shaped`` (default) | ``toolkit`` | ``paper`` |
+    |---------------------------------------|----------------------|-------------|-----------|
+    | r_dist = -w_dist d                    | 0                    | 1           | 10        |
+    | r_prog = w_prog (d_prev - d_curr)     | 10                   | 30          | 30        |
+    | r_goal = w_goal at success            | 10                   | 500         | 500       |
+    | r_time = -w_time per step             | 0.01                 | 0.1         | 0.1       |
+    | r_coll = -w_coll at a collision       | 10                   | 500         | 100       |
+    | r_move = -w_move ||a_t - a_{t-1}||^2  | 0.001                | 0.05        | 0.05      |
+    | r_expl = w_expl / sqrt(visits)        | 0                    | 0           | 0         |
 
     ## Starting State
 
     From a scenario: ``reset(options={"scenario": s})``, or drawn from the
     env's suite (``scenarios=[...]``), or generated at ``config.difficulty``
-    from the reset seed.
+    from the reset seed (default level 7, ``starter``: a third open, a third
+    one static blocker on the straight path, a third one or two obstacles
+    timed to cross it; :mod:`shared.task.suites`).
 
     ## Episode End
 
     * terminated: goal distance < ``delta_goal`` (success), or a collision when
       ``terminate_on_collision``;
-    * truncated: after the scenario's ``max_steps`` (default 400) control steps.
+    * truncated: after the scenario's ``max_steps`` (400 for generated ones)
+      control steps, or ``config.max_steps`` if set; the registered ids
+      (``gym.make``) truncate at 200 steps (``max_episode_steps=200``; pass
+      ``max_episode_steps=None`` to keep the scenarios' own lengths).
 
     ## Info
 

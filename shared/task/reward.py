@@ -14,8 +14,9 @@ toolkit defines them (and makes every weight configurable):
 
 Presets (:data:`REWARD_PRESETS`): ``paper`` is the dataclass default and keeps
 the paper's five weights exactly, with ``r_move``/``r_expl`` small. The
-``toolkit`` preset is what the training presets use; see its docstring for the
-measured reason.
+``toolkit`` preset is what the training presets use; ``shaped`` is the
+registered envs' default (``EnvConfig.reward``), for learners that see the raw
+reward; see their docstrings for the measured reasons.
 """
 
 from __future__ import annotations
@@ -154,7 +155,32 @@ wandering, -500 for a crash) while keeping goal, progress and time terms as
 published. ``tutorials/02_reward_terms.py`` measures this.
 """
 
-REWARD_PRESETS = {"paper": PAPER, "toolkit": TOOLKIT}
+SHAPED = replace(PAPER, w_dist=0.0, w_prog=10.0, w_goal=10.0, w_time=0.01, w_coll=10.0, w_move=0.001)
+"""The registered envs' default: returns of order 10, what a PPO without reward normalisation fits.
+
+The same seven terms, weighted for a learner that sees the raw reward
+(Stable-Baselines3's PPO by default):
+
+* scale: a success pays 10 plus about 10 per metre closed, a crash costs 10;
+  with the toolkit's 500s (and no reward normalisation) the critic's targets
+  jump by hundreds at every episode end;
+* no distance penalty (``w_dist = 0``): progress ``w_prog (d_prev - d_curr)``
+  is potential-based shaping, whose sum over an episode is
+  ``w_prog (d_0 - d_end)`` however long the episode, so neither wandering nor
+  crashing early pays; ``-w_dist d`` every step is what made crashing the
+  cheapest outcome (see ``TOOLKIT``);
+* a crash (-10) still costs more than the whole time penalty of a 400-step
+  timeout (-4).
+
+Measured with ``benchmarks/bench_sb3_defaults.py`` (SB3's PPO, all its defaults, on
+``gym.make("ARL/PlanarArmReach-v0")``, 40 evaluation episodes, seeds 0-2): with the
+former defaults (``toolkit`` reward, plain observation, difficulty 2, 400 steps)
+10 % / 5 % success after 60k / 240k steps (seed 0; collisions 40 % / 38 %); with
+this preset and the new observation, scene mix and 200-step episodes 31 % / 38 %
+(collisions 12 % / 9 %).
+"""
+
+REWARD_PRESETS = {"paper": PAPER, "toolkit": TOOLKIT, "shaped": SHAPED}
 
 
 def reward_preset(name: str) -> RewardConfig:
