@@ -178,11 +178,11 @@ def test_move_to_waypoint_ends_at_its_waypoint_and_the_waypoint_contracts_toward
     executor = OptionExecutor(config, 2)
     executor.begin(env, np.array([0, 0.8, 0.0, 60]))   # a waypoint off the goal, time enough to reach it
     start_distance = env.goal_distance
-    for steps in range(1, 61):
+    for _ in range(60):
         _, _, term, trunc, info = env.step(executor.action(env))
         if executor.advance(info, term, trunc):
             break
-    assert executor.ended_by == "waypoint" and steps < 60
+    assert executor.ended_by == "waypoint" and executor.steps < 60
     assert np.linalg.norm(env.world.ee_position - executor.waypoint) < 0.02
     assert env.goal_distance < 0.5 * start_distance + 0.02
     # the same decision with an unreachable tolerance runs its whole duration
