@@ -49,7 +49,7 @@ def test_arl_train_on_3d_writes_a_normal_run(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     state = read_checkpoint(out)
-    assert state["config"]["stage"] == "3d" and state["timesteps"] == 2048  # one update of 1024 x 2
+    assert state["config"]["stage"] == "3d" and state["timesteps"] == 300  # exactly the budget: one short update
     assert state["agent"]["obs_rms"]["mean"].shape == (45,)  # the default observation: the extended layout
     eval_json = json.loads((out / "eval.json").read_text())
     assert eval_json["env"] == "3d" and eval_json["summary"]["episodes"] == 20
