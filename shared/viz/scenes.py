@@ -1,4 +1,4 @@
-"""Pictures: scenes, episode trajectories and (later) learning curves, with matplotlib (headless)."""
+"""Pictures of scenes and episode trajectories, with matplotlib (headless); learning curves are in shared.viz.curves."""
 
 from __future__ import annotations
 
