@@ -472,7 +472,8 @@ def cmd_demo(args) -> int:
     plot_learning_curves([run], out / "learning_curve.png", labels=["PPO+SMDP+MPC"])
 
     suite = default_suite("2d", per_level=5, seed=0)
-    print(f"2/3 evaluating on the default 2D suite ({len(suite)} scenarios, 4 difficulty levels)")
+    kinds = sorted({scenario.name.rsplit("-", 1)[0] for scenario in suite})
+    print(f"2/3 evaluating on the default 2D suite ({len(suite)} scenarios: {', '.join(kinds)})")
     controllers = {"greedy": make_controller("greedy", 2), "mpc": make_controller("mpc", 2),
                    "ppo-smdp-mpc": make_policy_controller(run)}
     summary = {}
