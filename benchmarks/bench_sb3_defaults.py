@@ -21,20 +21,24 @@ from the env's ``is_success`` / ``collision`` infos.
 ``--set KEY=VALUE`` and ``--reward PRESET`` measure a changed env instead
 (``gym.make(env_id, config=...)``), e.g. to see what each default does.
 
-Measured (2 shared cores, ~25 min per run), success / collisions of the
-deterministic policy after 60k and 240k steps:
+Measured on 2 shared cores (4-25 min per run), success / collisions of the
+deterministic policy on 40 episodes after 60k and 240k steps, per seed:
 
-* former defaults (plain 15-value observation, ``toolkit`` reward, difficulty
-  2 = two or three moving obstacles, 400-step episodes), seed 0: 10 % / 40 %,
-  then 5 % / 38 %;
-* the same with the extended observation, the ``shaped`` reward, 200 steps
-  and every scene kind mixed (difficulty 6), seed 0: 20 % / 32 %, then 30 % / 32 %;
-* current defaults (extended observation, ``shaped``, ``starter`` mix,
-  200-step episodes), seeds 0, 1, 2: 35, 35, 22 % / 12, 12, 12 %, then
-  40, 35, 38 % / 8, 12, 8 %. ``ARL/KukaReach-v0``, seed 0, 30 episodes:
-  33 % / 17 % at both marks.
-
-Seeds run in parallel processes (``--processes``, one torch thread each).
+* former defaults (commit d8132d0: plain 15-value observation, ``toolkit``
+  reward, difficulty 2 = two or three moving obstacles, 400 steps), seeds 0, 1,
+  2: 10, 0, 2.5 % / 40, 65, 32.5 %, then 5, 0, 0 % / 37.5, 55, 72.5 %;
+* current defaults (extended observation, ``shaped`` reward, ``starter`` mix,
+  the scenarios' 400 steps), seeds 0, 1, 2: 55, 35, 27.5 % / 17.5, 20, 12.5 %,
+  then 82.5, 35, 30 % / 17.5, 17.5, 15 %;
+* one default changed back at a time, seed 0 (``--set`` / ``--reward`` /
+  ``--max-episode-steps``): plain observation 17.5 % / 15 %, then 32.5 % / 15 %
+  (at 200 steps); ``toolkit`` reward 2.5 % / 7.5 %, then 35 % / 5 % (at 200
+  steps); difficulty 3 (three moving obstacles) 2.5 % / 70 %, then 2.5 % /
+  77.5 % (at 200 steps); 200-step episodes, seeds 0, 1, 2: 35, 35, 22.5 % / 12.5 %
+  each, then 40, 35, 37.5 % / 7.5, 12.5, 7.5 %; every kind mixed (difficulty 6,
+  200 steps): 20 % / 32.5 %, then 30 % / 32.5 %;
+* ``ARL/KukaReach-v0`` with the current defaults but 200-step episodes, seed 0,
+  30 episodes: 33 % / 17 % at both marks.
 """
 
 from __future__ import annotations
@@ -50,14 +54,17 @@ import numpy as np
 EVAL_SEED = 50_000
 
 
-def make_env(env_id: str, overrides: list[str] | None = None, reward: str | None = None):
-    """``gym.make(env_id)``, or with an EnvConfig changed by ``KEY=VALUE`` overrides and a reward preset."""
+def make_env(env_id: str, overrides: list[str] | None = None, reward: str | None = None,
+             max_episode_steps: int | None = None):
+    """``gym.make(env_id)``, or with an EnvConfig changed by ``KEY=VALUE`` overrides and a reward preset
+    (and another episode limit than the registered one)."""
     import gymnasium as gym
 
     import shared  # noqa: F401  (registers the env ids)
 
+    limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
     if not overrides and reward is None:
-        return gym.make(env_id)
+        return gym.make(env_id, **limit)
     from dataclasses import replace
 
     from shared.config import apply_overrides
@@ -65,12 +72,13 @@ def make_env(env_id: str, overrides: list[str] | None = None, reward: str | None
     from shared.task.reward import reward_preset
 
     config = EnvConfig() if reward is None else replace(EnvConfig(), reward=reward_preset(reward))
-    return gym.make(env_id, config=apply_overrides(config, overrides))
+    return gym.make(env_id, config=apply_overrides(config, overrides), **limit)
 
 
-def evaluate_policy(model, env_id: str, episodes: int, overrides=None, reward=None) -> dict[str, float]:
+def evaluate_policy(model, env_id: str, episodes: int, overrides=None, reward=None,
+                    max_episode_steps=None) -> dict[str, float]:
     """Success and collision rates of ``model``'s deterministic policy on ``episodes`` seeded resets."""
-    env = make_env(env_id, overrides, reward)
+    env = make_env(env_id, overrides, reward, max_episode_steps)
     success = collision = 0
     lengths = []
     for k in range(episodes):
@@ -90,7 +98,7 @@ def evaluate_policy(model, env_id: str, episodes: int, overrides=None, reward=No
 
 def run_seed(job: tuple) -> dict:
     """Train SB3 PPO with its defaults on ``env_id`` and evaluate at every mark of ``at``."""
-    seed, env_id, at, episodes, overrides, reward = job
+    seed, env_id, at, episodes, overrides, reward, limit = job
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -114,7 +122,7 @@ def run_seed(job: tuple) -> dict:
                     self.collision.append(bool(info.get("collision")))
             return True
 
-    env = make_env(env_id, overrides, reward)
+    env = make_env(env_id, overrides, reward, limit)
     model = PPO("MlpPolicy", env, seed=seed, device="cpu", verbose=0)
     outcomes = Outcomes()
     marks, start, trained = {}, time.perf_counter(), 0
@@ -122,7 +130,7 @@ def run_seed(job: tuple) -> dict:
         model.learn(mark - trained, callback=outcomes, reset_num_timesteps=False, progress_bar=False)
         trained = model.num_timesteps
         recent = slice(-100, None)
-        marks[mark] = {**evaluate_policy(model, env_id, episodes, overrides, reward), "timesteps": trained,
+        marks[mark] = {**evaluate_policy(model, env_id, episodes, overrides, reward, limit), "timesteps": trained,
                        "train_success_last100": float(np.mean(outcomes.success[recent] or [0.0])),
                        "train_collision_last100": float(np.mean(outcomes.collision[recent] or [0.0])),
                        "wall_s": time.perf_counter() - start}
@@ -132,9 +140,9 @@ def run_seed(job: tuple) -> dict:
     return {"seed": seed, "marks": marks}
 
 
-def env_defaults(env_id: str, overrides=None, reward=None) -> dict:
+def env_defaults(env_id: str, overrides=None, reward=None, limit=None) -> dict:
     """What the env is built with (for the report)."""
-    env = make_env(env_id, overrides, reward)
+    env = make_env(env_id, overrides, reward, limit)
     cfg = env.unwrapped.config
     out = {"observation_size": int(env.observation_space.shape[0]), "extended_obs": cfg.extended_obs,
            "difficulty": cfg.difficulty, "max_steps": cfg.max_steps,
@@ -154,15 +162,18 @@ def main(argv=None) -> dict:
     parser.add_argument("--set", action="append", metavar="KEY=VALUE",
                         help="change an EnvConfig default (e.g. difficulty=0); repeatable. Default: none")
     parser.add_argument("--reward", help="reward preset instead of the env's default (paper, toolkit, shaped)")
+    parser.add_argument("--max-episode-steps", type=int,
+                        help="episode limit instead of the registered one (gym.make's max_episode_steps)")
     parser.add_argument("--json", help="also write the results to this file")
     args = parser.parse_args(argv)
-    jobs = [(s, args.env_id, tuple(args.at), args.episodes, args.set, args.reward) for s in args.seeds]
+    jobs = [(s, args.env_id, tuple(args.at), args.episodes, args.set, args.reward, args.max_episode_steps)
+            for s in args.seeds]
     if len(jobs) == 1:
         results = [run_seed(jobs[0])]
     else:
         with get_context("spawn").Pool(min(args.processes, len(jobs))) as pool:
             results = pool.map(run_seed, jobs)
-    summary = {"env_id": args.env_id, "env": env_defaults(args.env_id, args.set, args.reward), "seeds": args.seeds,
+    summary = {"env_id": args.env_id, "env": env_defaults(args.env_id, args.set, args.reward, args.max_episode_steps), "seeds": args.seeds,
                "episodes": args.episodes, "runs": results}
     print(f"SB3 PPO (all defaults) on {args.env_id} {summary['env']}")
     for mark in sorted(args.at):

@@ -115,9 +115,7 @@ class ArmReachEnv(gym.Env):
     * terminated: goal distance < ``delta_goal`` (success), or a collision when
       ``terminate_on_collision``;
     * truncated: after the scenario's ``max_steps`` (400 for generated ones)
-      control steps, or ``config.max_steps`` if set; the registered ids
-      (``gym.make``) truncate at 200 steps (``max_episode_steps=200``; pass
-      ``max_episode_steps=None`` to keep the scenarios' own lengths).
+      control steps, or ``config.max_steps`` if set.
 
     ## Info
 

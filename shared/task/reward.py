@@ -173,11 +173,13 @@ The same seven terms, weighted for a learner that sees the raw reward
   timeout (-4).
 
 Measured with ``benchmarks/bench_sb3_defaults.py`` (SB3's PPO, all its defaults, on
-``gym.make("ARL/PlanarArmReach-v0")``, 40 evaluation episodes, seeds 0-2): with the
-former defaults (``toolkit`` reward, plain observation, difficulty 2, 400 steps)
-10 % / 5 % success after 60k / 240k steps (seed 0; collisions 40 % / 38 %); with
-this preset and the new observation, scene mix and 200-step episodes 31 % / 38 %
-(collisions 12 % / 9 %).
+``gym.make("ARL/PlanarArmReach-v0")``, 40 evaluation episodes, mean of seeds 0-2):
+with the former defaults (``toolkit`` reward, plain observation, two or three
+moving obstacles) 4 % / 2 % success after 60k / 240k steps (collisions 46 % /
+55 %); with the current ones 39 % / 49 % (collisions 17 % / 17 %). With the
+current defaults but ``toolkit`` (and 200-step episodes), seed 0 reaches 2.5 % at
+60k (35 % at 240k) where ``shaped`` reaches 35 % (40 %): the raw 500s slow
+SB3's PPO down most.
 """
 
 REWARD_PRESETS = {"paper": PAPER, "toolkit": TOOLKIT, "shaped": SHAPED}
