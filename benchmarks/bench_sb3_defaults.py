@@ -37,8 +37,8 @@ deterministic policy on 40 episodes after 60k and 240k steps, per seed:
   77.5 % (at 200 steps); 200-step episodes, seeds 0, 1, 2: 35, 35, 22.5 % / 12.5 %
   each, then 40, 35, 37.5 % / 7.5, 12.5, 7.5 %; every kind mixed (difficulty 6,
   200 steps): 20 % / 32.5 %, then 30 % / 32.5 %;
-* ``ARL/KukaReach-v0`` with the current defaults but 200-step episodes, seed 0,
-  30 episodes: 33 % / 17 % at both marks.
+* ``ARL/KukaReach-v0``, seed 0, 30 episodes: current defaults 3 % / 7 %, then
+  40 % / 20 %; with 200-step episodes 33 % / 17 % at both marks.
 """
 
 from __future__ import annotations
