@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from shared.viz import save_figure
+
 #: paper Figs. 7-9 draw PPO blue, PPO+SMDP green, PPO+SMDP+MPC red; baselines in quieter colours
 COLORS = {"ppo": "tab:blue", "ppo-smdp": "tab:green", "ppo-smdp-mpc": "tab:red", "planner": "tab:brown",
           "mpc": "tab:purple", "greedy": "tab:gray", "random": "tab:olive"}
@@ -82,10 +84,7 @@ def plot_comparison(results: dict[str, Any], path: str | Path) -> Path:
         ax.axis("off")
     fig.suptitle(f"Methods on stage {results['stage']} ({results['preset']} preset, {len(results['seeds'])} seed(s), "
                  f"{results['suite']['scenarios']} scenarios): mean, 95 % stratified bootstrap interval", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110, format="png")
 
 
 def plot_compare_curves(results: dict[str, Any], out: str | Path, path: str | Path, smoothing: float = 0.8) -> Path:
@@ -155,7 +154,4 @@ def plot_compare_curves(results: dict[str, Any], out: str | Path, path: str | Pa
         for ax in axes[0]:
             ax.set_ylim(ymin, ymax)  # one scale, so the panels compare at a glance
     fig.suptitle("Learning curves (smoothed line over the raw band; dotted: curriculum level changes)", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
-    return Path(path)
+    return save_figure(fig, path, dpi=110, format="png")

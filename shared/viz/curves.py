@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.errors import ToolkitError
+from shared.viz import save_figure
 
 
 def read_progress(run_dir: str | Path) -> dict[str, np.ndarray]:
@@ -122,9 +123,4 @@ def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str
     ax.set_title(title or f"{column.replace('_', ' ')} during training")
     ax.grid(alpha=0.3)
     ax.legend(loc="best", fontsize=9)
-    fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=120)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out_png, dpi=120)

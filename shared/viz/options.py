@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from shared.errors import ToolkitError
+from shared.viz import save_figure
 
 #: one colour per option index, shared with the replays' waypoint markers
 OPTION_COLOURS = ("tab:blue", "tab:purple")
@@ -98,9 +99,4 @@ def plot_options(progress: dict[str, np.ndarray], trajectories: list[dict], out_
     ax.grid(alpha=0.3)
 
     fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out_png, dpi=110)

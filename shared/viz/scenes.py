@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from shared.viz import save_figure
 from shared.world.contract import ObstacleState  # noqa: E402
 
 
@@ -92,9 +93,4 @@ def plot_trajectory(trajectory: dict, path: str | Path, title: str = "") -> Path
     ax.set_ylabel("y (m)")
     ax.set_title(title, fontsize=9)
     ax.legend(loc="lower left", fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=110)
