@@ -15,7 +15,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from shared.errors import ToolkitError
-from shared.runs.registry import LEARNED
+from shared.runs.registry import LEARNED, PRESET_NAMES
 
 EXIT_USAGE = 2
 
@@ -227,7 +227,7 @@ def _add_compare_parser(sub) -> None:
                                     "random), and write the paper's Table I with 95 % bootstrap intervals "
                                     "and Figs. 5-9 (resumable, on a local process pool or on Ray).")
     co.add_argument("--stage", default="2d")
-    co.add_argument("--preset", default="quick", choices=("quick", "paper"))
+    co.add_argument("--preset", default="quick", choices=tuple(PRESET_NAMES))
     co.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     co.add_argument("--methods", nargs="+", metavar="NAME",
                     help="rows to run (default: ppo ppo-smdp ppo-smdp-mpc and every registered baseline)")
@@ -432,8 +432,10 @@ def cmd_bench(args, rest: list[str]) -> int:
 
     names = {"env": "benchmarks.bench_env", "mpc": "benchmarks.bench_mpc",
              "pendulum": "benchmarks.bench_pendulum", "throughput": "benchmarks.bench_throughput",
-             "hybrid": "benchmarks.bench_hybrid", "promote": "benchmarks.bench_promote"}
-    targets = list(names) if args.what == "all" else [args.what]
+             "hybrid": "benchmarks.bench_hybrid", "promote": "benchmarks.bench_promote",
+             "options": "benchmarks.bench_options", "sb3": "benchmarks.bench_sb3_defaults"}
+    # "all" is what `make bench` runs: the speed figures (sb3 and options measure learning and reach, minutes each)
+    targets = [n for n in names if n not in ("options", "sb3")] if args.what == "all" else [args.what]
     for what in targets:
         if what not in names:
             raise ToolkitError(f"unknown benchmark {what!r}; known: {', '.join(names)}, all")
@@ -519,7 +521,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--stage", default=None, help="2d (default) or 3d")
     tr.add_argument("--env", help="train flat PPO on any gymnasium env with a Box action space instead")
     tr.add_argument("--algo", default="ppo", choices=LEARNED)
-    tr.add_argument("--preset", default="quick", choices=("quick", "paper"))
+    tr.add_argument("--preset", default="quick", choices=tuple(PRESET_NAMES))
     tr.add_argument("--seed", type=int)
     tr.add_argument("--timesteps", type=int, help="override the preset's total timesteps")
     tr.add_argument("--num-envs", type=int, help="env copies stepped together")

@@ -91,4 +91,6 @@ STAGE = StageSpec(
     # 0.1 m clear of the folded-elbow dead zone and of the outer rim; goals >= 0.15 m above the floor
     goal_radii=(_min_reach + 0.1, 0.92 * _reach),
     goal_margin=0.1,
+    # the iiwa's elbow is its fourth joint (HOME bends it to -1.5 rad)
+    elbow_joint=3,
 )

@@ -157,3 +157,21 @@ def test_mpc_controller_is_registered_and_reports_diagnostics(name):
     results = evaluate(make_controller(name, 2), generate_suite("2d", 0, 2, seed=0))
     assert results["summary"]["success_rate"] == 1.0
     assert {"mpc_steps", "mpc_solve_ms_median", "mpc_fallbacks"} <= set(results["summary"])
+
+
+def test_a_wall_stops_the_mpc_alone_and_one_change_of_configuration_gets_the_hybrid_round_it():
+    """A generated 2D wall (``kind_suite`` seed 0): a local minimum for the whole-arm MPC; Move to Configuration
+    (base the other way, elbow flipped), then Move to Waypoint to the goal, reaches it with no contact."""
+    from benchmarks.bench_options import episode
+    from shared.control.hybrid import MPC_CONFIGURATION
+    from shared.task.suites import kind_suite
+
+    scenario = kind_suite("2d", ["wall"], 1, seed=0)[0]
+    alone, _ = run_episode(ArmReachEnv("2d"), MPCBaselineController(2), scenario)
+    assert not alone["success"] and not alone["collided"]
+    low = HybridLowLevel()
+    env = OptionsWrapper(ArmReachEnv("2d"), OptionsConfig(low_level=low))
+    success, collided, steps = episode(env, scenario, (-1.0, -1.0))
+    assert success and not collided
+    assert low.env_mpc.joint_mpc is not None and low.env_mpc.joint_mpc.steps > 0
+    assert MPC_CONFIGURATION == "mpc-configuration"

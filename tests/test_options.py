@@ -157,8 +157,11 @@ def test_smdp_controller_follows_the_wrapper_semantics():
 
 def test_executor_decodes_and_clips_decisions():
     ex = OptionExecutor(OptionsConfig(max_duration=5), 2)
-    assert ex.decode([1.7, 3.0, -0.5, 0.2]) == (1, pytest.approx(np.array([1.0, -0.5])), 1)
+    assert ex.decode([1.4, 3.0, -0.5, 0.2]) == (1, pytest.approx(np.array([1.0, -0.5])), 1)
     assert ex.decode([-3.0, 0.0, 0.0, 4.6])[2] == 5
+    assert ex.decode([7.0, 0.0, 0.0, 1.0])[0] == 2                     # clipped to the last option
+    two = OptionExecutor(OptionsConfig(max_duration=5, configuration_option=False), 2)
+    assert two.decode([1.7, 3.0, -0.5, 0.2])[0] == 1                   # the paper's two options
 
 
 def test_move_to_waypoint_ends_at_its_waypoint_and_the_waypoint_contracts_toward_the_goal():
@@ -193,3 +196,63 @@ def test_move_to_waypoint_ends_at_its_waypoint_and_the_waypoint_contracts_toward
         _, _, term, trunc, info = env.step(never.action(env))
         done = never.advance(info, term, trunc)
     assert done and never.ended_by in ("duration", "success")
+
+
+# -- Move to Configuration (ours) --------------------------------------------------------------
+def _configuration_env(param, start=(0.3, 1.0, 0.8), goal=(-0.3, 0.7)):
+    from shared.control.options import configuration_target
+    from shared.task.scenario import Scenario
+
+    env = ArmReachEnv("2d")
+    env.reset(options={"scenario": Scenario("open-01", "2d", goal, start_joints=start)})
+    return env, configuration_target(env, np.asarray(param, dtype=float))
+
+
+@pytest.mark.parametrize("elbow", [1.0, -1.0])
+@pytest.mark.parametrize("turn", [1.0, -1.0])
+def test_configuration_target_reaches_the_goal_on_the_side_the_parameter_picks(elbow, turn):
+    env, q = _configuration_env((turn, elbow))
+    np.testing.assert_allclose(env.stage.link_points(q)[-1], env.goal, atol=0.006)   # an IK solution
+    assert np.sign(q[1]) == elbow                                                      # the elbow side
+    start = env.world.joint_positions[0]
+    assert np.sign(q[0] - start) == turn                                                # the way round
+    assert abs(q[0] - start) < 2 * np.pi
+
+
+def test_configuration_target_with_parameter_zero_keeps_the_side_and_takes_the_short_way():
+    env, q = _configuration_env((0.0, 0.0))
+    assert np.sign(q[1]) == np.sign(env.world.joint_positions[1])
+    assert abs(q[0] - env.world.joint_positions[0]) <= np.pi
+
+
+def test_move_to_configuration_ends_at_its_target_and_runs_longer_than_other_options():
+    from shared.control.options import MOVE_TO_CONFIGURATION
+    from shared.task.scenario import Scenario
+
+    cfg = OptionsConfig()
+    env = OptionsWrapper(ArmReachEnv("2d"), cfg)
+    env.reset(options={"scenario": Scenario("open-01", "2d", (-0.3, 0.7), start_joints=(0.3, 1.0, 0.8))})
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
+    assert info["option"] == MOVE_TO_CONFIGURATION
+    assert info["ended_by"] in ("configuration", "success")
+    assert info["duration"] > cfg.max_duration                  # d * configuration_steps, not d
+    target = env.executor.joint_target.joints
+    if info["ended_by"] == "configuration":
+        assert np.linalg.norm(env.unwrapped.world.joint_positions - target) < cfg.configuration_reached
+    assert np.sign(env.unwrapped.world.joint_positions[1]) == -1.0   # the elbow has flipped
+
+
+def test_the_paper_preset_keeps_the_papers_two_options():
+    from shared.runs.config import make_preset
+
+    assert make_preset("paper", "ppo-smdp").options.num_options == 2
+    assert make_preset("standard", "ppo-smdp-mpc").options.num_options == 3
+
+
+def test_a_bad_options_config_is_refused_naming_the_field():
+    from shared.errors import ToolkitError
+
+    with pytest.raises(ToolkitError, match="configuration_steps"):
+        OptionsConfig(configuration_steps=0)
+    with pytest.raises(ToolkitError, match="configuration_rate"):
+        OptionsConfig(configuration_rate=0.0)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from shared.control.options import OptionsConfig
 from shared.errors import ToolkitError
 from shared.runs.agents import load_agent, make_policy_controller
 from shared.runs.checkpoints import read_checkpoint
@@ -168,8 +169,10 @@ def test_option_columns_sum_to_one_for_smdp_runs_and_are_empty_for_flat_ppo(tmp_
     run = train(tiny("ppo-smdp", eval_episodes=0), tmp_path / "smdp", progress=False)
     for row in rows(run):
         shares = [float(row[c]) for c in OPTION_COLUMNS if c.startswith("option_share_")]
-        assert sum(shares) == pytest.approx(1.0)
-        assert 1 <= float(row["duration_run_mean"]) <= float(row["duration_chosen_mean"]) <= 8
+        assert sum(shares) == pytest.approx(1.0, abs=1e-5)   # each share is written with 6 digits
+        cfg = OptionsConfig()   # a decision allows d steps, Move to Configuration d * configuration_steps
+        assert 1 <= float(row["duration_run_mean"]) <= float(row["duration_chosen_mean"]) \
+            <= cfg.max_duration * cfg.configuration_steps
         assert float(row["mpc_step_share"]) == 0.0  # ppo-smdp has no MPC layer
 
 

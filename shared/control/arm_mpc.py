@@ -514,11 +514,17 @@ class ArmMPC:
     """
 
     def __init__(self, config: MPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
-                 pairs: int | None = None):
+                 pairs: int | None = None, track: str = "ee"):
         self.config = cfg = config if config is not None else MPCConfig()
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
+        if track not in ("ee", "joints"):
+            raise ValueError(f"track must be 'ee' or 'joints', got {track!r}")
         self.n, self.dim, self.horizon = n_joints, dim, cfg.horizon
+        #: what the tracking cost follows: the end effector (map J, size dim) or the joints themselves
+        #: (map I, size n_joints: a configuration target, e.g. the other elbow side or the other way round)
+        self.track = track
+        self.track_dim = dim if track == "ee" else n_joints
         self.pairs = int(pairs if pairs is not None else cfg.link_pairs)
         self.joint_low = np.nan_to_num(np.asarray(joint_low, dtype=float), neginf=-_UNLIMITED, posinf=_UNLIMITED)
         self.joint_high = np.nan_to_num(np.asarray(joint_high, dtype=float), neginf=-_UNLIMITED, posinf=_UNLIMITED)
@@ -530,8 +536,11 @@ class ArmMPC:
         if not np.all(rate_limits > 0):
             raise ValueError(f"every joint-rate limit must be > 0, got {rate_limits}")
         self.rate_limits = rate_limits
-        self.speed_rows = speed_polytope(dim, cfg.speed_constraint)
-        self.terminal_weight = arm_terminal_weight(cfg, dim)
+        # the speed limit binds the tracked point's velocity: the EE's (m/s), or each joint's (rad/s) in
+        # joint tracking, where the rate limits already bound the norm and a box is all that is needed
+        self.speed_rows = (speed_polytope(dim, cfg.speed_constraint) if track == "ee"
+                           else speed_polytope(n_joints, "box"))
+        self.terminal_weight = arm_terminal_weight(cfg, self.track_dim)
         # the distance queries: one per block of relinearise_every steps, at the block's middle step
         steps = np.arange(1, self.horizon + 1)
         self._block_of_step = (steps - 1) // cfg.relinearise_every
@@ -560,7 +569,7 @@ class ArmMPC:
 
     # -- construction ------------------------------------------------------------------------
     def _build_problem(self) -> cp.Problem:
-        cfg, n, dim, h, m = self.config, self.n, self.dim, self.horizon, self.pairs
+        cfg, n, dim, h, m = self.config, self.n, self.track_dim, self.horizon, self.pairs
         # the rates are one flat variable, step by step, so that the effort and smoothness form
         # applies to it directly (a quad_form of an expression costs CVXPY an auxiliary copy)
         self.rate_variable = cp.Variable(h * n, name="joint_rates")
@@ -700,9 +709,9 @@ class ArmMPC:
         self._applied = rates.copy()
         self.fast.reset_warm_start()
         self.fallbacks += 1
-        ee_velocity = jacobian @ rates if np.all(np.isfinite(jacobian)) else np.zeros(self.dim)
+        ee_velocity = jacobian @ rates if np.all(np.isfinite(jacobian)) else np.zeros(self.track_dim)
         if not np.all(np.isfinite(ee_velocity)):
-            ee_velocity = np.zeros(self.dim)
+            ee_velocity = np.zeros(self.track_dim)
         steps = self.config.dt * np.arange(self.horizon + 1)[:, None]
         predicted_joints = joints[None] + steps * rates[None]
         predicted = ee[None] + steps * ee_velocity[None]
@@ -726,7 +735,7 @@ class ArmMPC:
         raises: the result carries the braking fallback and fallback=True.
         """
         start = time.perf_counter()
-        n, dim, fast = self.n, self.dim, self.fast
+        n, dim, fast = self.n, self.track_dim, self.fast
         joints = np.asarray(joints, dtype=float).reshape(-1)
         ee = np.asarray(ee_position, dtype=float).reshape(-1)
         reference = np.asarray(reference, dtype=float).reshape(-1)
@@ -735,7 +744,7 @@ class ArmMPC:
             raise ValueError(f"joints must have shape ({n},), ee_position and reference ({dim},), ee_jacobian "
                              f"({dim}, {n}); got {joints.shape}, {ee.shape}, {reference.shape}, {jacobian.shape}")
         if obstacles is None:
-            obstacles = ObstacleState(np.zeros((0, dim)), np.zeros((0, dim)), np.zeros(0))
+            obstacles = ObstacleState(np.zeros((0, self.dim)), np.zeros((0, self.dim)), np.zeros(0))
         # one sum per array: NaN or inf anywhere makes it non-finite
         obstacles_finite = bool(np.isfinite(obstacles.positions.sum() + obstacles.velocities.sum()
                                             + obstacles.radii.sum()))

@@ -74,6 +74,10 @@ class MPCConfig:
     """arm model only: horizon steps between the world's distance queries against the predicted
     obstacles (1: every step); in between d is moved by the obstacle's predicted motion along n
     (1, 5 and 10 measured the same on the scene suites; 10 is one query per control step at H = 10)"""
+    joint_target_step: float = 0.4
+    """arm model, joint tracking (Move to Configuration) only: the reference is at most this far (rad, L2)
+    from the current joints, so the tracking cost of a far target never outweighs the exact penalty of
+    the distance constraints (measured: with the whole target as reference the links cut into a wall)"""
     influence_distance: float = 0.3
     """arm model only: pairs farther apart than this (m) at the query get no constraint"""
     solver: str = "OSQP"
@@ -107,7 +111,7 @@ class MPCConfig:
         require(str(self.solver).upper() in SOLVERS, "solver",
                 f"must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
         require(self.horizon >= 1, "horizon", f"must be at least 1 control step, got {self.horizon}")
-        for name in ("dt", "speed_limit", "accel_limit", "slack_penalty", "eps_abs", "eps_rel"):
+        for name in ("dt", "speed_limit", "accel_limit", "slack_penalty", "eps_abs", "eps_rel", "joint_target_step"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
         if self.joint_rate_limit is not None:

@@ -41,6 +41,12 @@ kind in 3D, the same success (crossing, three moving, collision course 100 %;
 3D walls 83 %; 2D walls 0 % either way); no collision in either role. The
 filter costs an MPC solve on every step (about 0.6 ms in 2D, 1.2 ms in 3D).
 
+Move to Configuration (option 2) hands the low level a joint target
+(:class:`~shared.control.options.JointTarget`): the arm model then tracks it
+in joint space (:meth:`EnvMPC.command_configuration`, layer
+``mpc-configuration``), with the same link constraints; the point model
+cannot, and its option P-controls the joints.
+
 Hand-back: whenever the MPC acts after a step in which it did not (the option
 layer acted, or the episode is new), its plan is re-seeded from the current
 state (:meth:`EnvMPC.command`): a cold solver start, the measured joint rates
@@ -60,10 +66,12 @@ from typing import Any
 import numpy as np
 
 from shared.control.config import HybridConfig, MPCConfig, point_mpc_config  # noqa: F401  (re-exported)
-from shared.control.options import proportional_low_level
+from shared.control.options import JointTarget, proportional_low_level
 from shared.world.contract import ObstacleState
 
 OPTION, MPC_GOAL, MPC_AVOID, MPC_FILTER, MPC = "option", "mpc-goal", "mpc-avoid", "mpc-filter", "mpc"
+#: the layer of a Move to Configuration step: the arm MPC tracking the option's joint target
+MPC_CONFIGURATION = "mpc-configuration"
 
 
 def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -> str:
@@ -100,8 +108,11 @@ class EnvMPC:
         self.base_config = config if config is not None else MPCConfig()
         self.use_side_hint = use_side_hint
         self.mpc = None
+        self.joint_mpc = None
         self._key: tuple | None = None
+        self._joint_key: tuple | None = None
         self._last_step: tuple | None = None
+        self._last_joint_step: tuple | None = None
         self.last = None
         self.steps = 0
         self.fallbacks = 0
@@ -135,6 +146,52 @@ class EnvMPC:
     def reset(self) -> None:
         """A new episode: the next command re-seeds the plan."""
         self._last_step = None
+        self._last_joint_step = None
+
+    def _joint_controller_for(self, env, rate: float):
+        """The arm MPC tracking a joint target (Move to Configuration), built once per arm and rate."""
+        key = (_env_key(env), rate)
+        if self.joint_mpc is None or key != self._joint_key:
+            from shared.control.arm_mpc import ArmMPC
+
+            world = env.world
+            cfg = MPCConfig(**{**asdict(self.base_config), "model": "arm", "dt": world.control_period,
+                               "speed_limit": rate, "joint_rate_limit": rate})
+            low, high = world.joint_limits
+            self.joint_mpc = ArmMPC(cfg, world.n_joints, env.dim, low, high, world.joint_rate_limits,
+                                    pairs=min(cfg.link_pairs, _pair_count(world, cfg.max_obstacles, env.dim)),
+                                    track="joints")
+            self._joint_key = key
+            self._last_joint_step = None
+        return self.joint_mpc
+
+    def command_configuration(self, env, target: JointTarget) -> np.ndarray:
+        """Eq. (7) tracking a joint target (the arm model with the identity as its map), every link kept clear.
+
+        The reference is at most ``joint_target_step`` rad from the current joints (a carrot): the
+        tracking cost of a target radians away would otherwise outweigh the distance constraints'
+        exact penalty. Returns the normalised EE action the joint rates imply.
+        """
+        mpc = self._joint_controller_for(env, float(target.rate))
+        world = env.world
+        here = (id(env.scenario), env.steps)
+        previous = self._last_joint_step
+        if not (previous is not None and previous[0] == here[0] and previous[1] == here[1] - 1):
+            mpc.reseed(world.joint_velocities)
+            self.reseeds += 1
+        self._last_joint_step = here
+        q = np.asarray(world.joint_positions, dtype=float)
+        error = np.asarray(target.joints, dtype=float) - q
+        norm = float(np.linalg.norm(error))
+        step = self.base_config.joint_target_step
+        reference = q + (error * (step / norm) if norm > step else error)
+        result = mpc.solve(q, q, np.eye(q.shape[0]), reference, world.obstacles, world.link_distances)
+        env.command_joint_rates(result.joint_rates)
+        self.last = result
+        self.steps += 1
+        self.fallbacks += int(result.fallback)
+        self.solve_ms.append(result.solve_ms)
+        return env.action_from_command(world.ee_jacobian() @ result.joint_rates).astype(np.float32)
 
     def _side_hint(self, env):
         """Point model: pass obstacles on the base's side, where the links lie."""
@@ -245,6 +302,10 @@ class HybridLowLevel:
             self.env_mpc.reset()  # a new episode (reset makes a new scenario object): forget the old plan
             self._episode = env.scenario
         cfg = self.config
+        if isinstance(waypoint, JointTarget):   # Move to Configuration: the MPC in joint space, every link clear
+            if self.env_mpc.model == "arm":
+                return self.env_mpc.command_configuration(env, waypoint), MPC_CONFIGURATION
+            return proportional_low_level(env, option, waypoint, gain), OPTION
         if cfg.mpc_role == "switch":
             layer = select_layer(env.goal_distance, env.world.clearance(), cfg)
         else:

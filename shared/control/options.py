@@ -7,8 +7,9 @@ it picks a macro-action, its parameter and a duration ``d``; a low-level
 controller then runs for up to ``d`` primitive steps, and the agent sees one
 transition with the discounted reward of eq. (6).
 
-The two macro-actions (``param`` is in [-1, 1]^dim; 0 is the default used in
-the discrete mode):
+The macro-actions (``param`` is in [-1, 1]^dim; 0 is the default used in
+the discrete mode). The paper names the first two; the third is ours
+(``OptionsConfig.configuration_option``, off in the ``paper`` preset):
 
 ======  ================  ===========================================================
 index   name              waypoint the low level steers the end effector to
@@ -27,7 +28,24 @@ index   name              waypoint the low level steers the end effector to
                           side; recomputed every step as obstacle and EE move (so
                           the EE orbits the obstacle toward the goal). Without
                           obstacles it steers to the goal.
+2       Move to           a *joint-space* target: the inverse-kinematics solution of
+        Configuration     the goal on the side the parameter picks (sign of param[1]:
+                          which way the elbow bends; sign of param[0]: which way the
+                          base turns, the long way round included, where joint 1 turns
+                          freely); fixed when the option starts; it runs up to
+                          ``d * configuration_steps`` steps and ends when the joints
+                          are within ``configuration_reached`` of the target
 ======  ================  ===========================================================
+
+Why a configuration option: a wall of static obstacles across the straight
+path is a local minimum for every reactive controller, and an end-effector
+waypoint does not choose how the links wrap around it. Measured on the 2D
+tuning suite (``suites/tune_2d.json``), the whole-arm MPC alone reaches the
+goal in 0 of 10 wall scenes and 4 of 10 blocker scenes; one Move to
+Configuration (one of its four sign choices) followed by the same MPC toward
+the goal reaches it in 10 of 10 of each (``python -m benchmarks.bench_options
+--configuration``). Choosing the side from what the arm observes is the
+learned high level's job.
 
 Key equation
 ------------
@@ -38,7 +56,8 @@ success, collision (any episode termination), truncation, or when the arm's
 clearance drops below ``safety_radius`` having been at least ``safety_radius``
 when the option started (an obstacle *entered* the safety radius; an option
 started inside it is not stopped for that, or the agent could never act there
-for more than one step). The transition records the duration actually run.
+for more than one step), unless the step was the MPC's (the hybrid), which
+keeps its own margin to every link. The transition records the duration actually run.
 
 The low level is pluggable: ``OptionsConfig.low_level(env_unwrapped,
 option_index, waypoint, gain) -> action`` or ``-> (action, layer_name)``; the default
@@ -55,12 +74,12 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shared.config import Section
+from shared.config import Section, require
 from shared.task.reward import smdp_return
-from shared.world.kinematics import DEFAULT_GAIN, proportional_command
+from shared.world.kinematics import DEFAULT_GAIN, inverse_kinematics, proportional_command
 
-OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle")
-MOVE_TO_WAYPOINT, AVOID_OBSTACLE = 0, 1
+OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle", "move_to_configuration")
+MOVE_TO_WAYPOINT, AVOID_OBSTACLE, MOVE_TO_CONFIGURATION = 0, 1, 2
 
 
 @dataclass
@@ -89,6 +108,18 @@ class OptionsConfig(Section):
     """Avoid Obstacle's detour radius beyond the obstacle's radius (m)."""
     safety_radius: float = 0.05
     """Clearance (m) whose crossing ends an option early (rolling-horizon re-evaluation)."""
+    configuration_option: bool = True
+    """Offer the third macro-action, Move to Configuration (ours; the paper has the first two)."""
+    configuration_reached: float = 0.1
+    """Move to Configuration ends when the joints are this close (rad, L2 norm) to its target."""
+    configuration_steps: int = 25
+    """Move to Configuration runs up to ``d`` times this many primitive steps (it usually ends sooner, at
+    its target): a change of configuration round a wall takes 80-250 control steps, and an option cut
+    short hands the arm back to a high level that must choose the same side again to finish it (measured:
+    with 5, trained policies gave the option up, 16 % -> 1 % of decisions within 200k steps)."""
+    configuration_rate: float = 0.8
+    """Largest joint-rate norm (rad/s) of a configuration move: 1 rad/s of the base joint moves the 2D
+    arm's tip at 1.2 m/s, more than twice the end-effector speed limit, so it is capped."""
     gain: float = DEFAULT_GAIN
     """Proportional gain (1/s) of every P-controller steering to a waypoint (the default low level and
     the hybrid's option layer): v = gain * (waypoint - ee), capped."""
@@ -96,9 +127,27 @@ class OptionsConfig(Section):
                                                  metadata={"save": False})
     """Optional low level ``(env_unwrapped, option, waypoint, gain) -> action | (action, layer)``; not saved."""
 
+    def __post_init__(self):
+        require(self.max_duration >= 1, "max_duration", f"must be at least 1, got {self.max_duration}")
+        require(self.configuration_steps >= 1, "configuration_steps",
+                f"must be at least 1, got {self.configuration_steps}")
+        for name in ("configuration_reached", "configuration_rate"):
+            value = getattr(self, name)
+            require(np.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+
     @property
     def num_options(self) -> int:
-        return len(OPTION_NAMES)
+        return len(OPTION_NAMES) if self.configuration_option else len(OPTION_NAMES) - 1
+
+
+@dataclass(frozen=True)
+class JointTarget:
+    """Move to Configuration's target, handed to the low level instead of an end-effector waypoint."""
+
+    joints: np.ndarray
+    """target joint positions (rad)"""
+    rate: float
+    """largest joint-rate norm (rad/s) of the move"""
 
 
 # -- waypoints of the two macro-actions ---------------------------------------------------
@@ -161,8 +210,60 @@ def avoid_obstacle_target(ee: np.ndarray, goal: np.ndarray, centre: np.ndarray, 
     return centre + (radius + cfg.avoid_margin) * u
 
 
-def proportional_low_level(env, option: int, waypoint: np.ndarray, gain: float) -> np.ndarray:
-    """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action."""
+#: a base turn shorter than this (rad) is always taken the short way: near its target the sign of the
+#: remaining turn flips, and the long way would then be a whole extra turn
+SHORT_TURN = 0.3
+
+
+def configuration_target(env, param: np.ndarray) -> np.ndarray:
+    """Move to Configuration's joint target: an IK solution of the goal on the side ``param`` picks.
+
+    Damped least squares (:func:`shared.world.kinematics.inverse_kinematics`)
+    from a seed that fixes the side: joint 1 pointing at the goal's bearing,
+    the elbow joint (``StageSpec.elbow_joint``) bent by 1.5 rad with the sign
+    of ``param[1]`` (0: the current side), the joints past it straight.
+    Where joint 1 turns freely (2D) the sign of ``param[0]`` picks which way
+    it turns to the solution (0: the short way); where it is limited (3D),
+    ``param[0]`` turns the seed's bearing by up to 45 degrees. ``param[2]``
+    (3D) is not used. If no solution is found, the current joints (the
+    option then ends at once).
+    """
+    world, stage = env.world, env.stage
+    param = np.asarray(param, dtype=float)
+    current = np.asarray(world.joint_positions, dtype=float)
+    low, high = (np.asarray(x, dtype=float) for x in world.joint_limits)
+    base = np.asarray(stage.base, dtype=float)
+    goal = np.asarray(env.goal, dtype=float)
+    free_base = not (np.isfinite(low[0]) or np.isfinite(high[0]))
+    seed = current.copy()
+    seed[0] = np.arctan2(goal[1] - base[1], goal[0] - base[0]) + (0.0 if free_base else param[0] * np.pi / 4)
+    elbow = stage.elbow_joint
+    side = np.sign(param[1]) if param[1] != 0 else (np.sign(current[elbow]) or 1.0)
+    seed[elbow] = side * 1.5
+    seed[elbow + 1:] = 0.0
+    q = inverse_kinematics(stage.link_points, goal, np.clip(seed, low, high), low, high)
+    if q is None:
+        return current
+    q = q.copy()
+    if free_base:
+        turn = (q[0] - current[0] + np.pi) % (2 * np.pi) - np.pi
+        if abs(turn) > SHORT_TURN and param[0] != 0 and np.sign(turn) != np.sign(param[0]):
+            turn -= 2 * np.pi * np.sign(turn)      # the long way round the base
+        q[0] = current[0] + turn
+    return q
+
+
+def proportional_low_level(env, option: int, waypoint, gain: float) -> np.ndarray:
+    """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action.
+
+    For a :class:`JointTarget` the same in joint space, ``qdot = gain * (q_target - q)`` capped at the
+    target's rate, driven through ``env.command_joint_rates``.
+    """
+    if isinstance(waypoint, JointTarget):
+        world = env.world
+        qdot = proportional_command(waypoint.joints, world.joint_positions, gain, waypoint.rate)
+        env.command_joint_rates(qdot)
+        return env.action_from_command(world.ee_jacobian() @ qdot)
     command = proportional_command(waypoint, env.world.ee_position, gain, env.config.speed_limit)
     return env.action_from_command(command)
 
@@ -189,6 +290,7 @@ class OptionExecutor:
         self.duration = 1
         self.steps = 0
         self.waypoint = np.zeros(dim)
+        self.joint_target: JointTarget | None = None
         self.obstacle: int | None = None
         self.started_inside = False
         self.layer = "option"
@@ -227,7 +329,13 @@ class OptionExecutor:
         self.started_inside = world.clearance() < self.config.safety_radius
         obstacles = world.obstacles
         self.obstacle = nearest_obstacle(world.ee_position, obstacles.positions, obstacles.radii)
-        self.waypoint = self._waypoint(env)
+        self.joint_target = None
+        if self.option == MOVE_TO_CONFIGURATION:
+            self.joint_target = JointTarget(configuration_target(env, self.param), self.config.configuration_rate)
+            self.duration *= self.config.configuration_steps
+            self.waypoint = np.asarray(env.goal, dtype=float).copy()   # where the configuration puts the EE
+        else:
+            self.waypoint = self._waypoint(env)
 
     def _waypoint(self, env) -> np.ndarray:
         ee, goal = env.world.ee_position, np.asarray(env.goal, dtype=float)
@@ -242,15 +350,23 @@ class OptionExecutor:
         """The low level's normalised action for the next primitive step (sets ``self.layer``)."""
         if self.option == AVOID_OBSTACLE and self.obstacle is not None and self.steps > 0:
             self.waypoint = self._waypoint(env)  # the obstacle moved: keep orbiting it
+        target = self.joint_target if self.joint_target is not None else self.waypoint
         if self.config.low_level is None:
             self.layer = "option"
-            return proportional_low_level(env, self.option, self.waypoint, self.config.gain)
-        out = self.config.low_level(env, self.option, self.waypoint, self.config.gain)
+            return proportional_low_level(env, self.option, target, self.config.gain)
+        out = self.config.low_level(env, self.option, target, self.config.gain)
         if isinstance(out, tuple):
             out, self.layer = out
         else:
             self.layer = "custom"
         return np.asarray(out, dtype=np.float32)
+
+    def _configuration_reached(self) -> bool:
+        """Move to Configuration's termination condition: the joints have reached the target."""
+        if self.joint_target is None or self.env is None:
+            return False
+        error = np.asarray(self.env.world.joint_positions, dtype=float) - self.joint_target.joints
+        return float(np.linalg.norm(error)) < self.config.configuration_reached
 
     def _waypoint_reached(self, info: dict[str, Any]) -> bool:
         """Move to Waypoint's termination condition: the EE has reached the waypoint."""
@@ -269,10 +385,13 @@ class OptionExecutor:
             self.ended_by = "terminated"
         elif truncated:
             self.ended_by = "truncated"
-        elif not self.started_inside and info.get("clearance", np.inf) < self.config.safety_radius:
-            self.ended_by = "safety"
+        elif (not self.started_inside and not self.layer.startswith("mpc")
+              and info.get("clearance", np.inf) < self.config.safety_radius):
+            self.ended_by = "safety"   # only for steps no MPC guarded: the MPC keeps its own margin
         elif self._waypoint_reached(info):
             self.ended_by = "waypoint"
+        elif self._configuration_reached():
+            self.ended_by = "configuration"
         elif self.steps >= self.duration:
             self.ended_by = "duration"
         return bool(self.ended_by)
@@ -286,7 +405,8 @@ class OptionsWrapper(gym.Wrapper):
     are rounded to integers. A Box keeps vector envs and PPO's buffer unchanged.
 
     ``step`` returns the eq. (6) reward and adds to ``info``: ``duration`` (steps
-    run), ``chosen_duration`` (the decision's d), ``primitive_steps`` (env steps so far this episode),
+    run), ``chosen_duration`` (the steps the decision allowed: d, or d * configuration_steps for Move to
+    Configuration), ``primitive_steps`` (env steps so far this episode),
     ``undiscounted_reward`` (plain sum, for episode returns), ``option``,
     ``waypoint``, ``ended_by`` and ``layers`` (which layer acted at each
     primitive step; ``layer`` is the last one).

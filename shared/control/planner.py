@@ -117,7 +117,7 @@ import numpy as np
 from shared.control.hybrid import MPC_GOAL, EnvMPC
 from shared.errors import ToolkitError
 from shared.world.contract import ObstacleState
-from shared.world.kinematics import damped_least_squares
+from shared.world.kinematics import ee_jacobian, inverse_kinematics  # noqa: F401  (re-exported)
 from shared.world.stages import STAGE_PACKAGES, StageSpec
 
 #: layers this controller reports (``controller.layer``): following the path, holding without one
@@ -265,40 +265,6 @@ def arm_geometry(stage: StageSpec) -> ArmGeometry:
 
 
 # -- inverse kinematics -----------------------------------------------------------------------------
-def ee_jacobian(link_points: Callable[[np.ndarray], np.ndarray], q: np.ndarray,
-                eps: float = 1e-6) -> tuple[np.ndarray, np.ndarray]:
-    """End-effector position and its Jacobian ``(dim, n)`` by forward differences of the forward kinematics."""
-    ee = link_points(q)[-1]
-    columns = []
-    for j in range(q.shape[0]):
-        dq = q.copy()
-        dq[j] += eps
-        columns.append((link_points(dq)[-1] - ee) / eps)
-    return ee, np.stack(columns, axis=1)
-
-
-def inverse_kinematics(link_points: Callable[[np.ndarray], np.ndarray], goal: np.ndarray, seed: np.ndarray,
-                       low: np.ndarray, high: np.ndarray, iterations: int = 60, damping: float = 0.05,
-                       tolerance: float = 0.005, max_step: float = 0.5) -> np.ndarray | None:
-    """A configuration within ``[low, high]`` whose end effector is within ``tolerance`` of ``goal``, or None.
-
-    Damped least squares, ``q <- clip(q + J^T (J J^T + lambda^2 I)^-1 e, low, high)``
-    with ``e = goal - p_ee(q)``, each step at most ``max_step`` rad (L2), from ``seed``.
-    """
-    q = np.clip(np.asarray(seed, dtype=float), low, high)
-    for _ in range(iterations):
-        ee, jac = ee_jacobian(link_points, q)
-        error = goal - ee
-        if np.linalg.norm(error) < tolerance:
-            return q
-        step = damped_least_squares(jac, error, damping)
-        norm = np.linalg.norm(step)
-        if norm > max_step:
-            step *= max_step / norm
-        q = np.clip(q + step, low, high)
-    return q if np.linalg.norm(goal - link_points(q)[-1]) < tolerance else None
-
-
 # -- OMPL glue ----------------------------------------------------------------------------------------
 def _edge_checker_class(base):
     """An OMPL MotionValidator that checks an edge every ``check_step`` metres of link-point motion."""

@@ -18,6 +18,7 @@ from shared.rl.ppo import PPOConfig
 from shared.task.curriculum import CurriculumConfig
 from shared.task.env import EnvConfig
 from shared.task.reward import PAPER, TOOLKIT
+from shared.runs.registry import PRESET_NAMES
 from shared.world.stages import get_stage
 
 ALGOS = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
@@ -85,7 +86,7 @@ class TrainConfig(Section):
 
 # -- presets -----------------------------------------------------------------------------
 def paper_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
-    """The paper's configuration (section V): 10M steps, its PPO hyperparameters and reward weights.
+    """The paper's configuration (section V): 10M steps, its PPO hyperparameters, reward weights and options.
 
     Batch (minibatch) 64 for PPO, 128 for PPO+SMDP; everything else is the
     PPOConfig default. Difficulty 2 (two to three moving obstacles) stands in
@@ -94,6 +95,7 @@ def paper_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     ppo = PPOConfig(batch_size=128 if algo in SMDP_ALGOS else 64)
     env = EnvConfig(reward=PAPER, difficulty=2)
     return TrainConfig(algo=algo, stage=stage, total_timesteps=10_000_000, env=env, ppo=ppo,
+                       options=OptionsConfig(configuration_option=False),  # the paper's two options
                        eval_every=100_000, eval_episodes=40, checkpoint_every=500_000, preset="paper")
 
 
@@ -182,7 +184,37 @@ def quick_preset_3d(algo: str = "ppo") -> TrainConfig:
                    ppo=replace(config.ppo, learning_rate=3e-4))
 
 
-PRESETS = {"paper": paper_preset, "quick": quick_preset}
+#: the standard preset's training steps per stage
+STANDARD_TIMESTEPS = {"2d": 200_000, "3d": 100_000}
+
+
+def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
+    """The toolkit's standard run: every scene kind, the hybrid's trained weights ship from it.
+
+    What differs from ``quick`` and why:
+
+    * the curriculum climbs from open scenes (level 0) to every kind mixed
+      (level 6: open, blocker, wall, crossing, three moving, collision
+      course), so training sees the scenes that need planning, which ``quick``
+      (levels 0-1) never does;
+    * the scenarios' own 400-step episodes (``quick`` cuts them to 200): a
+      change of configuration round a wall takes 80-250 steps before the reach;
+    * learning rate 3e-4 (the paper's) in both stages: with 1e-3 the 3D quick
+      preset's notes measured flat PPO collapsing once obstacles appear;
+    * 200k steps in 2D and 100k in 3D: what fits in the issue's wall-clock
+      budget on the 2-core machine for the hybrid (its MPC solve is most of a step).
+
+    The paper's two options plus Move to Configuration (``OptionsConfig.configuration_option``).
+    """
+    config = quick_preset(algo, "2d")
+    env = replace(config.env, difficulty=6, max_steps=None)
+    curriculum = CurriculumConfig(levels=(0, 6), promote_at=0.8, window=40, min_episodes=40)
+    return replace(config, stage=stage, total_timesteps=STANDARD_TIMESTEPS[stage], env=env, curriculum=curriculum,
+                   ppo=replace(config.ppo, learning_rate=3e-4), eval_every=50_000, preset="standard")
+
+
+PRESETS = {"paper": paper_preset, "quick": quick_preset, "standard": standard_preset}
+assert tuple(PRESETS) == tuple(sorted(PRESET_NAMES, key=["paper", "quick", "standard"].index))
 
 
 def make_preset(name: str, algo: str = "ppo", stage: str = "2d", **overrides) -> TrainConfig:

@@ -60,3 +60,7 @@ def make_controller(name: str, dim: int, **kwargs):
         return factory(dim, algo=name, **kwargs)
     kwargs.pop("checkpoint", None)
     return factory(dim, **kwargs)
+
+#: the training presets by name (built by :data:`shared.runs.config.PRESETS`); here so that the CLI can list
+#: them without importing torch
+PRESET_NAMES = ("quick", "standard", "paper")

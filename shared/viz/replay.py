@@ -61,6 +61,7 @@ from shared.errors import ToolkitError
 
 #: arm colour per acting layer (:mod:`shared.control.hybrid` names them); others get FALLBACK_COLORS
 LAYER_COLORS = {"option": "#1f77b4", "mpc-goal": "#2ca02c", "mpc-avoid": "#ff7f0e", "mpc-filter": "#e377c2",
+                "mpc-configuration": "#d62728",
                 "mpc": "#9467bd", "policy": "#17becf", None: "#555555"}
 FALLBACK_COLORS = ("#8c564b", "#bcbd22", "#7f7f7f")
 FORMATS = ("auto", "gif", "mp4", "none")

@@ -67,6 +67,9 @@ class StageSpec:
     """Distances (m) from ``base`` between which generated goals lie; None: 0.25 to 0.92 x ``reach``."""
     goal_margin: float = 0.05
     """Generated goals stay this far (m) inside the workspace box (e.g. to keep them off the floor)."""
+    elbow_joint: int = 1
+    """Index of the joint whose sign picks the elbow side (which way the arm bends), for the
+    configuration option (``shared.control.options.configuration_target``)."""
 
 
 def available_stages() -> list[str]:

@@ -1,0 +1,94 @@
+"""What the macro-actions can do under a fixed high level: the ceiling a learned one can reach.
+
+    arl bench options --stage 2d [--suite suites/tune_2d.json] [--kinds wall blocker]
+
+Each scene of the suite runs under fixed option sequences through the real
+``OptionsWrapper`` with the hybrid's low level (the whole-arm MPC):
+
+* ``mpc``: Move to Waypoint with parameter 0 (the goal itself) at every decision, i.e. the MPC alone;
+* ``c++``, ``c+-``, ``c-+``, ``c--``: first Move to Configuration with parameter (+-1, +-1) (which way
+  the base turns, which way the elbow bends), chosen again until the option ends at its target, then
+  Move to Waypoint to the goal.
+
+``best`` counts the scenes that at least one sequence solves: what a high level that picks the right
+sequence per scene would score. Run it on the tuning suite, not on the held-out one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+
+from shared.control.hybrid import HybridLowLevel
+from shared.control.options import (
+    MOVE_TO_CONFIGURATION,
+    MOVE_TO_WAYPOINT,
+    OptionsConfig,
+    OptionsWrapper,
+)
+from shared.task.env import ArmReachEnv, EnvConfig
+from shared.task.scenario import load_suite_for_stage
+
+SEQUENCES = {"mpc": None, "c++": (1.0, 1.0), "c+-": (1.0, -1.0), "c-+": (-1.0, 1.0), "c--": (-1.0, -1.0)}
+
+
+def episode(env: OptionsWrapper, scenario, sides) -> tuple[bool, bool, int]:
+    dim = env.unwrapped.dim
+    reach = np.array([MOVE_TO_WAYPOINT] + [0.0] * dim + [8.0])
+    decision = reach
+    if sides is not None:
+        param = np.zeros(dim)
+        param[:2] = sides
+        decision = np.array([MOVE_TO_CONFIGURATION, *param, 8.0])
+    env.reset(options={"scenario": scenario})
+    while True:
+        _, _, terminated, truncated, info = env.step(decision)
+        if info["option"] != MOVE_TO_CONFIGURATION or info["ended_by"] == "configuration":
+            decision = reach
+        if terminated or truncated:
+            return bool(info["is_success"]), bool(info["collision"]), int(info["primitive_steps"])
+
+
+def run(stage: str = "2d", suite: str | None = None, kinds: list[str] | None = None) -> dict:
+    path = suite or f"suites/tune_{stage}.json"
+    scenarios = [s for s in load_suite_for_stage(path, stage) if kinds is None or s.group in kinds]
+    env = OptionsWrapper(ArmReachEnv(stage, EnvConfig()), OptionsConfig(low_level=HybridLowLevel()))
+    table: dict[str, dict[str, list]] = {}
+    for scenario in scenarios:
+        row = table.setdefault(scenario.group, {name: [] for name in SEQUENCES})
+        for name, sides in SEQUENCES.items():
+            row[name].append(episode(env, scenario, sides))
+    env.close()
+    out = {"stage": stage, "suite": path, "kinds": {}}
+    for kind, row in table.items():
+        n = len(next(iter(row.values())))
+        best = sum(any(row[name][i][0] for name in SEQUENCES) for i in range(n))
+        out["kinds"][kind] = {"n": n, "best": best,
+                              **{name: {"success": sum(r[0] for r in rs), "collision": sum(r[1] for r in rs)}
+                                 for name, rs in row.items()}}
+    return out
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--stage", default="2d")
+    parser.add_argument("--suite", help="suite file (default suites/tune_<stage>.json)")
+    parser.add_argument("--kinds", nargs="+", help="scene kinds to run (default: all in the suite)")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    out = run(args.stage, args.suite, args.kinds)
+    print(f"stage {out['stage']}, {out['suite']}: successes (collisions) per fixed option sequence")
+    print(f"{'kind':18s} {'n':>3s} " + " ".join(f"{name:>8s}" for name in SEQUENCES) + "     best")
+    for kind, row in out["kinds"].items():
+        cells = " ".join(f"{row[name]['success']:>4d} ({row[name]['collision']})" for name in SEQUENCES)
+        print(f"{kind:18s} {row['n']:>3d} {cells} {row['best']:>8d}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=1)
+    return out
+
+
+if __name__ == "__main__":
+    main()
