@@ -202,15 +202,20 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     * learning rate 3e-4 (the paper's) in both stages: with 1e-3 the 3D quick
       preset's notes measured flat PPO collapsing once obstacles appear;
     * 200k steps in 2D and 100k in 3D: what fits in the issue's wall-clock
-      budget on the 2-core machine for the hybrid (its MPC solve is most of a step).
+      budget on the 2-core machine for the hybrid (its MPC solve is most of a step);
+    * options agents collect 64 decisions per env copy per update (minibatch 64): a Move to
+      Configuration runs up to 200 steps, so 512 decisions were ~28k steps and 200k steps only seven
+      updates; 64 give about 50.
 
     The paper's two options plus Move to Configuration (``OptionsConfig.configuration_option``).
     """
     config = quick_preset(algo, "2d")
     env = replace(config.env, difficulty=6, max_steps=None)
     curriculum = CurriculumConfig(levels=(0, 6), promote_at=0.8, window=40, min_episodes=40)
+    ppo = replace(config.ppo, learning_rate=3e-4, batch_size=64 if algo in SMDP_ALGOS else config.ppo.batch_size)
     return replace(config, stage=stage, total_timesteps=STANDARD_TIMESTEPS[stage], env=env, curriculum=curriculum,
-                   ppo=replace(config.ppo, learning_rate=3e-4), eval_every=50_000, preset="standard")
+                   n_steps=64 if algo in SMDP_ALGOS else config.n_steps, ppo=ppo, eval_every=50_000,
+                   preset="standard")
 
 
 PRESETS = {"paper": paper_preset, "quick": quick_preset, "standard": standard_preset}
