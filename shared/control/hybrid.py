@@ -174,12 +174,7 @@ class EnvMPC:
         """
         mpc = self._joint_controller_for(env, float(target.rate))
         world = env.world
-        here = (id(env.scenario), env.steps)
-        previous = self._last_joint_step
-        if not (previous is not None and previous[0] == here[0] and previous[1] == here[1] - 1):
-            mpc.reseed(world.joint_velocities)
-            self.reseeds += 1
-        self._last_joint_step = here
+        self._last_joint_step = self._reseed_if_reentering(env, mpc, self._last_joint_step)
         q = np.asarray(world.joint_positions, dtype=float)
         error = np.asarray(target.joints, dtype=float) - q
         norm = float(np.linalg.norm(error))
@@ -197,23 +192,25 @@ class EnvMPC:
         """Point model: pass obstacles on the base's side, where the links lie."""
         return np.asarray(env.stage.base, dtype=float) if self.use_side_hint else None
 
-    def _reseed_if_reentering(self, env, mpc) -> None:
-        """Re-seed the plan from the current state unless the MPC also acted at the previous step."""
+    def _reseed_if_reentering(self, env, mpc, previous: tuple | None) -> tuple:
+        """Re-seed ``mpc``'s plan from the current state unless it also acted at the previous step.
+
+        ``previous`` is that controller's last ``(scenario, step)``; returns this step's, to keep.
+        """
         here = (id(env.scenario), env.steps)
-        previous = self._last_step
         continuing = previous is not None and previous[0] == here[0] and previous[1] == here[1] - 1
         if not continuing:
-            if self.model == "arm":
+            if hasattr(mpc, "reseed"):   # the arm model: cold start, the measured joint rates as previous input
                 mpc.reseed(env.world.joint_velocities)
             else:
                 mpc.reset()
             self.reseeds += 1
-        self._last_step = here
+        return here
 
     def command(self, env, reference: np.ndarray) -> np.ndarray:
         """Solve eq. (7) toward ``reference`` from the env's state; returns a normalised action."""
         mpc = self._controller_for(env)
-        self._reseed_if_reentering(env, mpc)
+        self._last_step = self._reseed_if_reentering(env, mpc, self._last_step)
         world = env.world
         obstacles = world.obstacles
         if self.model == "arm":
