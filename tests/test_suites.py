@@ -177,11 +177,17 @@ def test_validation_tuning_and_heldout_suites_share_no_scenario(stage):
     assert not sets["heldout"] & sets["tune"]
     assert not sets["heldout"] & sets["validation"]
     assert not sets["tune"] & sets["validation"]
+    extra = SUITES / f"tune_walls_{stage}.json"  # the larger wall tuning set (2D only)
+    if extra.is_file():
+        walls = {_contents(s) for s in load_suite(extra)}
+        assert not walls & (sets["heldout"] | sets["validation"])
 
 
 @pytest.mark.parametrize("stage", STAGES)
 def test_the_committed_suites_are_valid(stage):
-    for name in ("heldout", "tune"):
+    for name in ("heldout", "tune", "tune_walls"):
+        if not (SUITES / f"{name}_{stage}.json").is_file():
+            continue
         suite = load_suite(SUITES / f"{name}_{stage}.json")
         assert all(s.stage == stage for s in suite)
         assert all(rejection_reason(s) is None for s in suite), name
