@@ -236,10 +236,13 @@ def main(argv=None):
                  "mpc's success well above greedy's on the obstacle levels; the same on open reaching.",
                  "arl evaluate --stage 3d --controller mpc --episodes 20",
                  "the two summary tables, group by group (n per group is now 5: one episode = 20 %).")
-    see.exercise("train in 3D directly (the quick 3D preset, a short run).",
-                 "the learned agent is slower per step than in 2D (PyBullet) and reaches open goals first.",
-                 "arl train --stage 3d --algo ppo --timesteps 20000 --out runs/ex09_3d",
-                 "arl evaluate --stage 3d --controller ppo --checkpoint runs/ex09_3d --record outputs/ex09_ppo.")
+    see.exercise("a trained 3D hybrid without waiting: the standard PPO+SMDP+MPC that ships in checkpoints/ "
+                 "(checkpoints/README.md: its command and figures) on the held-out 3D suite.",
+                 "success above the MPC alone's (next command) on the walls, the triangle shields before the "
+                 "goal; the same elsewhere, no collisions.",
+                 "arl evaluate --stage 3d --controller ppo-smdp-mpc --checkpoint "
+                 "checkpoints/standard_3d_ppo-smdp-mpc_s0.pt --suite suites/heldout_3d.json",
+                 "arl evaluate --stage 3d --controller mpc --suite suites/heldout_3d.json, kind by kind.")
     see.show()
 
 
