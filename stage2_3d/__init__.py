@@ -93,4 +93,6 @@ STAGE = StageSpec(
     goal_margin=0.1,
     # the iiwa's elbow is its fourth joint (HOME bends it to -1.5 rad)
     elbow_joint=3,
+    link_radii=kinematics.link_radii,
+    floor=FLOOR,
 )

@@ -101,3 +101,14 @@ def test_without_ompl_the_planner_is_a_one_line_error_naming_the_fix(monkeypatch
     assert main(["evaluate", "--controller", "planner", "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("arl: error: ") and "ompl" in err[0]
+
+
+def test_the_planners_arm_comes_from_the_stage_spec_alone():
+    """Per-segment radii and the floor are StageSpec fields: shared/ reads no stage module for them."""
+    from shared.world.stages import get_stage
+    from stage2_3d.kinematics import FLOOR, link_radii
+
+    flat, kuka = arm_geometry(get_stage("2d")), arm_geometry(get_stage("3d"))
+    assert flat.floor is None and np.all(flat.radii == get_stage("2d").link_radius)
+    assert kuka.floor == FLOOR
+    np.testing.assert_array_equal(kuka.radii, link_radii())

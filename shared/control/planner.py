@@ -26,7 +26,7 @@ arm; capsule ``c`` is the segment ``p_a(c) p_b(c)`` thickened by ``rho_c``, and
 
 (2D: the three link segments of half-thickness ``link_radius``, exactly the
 world's; 3D: each link's centre-line segment with the radius that encloses its
-collision mesh about it, ``stage2_3d.kinematics.link_radii``, and the hand a
+collision mesh about it (``StageSpec.link_radii``), and the hand a
 ball around the end effector: a little more conservative than the world's
 fitted capsules, never less.)
 
@@ -106,7 +106,6 @@ Motion Planning Library" (IEEE RAM 2012); Wampler (1986) for damped least square
 from __future__ import annotations
 
 import functools
-import importlib
 import math
 import time
 from dataclasses import dataclass
@@ -118,7 +117,7 @@ from shared.control.hybrid import MPC_GOAL, EnvMPC
 from shared.errors import ToolkitError
 from shared.world.contract import ObstacleState
 from shared.world.kinematics import ee_jacobian, inverse_kinematics  # noqa: F401  (re-exported)
-from shared.world.stages import STAGE_PACKAGES, StageSpec
+from shared.world.stages import StageSpec
 
 #: layers this controller reports (``controller.layer``): following the path, holding without one
 PLANNER, MPC_HOLD = "planner", "mpc-hold"
@@ -249,19 +248,16 @@ class ArmGeometry:
 
 
 def arm_geometry(stage: StageSpec) -> ArmGeometry:
-    """The stage's arm as capsules: its link segments, thickened per link when the stage's kinematics
-    says how (``link_radii()``), else by ``link_radius``; a floor when the kinematics names one (``FLOOR``)."""
-    kinematics = importlib.import_module(STAGE_PACKAGES[stage.name] + ".kinematics")
+    """The stage's arm as capsules: its link segments, thickened per segment by ``StageSpec.link_radii``
+    when the stage gives them, else by ``link_radius``; the stage's ``floor``, if it has one."""
     k = len(stage.link_points(np.asarray(stage.default_start_joints, dtype=float)))
-    per_link = getattr(kinematics, "link_radii", None)
-    radii = list(per_link()) if per_link is not None else [stage.link_radius] * (k - 1)
+    radii = list(stage.link_radii()) if stage.link_radii is not None else [stage.link_radius] * (k - 1)
     # one radius per segment; one more is the hand, a ball around the end effector (3D)
     seg_a = np.arange(len(radii))
     seg_b = np.minimum(seg_a + 1, k - 1)
-    floor = getattr(kinematics, "FLOOR", None) if stage.dim == 3 else None
     on_floor = seg_a == 0  # the base segment stands on the floor
     return ArmGeometry(stage.link_points, seg_a, seg_b, np.asarray(radii, dtype=float),
-                       None if floor is None else float(floor), on_floor)
+                       None if stage.floor is None else float(stage.floor), on_floor)
 
 
 # -- inverse kinematics -----------------------------------------------------------------------------

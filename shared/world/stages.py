@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import importlib
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -70,6 +70,12 @@ class StageSpec:
     elbow_joint: int = 1
     """Index of the joint whose sign picks the elbow side (which way the arm bends), for the
     configuration option (``shared.control.options.configuration_target``)."""
+    link_radii: Callable[[], Sequence[float]] | None = None
+    """Per-segment capsule radii (m), the base segment first and one more, the hand (a ball round the
+    end effector), last; computed on demand (3D: measured on the collision meshes). None:
+    ``link_radius`` for every segment. The planner's collision model (``shared.control.planner``)."""
+    floor: float | None = None
+    """Height (m) of a floor the links other than the base must stay above; None: no floor (2D)."""
 
 
 def available_stages() -> list[str]:
