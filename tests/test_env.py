@@ -46,6 +46,16 @@ def test_success_terminates_with_goal_bonus():
     assert info["goal_distance"] < 0.05
 
 
+def test_reaching_the_goal_while_colliding_is_a_collision_not_a_success():
+    env = ArmReachEnv("2d", EnvConfig())
+    scenario = Scenario("at-goal-hit", "2d", (1.2, 0.0), start_joints=(0.0, 0.0, 0.0),
+                        obstacles=(ObstacleSpec((1.2, 0.05), 0.05, (0.0, 0.0)),))  # touching the hand at the goal
+    env.reset(seed=0, options={"scenario": scenario})
+    _, _, terminated, _, info = env.step(np.zeros(2))
+    assert info["goal_distance"] < env.config.delta_goal and info["collision"]
+    assert terminated and not info["is_success"]
+
+
 def test_truncation_at_max_steps():
     env = ArmReachEnv("2d", EnvConfig(max_steps=7))
     env.reset(seed=0)

@@ -112,8 +112,9 @@ class ArmReachEnv(gym.Env):
 
     ## Episode End
 
-    * terminated: goal distance < ``delta_goal`` (success), or a collision when
-      ``terminate_on_collision``;
+    * terminated: goal distance < ``delta_goal`` without a collision on that step (success), or a
+      collision when ``terminate_on_collision``; a step that reaches the goal while colliding is a
+      collision, not a success (``is_success`` False; r_goal and r_coll are both paid);
     * truncated: after the scenario's ``max_steps`` (400 for generated ones)
       control steps, or ``config.max_steps`` if set.
 
@@ -204,7 +205,7 @@ class ArmReachEnv(gym.Env):
         d_prev, d_curr = self.goal_distance, math.dist(ee_floats, self.goal)
         self.goal_distance = d_curr
         collided = world.in_collision()
-        success = d_curr < cfg.delta_goal
+        success = d_curr < cfg.delta_goal and not collided  # reaching the goal through an obstacle is no success
         info = reward_terms(cfg.reward, d_prev=d_prev, d_curr=d_curr, delta_goal=cfg.delta_goal,
                             collided=collided, action=a, prev_action=self.prev_action,
                             visits=self.visits.visit(ee_floats))
