@@ -306,3 +306,21 @@ def test_a_registered_planner_gets_its_row_one_job_per_seed(tmp_path, monkeypatc
     save_suite(default_suite("2d", per_level=1, seed=3), tmp_path / "suite.json")
     jobs, _ = plan_jobs(config, tmp_path, tmp_path / "suite.json", "digest")
     assert sorted(j.key for j in jobs) == ["greedy_s0", "planner_s0", "planner_s1"]
+
+
+def test_a_finished_run_saved_before_a_config_field_existed_is_reused_a_changed_one_is_refused(tiny):
+    """A field added since a run was saved (at its default) is no difference; a changed value is."""
+    root, _ = tiny
+    run = root / "out" / "runs" / "ppo_s0"
+    cfg = train_config(CompareConfig(**TINY_CONFIG), "ppo", 0)
+    saved = json.loads((run / "config.json").read_text())
+    older = {**saved, "hybrid": {k: v for k, v in saved["hybrid"].items() if k != "train_low_level"}}
+    (run / "config.json").write_text(json.dumps(older))
+    try:
+        assert compare_module._run_status(run, cfg)[0] == "done"
+        changed = {**saved, "ppo": {**saved["ppo"], "learning_rate": 0.5}}
+        (run / "config.json").write_text(json.dumps(changed))
+        with pytest.raises(ToolkitError, match="differs in ppo"):
+            compare_module._run_status(run, cfg)
+    finally:
+        (run / "config.json").write_text(json.dumps(saved))

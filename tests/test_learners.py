@@ -42,3 +42,29 @@ def test_promotion_trains_with_the_3d_presets_learning_rate():
     assert promoted.stage == "3d"
     assert promoted.ppo.learning_rate == make_preset("quick", "ppo-smdp", "3d").ppo.learning_rate
     assert promoted.total_timesteps == make_preset("quick", "ppo-smdp", "3d").total_timesteps
+
+
+def test_a_hybrid_trained_on_the_options_p_control_trains_as_ppo_smdp_and_is_executed_by_the_mpc(tmp_path):
+    """hybrid.train_low_level="option": the high level's training is PPO+SMDP's, step for step; the
+    controller that evaluates it runs the whole-arm MPC under it."""
+    from dataclasses import replace
+
+    from shared.control.hybrid import HybridLowLevel
+    from shared.runs.agents import load_agent
+    from shared.runs.training import train
+    from shared.viz.curves import read_progress
+
+    curves = {}
+    for algo in ("ppo-smdp", "ppo-smdp-mpc"):
+        config = make_preset("standard", algo, "2d", total_timesteps=1500, eval_episodes=0,
+                             checkpoint_every=10**12)
+        assert config.hybrid.train_low_level == ("option" if algo == "ppo-smdp-mpc" else "mpc")  # 2D standard
+        train(config, tmp_path / algo, progress=False)
+        curves[algo] = read_progress(tmp_path / algo)
+    for column in ("timesteps", "return_mean", "policy_loss", "value_loss", "option_share_move_to_configuration"):
+        assert list(curves["ppo-smdp"][column]) == list(curves["ppo-smdp-mpc"][column]), column
+    agent, config = load_agent(tmp_path / "ppo-smdp-mpc")
+    assert isinstance(controller_for_agent(agent, config).executor.config.low_level, HybridLowLevel)
+    assert make_preset("standard", "ppo-smdp-mpc", "3d").hybrid.train_low_level == "mpc"
+    with pytest.raises(Exception, match="train_low_level"):
+        replace(config.hybrid, train_low_level="pid")

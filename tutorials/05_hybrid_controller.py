@@ -14,8 +14,8 @@ Steps:
 2. a held-out blocker scene where the MPC alone stalls in front of the obstacle and the hybrid
    reaches the goal: the path coloured by the acting layer, the decisions marked;
 3. a wall: the MPC alone, the trained hybrid, and a fixed option sequence (Move to
-   Configuration, then Move to Waypoint) -- what the options can do, and whether the learned
-   high level has learned to do it;
+   Configuration, then Move to Waypoint) -- what the options can do, and why the learned high
+   level does it only when it trained without the MPC under it;
 4. the same comparison over several scenes of each kind.
 """
 
@@ -102,20 +102,35 @@ def main(argv=None):
                    f"{outcome(hybrid)} ({hybrid['steps']} steps, {hybrid['decisions']} decisions)",
                    "a reactive MPC toward the goal is pulled straight at the obstacle; a waypoint to one side is not")
 
-    print("\nStep 3. A wall: three discs across the straight path.")
-    wall = next(s for s in suite if s.group == "wall")
+    print("\nStep 3. A wall: three discs across the straight path (the first held-out wall the hybrid solves).")
+    walls = [s for s in suite if s.group == "wall"]
+    wall, hybrid, hybrid_traj, tried = walls[0], None, None, 0
+    for scenario in walls:
+        tried += 1
+        hybrid, hybrid_traj = run_episode(env, controller_for_agent(agent, config), scenario, record=True)
+        if hybrid["success"]:
+            wall = scenario
+            break
     alone, _ = run_episode(env, MPCBaselineController(2), wall)
-    hybrid, _ = run_episode(env, controller_for_agent(agent, config), wall)
     options_env = OptionsWrapper(ArmReachEnv("2d", config.env), OptionsConfig(low_level=HybridLowLevel()))
     fixed = fixed_sequence(options_env, wall, (-1.0, -1.0))
+    chosen = [o for o, before in zip(hybrid_traj["option"], [None] + hybrid_traj["option"][:-1])
+              if o is not None and o != before]
+    print(f"  {wall.name} ({tried} held-out wall(s) tried)")
     print(f"  MPC alone         : {outcome(alone)} after {alone['steps']} steps")
-    print(f"  trained hybrid    : {outcome(hybrid)} after {hybrid['steps']} steps")
+    print(f"  trained hybrid    : {outcome(hybrid)} after {hybrid['steps']} steps; options in the order chosen: "
+          f"{chosen}")
     print(f"  fixed sequence    : {'success' if fixed[0] else ('collision' if fixed[1] else 'timeout')} after "
           f"{fixed[2]} steps (Move to Configuration with parameter (-1, -1): base the other way, elbow "
           "flipped; then Move to Waypoint to the goal)")
     print("  A wall is a local minimum for every reactive controller, and an end-effector waypoint does not")
-    print("  choose how the links wrap round it; a change of configuration can (step 4 counts how often one")
-    print("  fixed side is the right one: on the tuning suite it was 9 of 10 walls, on these fewer).")
+    print("  choose how the links wrap round it; a change of configuration can. This high level trained with")
+    print(f"  the options' own P-control under it (hybrid.train_low_level = {config.hybrid.train_low_level!r}),")
+    print("  where pushing a waypoint into a wall ends in a crash; trained with the MPC in the loop, the arm almost never")
+    print("  collides, PPO settles for waypoints and solves 1-2 of the 10 held-out walls (checkpoints/README.md).")
+    see.check(f"{wall.name}: the trained hybrid gets round a wall the MPC alone cannot pass",
+              hybrid["success"] and not alone["success"],
+              "the high level changes the arm's configuration (option 2), then the MPC finishes the reach")
 
     per_kind = 3 if args.quick else 10
     kinds = ("blocker", "wall")
@@ -138,11 +153,12 @@ def main(argv=None):
               total["fixed"] > total["mpc"], "the options can solve what the reactive layer cannot")
     see.number(compare_counts("trained hybrid", counts["hybrid"]["wall"], "fixed sequence", counts["fixed"]["wall"],
                               per_kind) + " on walls",
-               "how much of what Move to Configuration can do the learned policy has found (at 200k steps: little; "
-               "during training the high level gives the option up before it learns which side to pick)")
+               "how much of what Move to Configuration can do the learned policy uses (on the whole held-out "
+               "suite: 8 of 10 walls for seeds 0 and 1, checkpoints/README.md)")
     see.noise(f"{per_kind} scenes per kind: one episode = {100 / per_kind:.3g} % of a kind; one checkpoint (seed 0)")
     see.exercise("the scenes: the shipped hybrid on the whole held-out suite.",
-                 "about 80 % success, blockers far above the MPC alone, walls near 0 %.",
+                 "about 90 % success, blockers and walls far above the MPC alone, a collision or two among "
+                 "the three moving obstacles.",
                  f"arl evaluate --controller ppo-smdp-mpc --checkpoint {CHECKPOINT.relative_to(CHECKPOINT.parents[1])} "
                  "--suite suites/heldout_2d.json",
                  "with `arl evaluate --controller mpc --suite suites/heldout_2d.json` kind by kind.")
@@ -150,10 +166,12 @@ def main(argv=None):
                  "the fixed sequence well above the MPC alone on blockers; on walls one fixed side is not enough.",
                  "python tutorials/05_hybrid_controller.py",
                  "with `python -m benchmarks.bench_options --stage 2d` (every side, and the best per scene).")
-    see.exercise("the MPC's role, to the paper's switching rule (the option's P-control until an obstacle is near).",
-                 "more stalls in front of blockers: the MPC takes over head-on.",
-                 "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.mpc_role=switch --timesteps 50000",
-                 "its final evaluation with the shipped checkpoint's (checkpoints/README.md).")
+    see.exercise("what the high level trains on: the MPC in the training loop (hybrid.train_low_level=mpc).",
+                 "walls fall to 1-2 of 10: nothing collides, so a waypoint against the wall only costs time.",
+                 "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.train_low_level=mpc "
+                 "--out runs/ex05_mpc_loop",
+                 "arl evaluate --controller ppo-smdp-mpc --checkpoint runs/ex05_mpc_loop --suite "
+                 "suites/heldout_2d.json, the wall row, with exercise 1's.")
     see.show()
 
 

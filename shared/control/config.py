@@ -22,6 +22,8 @@ SOLVERS = ("OSQP", "CLARABEL")
 SPEED_CONSTRAINTS = ("polytope", "box")
 #: how the hybrid uses its MPC (``HybridConfig.mpc_role``)
 MPC_ROLES = ("filter", "switch")
+#: what executes the options while a ppo-smdp-mpc high level trains (``HybridConfig.train_low_level``)
+TRAIN_LOW_LEVELS = ("mpc", "option")
 
 
 @dataclass
@@ -152,10 +154,19 @@ class HybridConfig:
     """"switch" only: arm clearance (m) below which the MPC takes over, tracking the option's waypoint."""
     mpc: MPCConfig = field(default_factory=MPCConfig)
     """The MPC's own settings (model, horizon, weights, solver)."""
+    train_low_level: str = "mpc"
+    """What executes the options while the high level *trains*: "mpc", the hybrid itself (the MPC in the
+    training loop); "option", the options' own P-control (the PPO+SMDP agent's low level), the MPC
+    executing the learned decisions only in evaluation and use. The paper does not say which. With the
+    MPC in the loop nothing ever collides, so a waypoint pushed against a wall costs only time and PPO
+    settles for waypoints; trained with P-control, a wrong waypoint crashes, and the policy learns to
+    change configuration (measured in ``checkpoints/README.md``)."""
 
     def __post_init__(self):
         require(self.mpc_role in MPC_ROLES, "mpc_role",
                 f"must be one of {', '.join(MPC_ROLES)}, got {self.mpc_role!r}")
+        require(self.train_low_level in TRAIN_LOW_LEVELS, "train_low_level",
+                f"must be one of {', '.join(TRAIN_LOW_LEVELS)}, got {self.train_low_level!r}")
         for name in ("goal_radius", "obstacle_distance"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")

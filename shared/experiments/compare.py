@@ -300,7 +300,13 @@ def _run_status(run: Path, train_cfg) -> tuple[str, int]:
 
     if not (run / "checkpoints" / "latest.pt").exists():
         return "new", 0
+    from shared.runs.config import TrainConfig
+
     saved = _read_json(run / "config.json") or {}
+    try:  # through the dataclasses, so that a field added since (at its default) is no difference
+        saved = _plain(config_to_dict(config_from_dict(TrainConfig, saved, str(run / "config.json"))))
+    except ToolkitError:
+        pass  # an unreadable config is compared as written, and differs
     wanted = _plain(config_to_dict(train_cfg))
     saved_total = saved.pop("total_timesteps", None)
     wanted.pop("total_timesteps")

@@ -207,15 +207,24 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
       Configuration runs up to 200 steps, so 512 decisions were ~28k steps and 200k steps only seven
       updates; 64 give about 50.
 
+    * in 2D the hybrid's high level trains with the options' P-control under it and the whole-arm MPC
+      executes it afterwards (``hybrid.train_low_level = "option"``); in 3D the MPC is in the training
+      loop (``"mpc"``). Measured on the tuning suites, seeds 0-2: in 2D 96.7-98.3 % success against
+      85-87 % with the MPC in the loop (walls: 90 % against 70 %; with the MPC in the loop a waypoint
+      pushed against a wall never collides, so PPO settles for waypoints and gives the configuration
+      option up); in 3D 75-78 % against 89-97 % (the 3D PPO+SMDP high level learns little on its own).
+
     The paper's two options plus Move to Configuration (``OptionsConfig.configuration_option``).
     """
     config = quick_preset(algo, "2d")
     env = replace(config.env, difficulty=6, max_steps=None)
     curriculum = CurriculumConfig(levels=(0, 6), promote_at=0.8, window=40, min_episodes=40)
     ppo = replace(config.ppo, learning_rate=3e-4, batch_size=64 if algo in SMDP_ALGOS else config.ppo.batch_size)
+    hybrid = replace(config.hybrid, train_low_level="option") if algo == "ppo-smdp-mpc" and stage == "2d" \
+        else config.hybrid
     return replace(config, stage=stage, total_timesteps=STANDARD_TIMESTEPS[stage], env=env, curriculum=curriculum,
                    n_steps=64 if algo in SMDP_ALGOS else config.n_steps, ppo=ppo, eval_every=50_000,
-                   preset="standard")
+                   hybrid=hybrid, preset="standard")
 
 
 PRESETS = {"paper": paper_preset, "quick": quick_preset, "standard": standard_preset}

@@ -49,7 +49,7 @@ def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
         return env
     env = ArmReachEnv(config.stage, config.env, scenarios=scenarios)
     if config.smdp:
-        env = OptionsWrapper(env, options_for(config))
+        env = OptionsWrapper(env, options_for(config, training=True))
     return env
 
 
@@ -57,12 +57,17 @@ def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
 LOW_LEVELS = {"ppo-smdp-mpc": "shared.control.hybrid:HybridLowLevel"}
 
 
-def options_for(config: TrainConfig) -> OptionsConfig:
+def options_for(config: TrainConfig, training: bool = False) -> OptionsConfig:
     """The options config with eq. (6)'s gamma tied to PPO's, and the MPC low level for ppo-smdp-mpc.
 
-    The hybrid's module (and with it cvxpy) is imported only when a run uses it.
+    ``training=True`` (the training envs) gives a ppo-smdp-mpc run whose
+    ``hybrid.train_low_level`` is "option" the options' P-control instead: its high
+    level trains as PPO+SMDP does and the MPC executes it everywhere else. The
+    hybrid's module (and with it cvxpy) is imported only when a run uses it.
     """
     entry = LOW_LEVELS.get(config.algo)
+    if training and entry and config.hybrid.train_low_level == "option":
+        entry = None
     low_level = resolve(entry)(config.hybrid) if entry else None
     return replace(config.options, gamma=config.ppo.gamma, low_level=low_level)
 
