@@ -201,8 +201,9 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
       change of configuration round a wall takes 80-250 steps before the reach;
     * learning rate 3e-4 (the paper's) in both stages: with 1e-3 the 3D quick
       preset's notes measured flat PPO collapsing once obstacles appear;
-    * 200k steps in 2D and 100k in 3D: what fits in the issue's wall-clock
-      budget on the 2-core machine for the hybrid (its MPC solve is most of a step);
+    * 200k steps in 2D and 100k in 3D: well inside 20 / 60 minutes per seed on the 2-core machine
+      for the hybrid, whose 3D MPC solve is most of a training step (measured: 207-228 s of
+      ``time_s`` per 3D seed; 47-50 s per 2D seed, whose high level trains without the MPC);
     * options agents collect 64 decisions per env copy per update (minibatch 64): a Move to
       Configuration runs up to 200 steps, so 512 decisions were ~28k steps and 200k steps only seven
       updates; 64 give about 50.
