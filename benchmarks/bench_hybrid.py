@@ -1,14 +1,15 @@
 """Training throughput of PPO+SMDP+MPC against PPO+SMDP, interleaved in one run.
 
-    arl bench hybrid --stage 2d [--steps 8000] [--repeats 2]
+    arl bench hybrid --stage 2d [--steps 8000] [--repeats 2] [--preset quick|standard]
 
-Both train from scratch with the ``quick`` preset (no evaluation, no
+Both train from scratch with the ``quick`` preset (or ``--preset``; no evaluation, no
 checkpoints but the last) for the same requested number of env steps; the two
 are alternated so the machine's noise hits both alike. The figure is env steps
 *trained* (the run's progress.csv, last ``timesteps``) per second of the whole
 training loop (rollout with the MPC in it, plus PPO updates), so a loop that
 overshoots or stops short of the request is not credited for steps it did not
-train.
+train. The 2D ``standard`` hybrid trains its high level on the options' P-control
+(``hybrid.train_low_level = "option"``), so its training runs no MPC and the ratio is about 1.
 """
 
 from __future__ import annotations
@@ -21,16 +22,23 @@ import time
 from dataclasses import replace
 
 from shared.runs.config import make_preset
+from shared.runs.registry import PRESET_NAMES
 from shared.runs.training import train
 from shared.viz.curves import read_progress
 
 
-def run(stage: str = "2d", steps: int = 8000, repeats: int = 2) -> dict:
+def run(stage: str = "2d", steps: int = 8000, repeats: int = 2, preset: str = "quick") -> dict:
     rates: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
     trained: dict[str, list[int]] = {algo: [] for algo in rates}
+    for algo in rates:  # warm-up, untimed: one-time imports (torch's optimiser pulls in torch._dynamo, ~1.4 s;
+        # cvxpy for the MPC) would otherwise be charged to whichever run comes first
+        cfg = replace(make_preset(preset, algo, stage), total_timesteps=64, n_steps=16, eval_episodes=0,
+                      checkpoint_every=10**12)
+        with tempfile.TemporaryDirectory() as tmp:
+            train(cfg, f"{tmp}/run", progress=False)
     for r in range(repeats):
         for algo in rates:
-            cfg = replace(make_preset("quick", algo, stage), total_timesteps=steps, eval_episodes=0,
+            cfg = replace(make_preset(preset, algo, stage), total_timesteps=steps, eval_episodes=0,
                           checkpoint_every=10**12, seed=r)
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
@@ -39,7 +47,7 @@ def run(stage: str = "2d", steps: int = 8000, repeats: int = 2) -> dict:
                 n = int(read_progress(f"{tmp}/run")["timesteps"][-1])  # counted, not requested
             trained[algo].append(n)
             rates[algo].append(n / elapsed)
-    out = {"stage": stage, "steps": steps, "repeats": repeats}
+    out = {"stage": stage, "steps": steps, "repeats": repeats, "preset": preset}
     for algo, rs in rates.items():
         out[f"{algo}_steps_trained"] = trained[algo]
         out[f"{algo}_steps_per_s"] = statistics.median(rs)
@@ -52,10 +60,11 @@ def main(argv=None) -> dict:
     parser.add_argument("--stage", default="2d")
     parser.add_argument("--steps", type=int, default=8000)
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--preset", default="quick", choices=PRESET_NAMES)
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    out = run(args.stage, args.steps, args.repeats)
-    print(f"stage {out['stage']}, {out['steps']} steps requested x {out['repeats']} (median):")
+    out = run(args.stage, args.steps, args.repeats, args.preset)
+    print(f"stage {out['stage']}, preset {out['preset']}, {out['steps']} steps requested x {out['repeats']} (median):")
     print(f"  ppo-smdp      {out['ppo-smdp_steps_per_s']:8.0f} env steps/s  "
           f"(trained {', '.join(map(str, out['ppo-smdp_steps_trained']))} steps)")
     print(f"  ppo-smdp-mpc  {out['ppo-smdp-mpc_steps_per_s']:8.0f} env steps/s  "
