@@ -27,19 +27,21 @@ from shared.runs.training import train
 from shared.viz.curves import read_progress
 
 
+def _config(preset: str, algo: str, stage: str, **fields):
+    """The preset's run with no evaluation and no checkpoint but the last, ``fields`` overridden."""
+    return replace(make_preset(preset, algo, stage), eval_episodes=0, checkpoint_every=10**12, **fields)
+
+
 def run(stage: str = "2d", steps: int = 8000, repeats: int = 2, preset: str = "quick") -> dict:
     rates: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
     trained: dict[str, list[int]] = {algo: [] for algo in rates}
     for algo in rates:  # warm-up, untimed: one-time imports (torch's optimiser pulls in torch._dynamo, ~1.4 s;
         # cvxpy for the MPC) would otherwise be charged to whichever run comes first
-        cfg = replace(make_preset(preset, algo, stage), total_timesteps=64, n_steps=16, eval_episodes=0,
-                      checkpoint_every=10**12)
         with tempfile.TemporaryDirectory() as tmp:
-            train(cfg, f"{tmp}/run", progress=False)
+            train(_config(preset, algo, stage, total_timesteps=64, n_steps=16), f"{tmp}/run", progress=False)
     for r in range(repeats):
         for algo in rates:
-            cfg = replace(make_preset(preset, algo, stage), total_timesteps=steps, eval_episodes=0,
-                          checkpoint_every=10**12, seed=r)
+            cfg = _config(preset, algo, stage, total_timesteps=steps, seed=r)
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.perf_counter()
                 train(cfg, f"{tmp}/run", progress=False)

@@ -186,6 +186,8 @@ def quick_preset_3d(algo: str = "ppo") -> TrainConfig:
 
 #: the standard preset's training steps per stage
 STANDARD_TIMESTEPS = {"2d": 200_000, "3d": 100_000}
+#: what executes the hybrid's options while its high level trains, per stage (``HybridConfig.train_low_level``)
+STANDARD_TRAIN_LOW_LEVEL = {"2d": "option", "3d": "mpc"}
 
 
 def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
@@ -206,8 +208,7 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
       ``time_s`` per 3D seed; 47-50 s per 2D seed, whose high level trains without the MPC);
     * options agents collect 64 decisions per env copy per update (minibatch 64): a Move to
       Configuration runs up to 200 steps, so 512 decisions were ~28k steps and 200k steps only seven
-      updates; 64 give about 50.
-
+      updates; 64 give about 50;
     * in 2D the hybrid's high level trains with the options' P-control under it and the whole-arm MPC
       executes it afterwards (``hybrid.train_low_level = "option"``); in 3D the MPC is in the training
       loop (``"mpc"``). Measured on the tuning suites, seeds 0-2: in 2D 96.7-98.3 % success against
@@ -221,8 +222,8 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     env = replace(config.env, difficulty=6, max_steps=None)
     curriculum = CurriculumConfig(levels=(0, 6), promote_at=0.8, window=40, min_episodes=40)
     ppo = replace(config.ppo, learning_rate=3e-4, batch_size=64 if algo in SMDP_ALGOS else config.ppo.batch_size)
-    hybrid = replace(config.hybrid, train_low_level="option") if algo == "ppo-smdp-mpc" and stage == "2d" \
-        else config.hybrid
+    hybrid = (replace(config.hybrid, train_low_level=STANDARD_TRAIN_LOW_LEVEL[stage]) if algo == "ppo-smdp-mpc"
+              else config.hybrid)
     return replace(config, stage=stage, total_timesteps=STANDARD_TIMESTEPS[stage], env=env, curriculum=curriculum,
                    n_steps=64 if algo in SMDP_ALGOS else config.n_steps, ppo=ppo, eval_every=50_000,
                    hybrid=hybrid, preset="standard")

@@ -60,9 +60,9 @@ LOW_LEVELS = {"ppo-smdp-mpc": "shared.control.hybrid:HybridLowLevel"}
 def options_for(config: TrainConfig, training: bool = False) -> OptionsConfig:
     """The options config with eq. (6)'s gamma tied to PPO's, and the MPC low level for ppo-smdp-mpc.
 
-    ``training=True`` (the training envs) gives a ppo-smdp-mpc run whose
-    ``hybrid.train_low_level`` is "option" the options' P-control instead: its high
-    level trains as PPO+SMDP does and the MPC executes it everywhere else. The
+    ``training=True`` (the training envs): a ppo-smdp-mpc run whose
+    ``hybrid.train_low_level`` is "option" gets the options' P-control instead, so its
+    high level trains as PPO+SMDP does; the MPC executes it everywhere else. The
     hybrid's module (and with it cvxpy) is imported only when a run uses it.
     """
     entry = LOW_LEVELS.get(config.algo)
