@@ -7,6 +7,7 @@ import pytest
 from shared.control.arm_mpc import ArmMPC, ParametricOSQP, braking_joint_rates
 from shared.control.config import MPCConfig
 from shared.control.hybrid import EnvMPC, _pair_count
+from shared.errors import ToolkitError
 from shared.task.env import ArmReachEnv
 from shared.task.scenario import ObstacleSpec, Scenario
 from shared.world.contract import LinkDistances, ObstacleState
@@ -74,7 +75,7 @@ def test_mpc_alone_dodges_an_obstacle_on_collision_course_where_hold_collides(st
     env.close()
 
 
-def test_problem_is_dpp_and_built_once(env2d):
+def test_problem_is_dpp_and_built_once(env2d, monkeypatch):
     mpc = arm_mpc_for(env2d)
     assert mpc.problem.is_dpp() and mpc.problem.is_dpp("dcp", quad_form_dpp="qp")
     env2d.reset(options={"scenario": collision_course("2d")})
@@ -83,7 +84,7 @@ def test_problem_is_dpp_and_built_once(env2d):
     def no_canonicalisation(*args, **kwargs):  # the fast path never goes through problem.solve
         raise AssertionError("problem.solve called")
 
-    mpc.problem.solve = no_canonicalisation
+    monkeypatch.setattr(mpc.problem, "solve", no_canonicalisation)
     problem, solver = mpc.problem, mpc.fast.solver
     for _ in range(3):
         result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal,
@@ -192,3 +193,111 @@ def test_rates_respect_joint_rate_and_ee_speed_limits(env2d):
                            world.obstacles, world.link_distances)
         assert np.all(np.abs(result.joint_rates) <= 0.5 + 1e-6)
         assert np.linalg.norm(world.ee_jacobian() @ result.joint_rates) <= mpc.config.speed_limit + 1e-3
+
+
+def _solve_at(mpc, env, **kwargs):
+    world = env.world
+    return mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env.goal, world.obstacles,
+                     world.link_distances, **kwargs)
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_a_controller_built_like_an_earlier_one_shares_its_canonicalisation_and_solves_the_same(stage, monkeypatch):
+    from shared.control import arm_mpc
+
+    env = ArmReachEnv(stage)
+    env.reset(options={"scenario": collision_course(stage, distance=0.2)})
+    monkeypatch.setattr(arm_mpc, "_PROBLEMS", {})
+    fresh = arm_mpc_for(env)
+    again = arm_mpc_for(env)
+    assert again.problem is fresh.problem and again.fast is not fresh.fast
+    assert again.fast.solver is not fresh.fast.solver and again.fast.theta is not fresh.fast.theta
+    monkeypatch.setattr(arm_mpc, "_PROBLEMS", {})
+    unshared = arm_mpc_for(env)
+    assert unshared.problem is not fresh.problem
+    for _ in range(3):   # the same answers, step after step (warm starts included), as a newly built one
+        a, b, c = _solve_at(fresh, env), _solve_at(again, env), _solve_at(unshared, env)
+        np.testing.assert_array_equal(a.joint_rates, b.joint_rates)
+        np.testing.assert_array_equal(a.joint_rates, c.joint_rates)
+        env.command_joint_rates(a.joint_rates)
+        env.step(env.action_from_command(a.ee_velocity))
+    env.close()
+
+
+def test_free_space_plan_is_followed_between_solves_and_every_step_is_solved_near_an_obstacle(env2d):
+    far = Scenario("far", "2d", (0.2, 1.1), start_joints=(0.3, 1.0, 0.8), max_steps=50,
+                   obstacles=(ObstacleSpec((-1.2, -1.2), 0.05, (0.0, 0.0)),))
+    env2d.reset(options={"scenario": far})
+    world = env2d.world
+    assert world.clearance() > 0.5
+    mpc = arm_mpc_for(env2d, free_replan_every=4)
+    statuses = []
+    for _ in range(8):
+        result = _solve_at(mpc, env2d, clearance=world.clearance(), target=env2d.goal)
+        statuses.append(result.status)
+        if result.status == "solved":
+            plan = mpc.planned_rates().copy()
+            solved_at = len(statuses) - 1
+        else:   # a followed step executes the plan's next rates, within the rate and EE speed limits
+            planned = plan[len(statuses) - 1 - solved_at]
+            assert np.all(np.abs(result.joint_rates) <= mpc.rate_limits + 1e-12)
+            assert np.linalg.norm(world.ee_jacobian() @ result.joint_rates) <= mpc.config.speed_limit + 1e-9
+            assert np.dot(result.joint_rates, planned) > 0.0
+        env2d.command_joint_rates(result.joint_rates)
+        env2d.step(env2d.action_from_command(result.ee_velocity))
+    assert statuses == ["solved"] + ["followed_plan"] * 3 + ["solved"] + ["followed_plan"] * 3
+    assert mpc.plan_steps == 6 and mpc.steps == 2
+    # without the clearance (or the target) every call solves, as does a changed target
+    mpc.reseed(world.joint_velocities)
+    assert [_solve_at(mpc, env2d).status for _ in range(3)] == ["solved"] * 3
+    _solve_at(mpc, env2d, clearance=world.clearance(), target=env2d.goal)
+    assert _solve_at(mpc, env2d, clearance=world.clearance(), target=env2d.goal + 0.01).status == "solved"
+    # near an obstacle (within influence distance): every step solves
+    env2d.reset(options={"scenario": collision_course("2d", distance=0.2)})
+    near = arm_mpc_for(env2d, free_replan_every=4)
+    for _ in range(3):
+        result = _solve_at(near, env2d, clearance=env2d.world.clearance(), target=env2d.goal)
+        assert result.status == "solved" and near.obstacle_near
+    assert near.plan_steps == 0
+
+
+def test_free_replan_settings_are_checked_and_training_alone_uses_the_hybrids_setting():
+    from dataclasses import replace
+
+    from shared.control.config import HybridConfig
+    from shared.errors import ToolkitError
+    from shared.runs.config import make_preset
+    from shared.runs.vector_env import options_for
+
+    with pytest.raises(ToolkitError, match="free_replan_every"):
+        MPCConfig(free_replan_every=0)
+    with pytest.raises(ToolkitError, match="free_plan_tolerance"):
+        MPCConfig(free_plan_tolerance=0.0)
+    with pytest.raises(ToolkitError, match="train_free_replan_every"):
+        HybridConfig(train_free_replan_every=0)
+    config = make_preset("quick", "ppo-smdp-mpc", "3d")
+    config = replace(config, hybrid=replace(config.hybrid, train_low_level="mpc", train_free_replan_every=7))
+    assert options_for(config, training=True).low_level.config.mpc.free_replan_every == 7
+    assert options_for(config, training=False).low_level.config.mpc.free_replan_every == 1
+
+
+def test_with_a_follow_clearance_a_plan_near_an_obstacle_is_followed_while_it_moves_as_predicted(env2d):
+    env2d.reset(options={"scenario": collision_course("2d", distance=0.35)})
+    world = env2d.world
+    assert 0.1 < world.clearance() < 0.3
+    mpc = arm_mpc_for(env2d, free_replan_every=4, follow_clearance=0.1)
+
+    def step(obstacles=None):
+        result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal,
+                           world.obstacles if obstacles is None else obstacles, world.link_distances,
+                           clearance=world.clearance(), target=env2d.goal)
+        env2d.command_joint_rates(result.joint_rates)
+        env2d.step(env2d.action_from_command(result.ee_velocity))
+        return result.status
+
+    assert step() == "solved" and mpc.obstacle_near
+    assert step() == "followed_plan"
+    now = world.obstacles   # the ball changes its velocity: the plan's prediction is wrong, solve again
+    assert step(ObstacleState(now.positions, 2.0 * now.velocities, now.radii)) == "solved"
+    with pytest.raises(ToolkitError, match="follow_clearance"):
+        MPCConfig(follow_clearance=0.01)

@@ -71,6 +71,25 @@ Pseudocode of one control step (``ArmMPC.solve``)
     4. command = qdot_0 (clipped to the rate limits); on any failure the arm
        brakes and backs its nearest links away (``braking_joint_rates``)
 
+With ``free_replan_every`` = k > 1 (an event-triggered MPC, used while a
+hybrid's high level trains: ``HybridConfig.train_free_replan_every``), a
+solve in free space -- no obstacle within ``influence_distance`` of any link
+anywhere along the horizon, nor at the measured clearance -- leaves its plan
+to be followed: the next k - 1 steps (at most H - 1) execute qdot_1, qdot_2,
+... without solving, each scaled into the EE speed limit at the current J (the
+QP bounds it on the executed step only), for as long as the target is the
+same, the measured clearance stays beyond ``influence_distance`` and every
+joint is within ``free_plan_tolerance`` of where the plan put it; any
+failure, a reseed or a fallback solves again. Near an obstacle it solves every
+step. Measured in training (``arl bench hybrid``): about 70 % of the hybrid's
+MPC steps are in free space early in a quick run, and k = 10 solves on about a
+third of the steps.
+
+Building a controller canonicalises its problem (0.2-0.3 s); a controller
+built with the same config, sizes and limits as one before shares that work
+(``_PROBLEMS``, :meth:`ParametricOSQP.clone`) and gets its own OSQP workspace,
+so it solves exactly as a newly built one would (tested).
+
 The fast path: how eq. (7) stays CVXPY and costs what OSQP costs
 ----------------------------------------------------------------
 The problem is written once in CVXPY with ``cp.Parameter`` s and is DPP, so
@@ -134,9 +153,10 @@ generation with CVXPY" (CVXPYgen, 2022).
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 
 import cvxpy as cp
 import numpy as np
@@ -160,6 +180,14 @@ _SLACK_CURVATURE = 1e-2
 _ESCAPE_BAND = 0.05
 #: ... at up to this speed (m/s) along the pair's normal
 _ESCAPE_SPEED = 0.3
+
+
+#: controllers built so far, by :meth:`ArmMPC._problem_key`: (problem, its variables and parameters, fast path)
+_PROBLEMS: dict[tuple, tuple] = {}
+_PROBLEM_CACHE_SIZE = 16
+#: the CVXPY objects of the problem an ArmMPC keeps as attributes
+_PROBLEM_HANDLES = ("rate_variable", "rates", "offsets", "weighted_slack", "jacobian", "reference_offset",
+                    "previous_rates", "room_low", "room_high", "speed_map", "gradients", "rhs")
 
 
 # -- the fast path ------------------------------------------------------------------------------
@@ -296,17 +324,31 @@ class ParametricOSQP:
         self._map = sp.csr_matrix(sp.vstack(blocks))
         self._cuts = [slice(start, end) for start, end in zip(np.r_[0, ends[:-1]], ends)]
 
-        px, ax, q, lower, upper_bound = self._data()
         self.settings = dict(verbose=False, **settings)
+        self._initial_theta = self.theta.copy()
+        self._setup_solver()
+
+    def _setup_solver(self) -> None:
+        """A new OSQP workspace on the data at the initial theta (the parameters' values at construction)."""
+        self.theta = self._initial_theta.copy()
+        px, ax, q, lower, upper_bound = self._data()
         self.solver = osqp.OSQP()
         self.solver.setup(_csc32(self._with(self.p_pattern, px)), q, _csc32(self._with(self.a_pattern, ax)),
                           lower, upper_bound, **self.settings)
         self.status = "unsolved"
-        self.x = np.zeros(n_var)
-        self.y = np.zeros(n_con)
+        self.x = np.zeros(self.n_var)
+        self.y = np.zeros(self.n_con)
         self.iterations = 0
         self.update_ms = 0.0
         self.solve_ms = 0.0
+
+    def clone(self) -> ParametricOSQP:
+        """A second solver of the same problem, as if newly built: the canonical maps shared (they are
+        read-only), its own theta, OSQP workspace and solution. Costs one OSQP setup, not the
+        canonicalisation (a few ms against 0.2-0.3 s)."""
+        twin = copy.copy(self)
+        twin._setup_solver()
+        return twin
 
     @staticmethod
     def _with(pattern: sp.csc_matrix, data: np.ndarray) -> sp.csc_matrix:
@@ -551,23 +593,58 @@ class ArmMPC:
         self._gradients = np.zeros((self.horizon, self.pairs, n_joints))
         self._rhs = np.zeros((self.horizon, self.pairs))
         self._owner = np.zeros(self.pairs, dtype=int)
-        self.problem = self._build_problem()
-        if not (self.problem.is_dpp() and self.problem.is_dpp("dcp", quad_form_dpp="qp")):
-            raise RuntimeError("the arm MPC problem is not DPP; every solve would re-canonicalise it")
-        self.fast = ParametricOSQP(
-            self.problem, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
-            polishing=cfg.polishing, warm_starting=cfg.warm_start, check_dualgap=cfg.check_dualgap,
-            adaptive_rho_interval=cfg.adaptive_rho_interval,
-        )
+        self._adopt_problem()
         self.steps = 0
         self.fallbacks = 0
         self.solve_times_ms: list[float] = []
         self.iteration_log: list[int] = []
         self.last_error: str | None = None
         self.last_rows: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        #: control steps that followed a free-space plan without solving (``free_replan_every``)
+        self.plan_steps = 0
+        #: whether the last distance query found an obstacle (the floor aside) within influence distance
+        self.obstacle_near = False
         self.reset()
 
     # -- construction ------------------------------------------------------------------------
+    def _problem_key(self) -> tuple:
+        """Everything the problem and its OSQP settings are built from (the config, sizes, rate limits)."""
+        return (astuple(self.config), self.n, self.dim, self.track, self.pairs,
+                self.rate_limits.tobytes(), self.speed_rows.tobytes(), self.terminal_weight)
+
+    def _adopt_problem(self) -> None:
+        """Build the DPP problem and its fast path, or share those of an identical controller built before.
+
+        Canonicalising for OSQP costs 0.2-0.3 s per controller; a training run
+        builds one per env copy and option kind, an evaluation one per episode
+        batch, all alike. The cache holds the CVXPY problem (its variables and
+        parameters are only keys into theta) and the canonical maps; every
+        controller gets its own OSQP workspace (:meth:`ParametricOSQP.clone`),
+        so it solves exactly as a newly built one would.
+        """
+        key = self._problem_key()
+        shared = _PROBLEMS.get(key)
+        if shared is None:
+            cfg = self.config
+            problem = self._build_problem()
+            if not (problem.is_dpp() and problem.is_dpp("dcp", quad_form_dpp="qp")):
+                raise RuntimeError("the arm MPC problem is not DPP; every solve would re-canonicalise it")
+            fast = ParametricOSQP(
+                problem, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
+                polishing=cfg.polishing, warm_starting=cfg.warm_start, check_dualgap=cfg.check_dualgap,
+                adaptive_rho_interval=cfg.adaptive_rho_interval,
+            )
+            handles = {name: getattr(self, name) for name in _PROBLEM_HANDLES}
+            if len(_PROBLEMS) >= _PROBLEM_CACHE_SIZE:
+                _PROBLEMS.pop(next(iter(_PROBLEMS)))
+            _PROBLEMS[key] = shared = (problem, handles, fast)
+            self.problem, self.fast = problem, fast.clone()
+        else:
+            problem, handles, fast = shared
+            for name, value in handles.items():
+                setattr(self, name, value)
+            self.problem, self.fast = problem, fast.clone()
+
     def _build_problem(self) -> cp.Problem:
         cfg, n, dim, h, m = self.config, self.n, self.track_dim, self.horizon, self.pairs
         # the rates are one flat variable, step by step, so that the effort and smoothness form
@@ -631,6 +708,7 @@ class ArmMPC:
         rates = np.asarray(joint_velocities, dtype=float).reshape(-1)
         self._applied = np.where(np.isfinite(rates), np.clip(rates, -self.rate_limits, self.rate_limits), 0.0)
         self._slots: dict[int, int] = {}
+        self._free_plan = None
         self.fast.reset_warm_start()
 
     @property
@@ -651,6 +729,7 @@ class ArmMPC:
         gradients.fill(0.0)
         rhs.fill(_INACTIVE_RHS)
         owner.fill(-2)
+        self.obstacle_near = False
         if found[0].count == 0:
             return gradients, rhs, owner
         pair_obstacle = found[0].obstacle
@@ -668,6 +747,7 @@ class ArmMPC:
                         - self._steps_from_query[:, None] * along[self._block_of_step])
         closest = distance.min(axis=0)
         candidates = np.flatnonzero(closest <= cfg.influence_distance)
+        self.obstacle_near = bool((pair_obstacle[candidates] >= 0).any())
         candidates = _drop_shared_points(candidates, found[0], closest)
         slots = self._assign_slots(candidates, closest)
         if len(slots):
@@ -707,6 +787,7 @@ class ArmMPC:
                 distances = None
         rates = braking_joint_rates(distances, obstacles, self.config.obstacle_margin, self.rate_limits)
         self._applied = rates.copy()
+        self._free_plan = None
         self.fast.reset_warm_start()
         self.fallbacks += 1
         ee_velocity = jacobian @ rates if np.all(np.isfinite(jacobian)) else np.zeros(self.track_dim)
@@ -724,13 +805,69 @@ class ArmMPC:
         self.solve_times_ms.append(result.solve_ms)
         return result
 
+    def _speed_scale(self, rates: np.ndarray, jacobian: np.ndarray) -> np.ndarray:
+        """Per row of ``rates`` (k, n): the factor <= 1 that keeps the tracked point within the speed limit."""
+        speed = np.abs(rates @ (self.speed_rows @ jacobian).T).max(axis=1) / self.config.speed_limit
+        return 1.0 / np.maximum(speed, 1.0)
+
+    def _free_space_plan(self, rates_plan, joints, jacobian, target, obstacles: ObstacleState) -> dict:
+        """The plan the next free steps may follow: its rates within the rate limits and, on every step (the
+        QP bounds the EE speed on the executed step only), within the speed limit at J; its joints."""
+        rates = np.clip(rates_plan, -self.rate_limits, self.rate_limits)
+        rates = rates * self._speed_scale(rates, jacobian)[:, None]
+        planned = joints[None] + self.config.dt * np.vstack([np.zeros((1, self.n)), np.cumsum(rates, axis=0)])
+        return {"age": 0, "target": np.array(target, dtype=float, copy=True), "rates": rates, "joints": planned,
+                "velocities": obstacles.velocities.copy()}
+
+    @property
+    def _follow_clearance(self) -> float:
+        cfg = self.config
+        return cfg.influence_distance if cfg.follow_clearance is None else cfg.follow_clearance
+
+    def _follow_free_plan(self, joints, ee, jacobian, target, clearance, obstacles) -> ArmMPCResult | None:
+        """The next joint rates of the last plan left to follow, or None if this step must be solved.
+
+        Followed while every condition of ``free_replan_every`` holds: fewer steps
+        since the solve than ``free_replan_every`` (and the horizon), the same
+        target, the measured clearance beyond ``follow_clearance``, the obstacles
+        moving as predicted (the velocities the plan assumed) and every joint
+        within ``free_plan_tolerance`` of where the plan put it.
+        """
+        plan = self._free_plan
+        if plan is None:
+            return None
+        cfg = self.config
+        age = plan["age"] + 1
+        if (age >= min(cfg.free_replan_every, self.horizon) or clearance is None
+                or not clearance > self._follow_clearance or target is None
+                or not np.array_equal(target, plan["target"])
+                or obstacles is None or not np.array_equal(obstacles.velocities, plan["velocities"])
+                or not np.all(np.abs(joints - plan["joints"][age]) <= cfg.free_plan_tolerance)):
+            self._free_plan = None
+            return None
+        plan["age"] = age
+        rates = plan["rates"][age] * self._speed_scale(plan["rates"][age][None], jacobian)[0]
+        self._applied = rates.copy()
+        self.plan_steps += 1
+        ahead = np.zeros((self.horizon + 1, self.n))
+        ahead[1:self.horizon + 1 - age] = self.config.dt * np.cumsum(plan["rates"][age:], axis=0)
+        ahead[self.horizon + 1 - age:] = ahead[self.horizon - age]
+        return ArmMPCResult(rates, jacobian @ rates, "followed_plan", 0.0, False, 0, 0.0,
+                            ee[None] + ahead @ jacobian.T, joints[None] + ahead)
+
     def solve(self, joints, ee_position, ee_jacobian, reference, obstacles: ObstacleState | None,
-              link_distances: Callable[..., LinkDistances]) -> ArmMPCResult:
+              link_distances: Callable[..., LinkDistances], clearance: float | None = None,
+              target=None) -> ArmMPCResult:
         """Plan the joint rates over the horizon from the measured joints and return the first.
 
         joints (n,) rad; ee_position, reference (dim,) m; ee_jacobian (dim, n);
         obstacles: the current obstacle state (positions, velocities, radii), or None;
         link_distances(obstacles) -> LinkDistances at the current joints.
+        With ``free_replan_every`` > 1, ``clearance`` (the world's measured arm-obstacle
+        distance now) and ``target`` (what the reference is heading for: the reference
+        itself, or a joint target the reference is a carrot toward) let a free-space
+        plan be followed without solving (status "followed_plan", ``plan_steps``);
+        without them every call solves.
         Shape errors raise ValueError; a failed solve or non-finite input never
         raises: the result carries the braking fallback and fallback=True.
         """
@@ -743,6 +880,10 @@ class ArmMPC:
         if joints.shape != (n,) or ee.shape != (dim,) or reference.shape != (dim,) or jacobian.shape != (dim, n):
             raise ValueError(f"joints must have shape ({n},), ee_position and reference ({dim},), ee_jacobian "
                              f"({dim}, {n}); got {joints.shape}, {ee.shape}, {reference.shape}, {jacobian.shape}")
+        if self._free_plan is not None:
+            followed = self._follow_free_plan(joints, ee, jacobian, target, clearance, obstacles)
+            if followed is not None:
+                return followed
         if obstacles is None:
             obstacles = ObstacleState(np.zeros((0, self.dim)), np.zeros((0, self.dim)), np.zeros(0))
         # one sum per array: NaN or inf anywhere makes it non-finite
@@ -782,6 +923,11 @@ class ArmMPC:
             return self._fallback("invalid_solution", start, joints, ee, jacobian, obstacles, link_distances)
         self._applied = rates.copy()
         sigma = np.maximum(fast.value(self.weighted_slack), 0.0) / self.config.slack_penalty
+        if (self.config.free_replan_every > 1 and target is not None and clearance is not None
+                and clearance > self._follow_clearance and float(sigma.sum()) <= 1e-9
+                and (self.config.follow_clearance is not None or not self.obstacle_near)):
+            # the next steps may follow this plan (rates clipped as the first one is)
+            self._free_plan = self._free_space_plan(rates_plan, joints, jacobian, target, obstacles)
         gap = (gradients * offsets[:, None, :]).sum(axis=2) + sigma[None] - rhs
         tight = ((gap <= self.config.active_tol).any(axis=0)) & (owner > -2)
         plan = np.zeros((self.horizon + 1, n))

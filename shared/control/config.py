@@ -82,6 +82,20 @@ class MPCConfig:
     the distance constraints (measured: with the whole target as reference the links cut into a wall)"""
     influence_distance: float = 0.3
     """arm model only: pairs farther apart than this (m) at the query get no constraint"""
+    free_replan_every: int = 1
+    """arm model only: in free space -- no obstacle within ``influence_distance`` of any link along the
+    plan, nor at the current step -- solve only every this many control steps and execute the plan's
+    next joint rates in between (an event-triggered MPC: same target, the arm on its planned joints
+    within ``free_plan_tolerance``); near an obstacle, or as soon as any condition fails, it solves
+    every step. 1 (default) solves every step everywhere."""
+    follow_clearance: float | None = None
+    """arm model, ``free_replan_every`` > 1 only: a plan is followed without solving only while the measured
+    arm-obstacle clearance exceeds this (m), the obstacles keep the velocities the plan predicted them
+    with and the plan needed no slack; None: ``influence_distance``, and no obstacle within it anywhere
+    along the plan (free space only)"""
+    free_plan_tolerance: float = 0.02
+    """arm model, ``free_replan_every`` > 1 only: largest deviation (rad) of a joint from the plan for
+    the plan to be followed without solving"""
     solver: str = "OSQP"
     """point model: the QP solver behind cvxpy, "OSQP" (warm-started) or "CLARABEL"; the arm model
     always uses OSQP through its in-place update (the arm_mpc module docstring says why)"""
@@ -113,9 +127,14 @@ class MPCConfig:
         require(str(self.solver).upper() in SOLVERS, "solver",
                 f"must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
         require(self.horizon >= 1, "horizon", f"must be at least 1 control step, got {self.horizon}")
-        for name in ("dt", "speed_limit", "accel_limit", "slack_penalty", "eps_abs", "eps_rel", "joint_target_step"):
+        for name in ("dt", "speed_limit", "accel_limit", "slack_penalty", "eps_abs", "eps_rel", "joint_target_step",
+                     "free_plan_tolerance"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        if self.follow_clearance is not None:
+            require(math.isfinite(self.follow_clearance) and self.follow_clearance >= self.obstacle_margin,
+                    "follow_clearance", f"must be >= obstacle_margin ({self.obstacle_margin} m) or null, "
+                    f"got {self.follow_clearance}")
         if self.joint_rate_limit is not None:
             require(math.isfinite(self.joint_rate_limit) and self.joint_rate_limit > 0, "joint_rate_limit",
                     f"must be > 0 rad/s (or null for the world's limits), got {self.joint_rate_limit}")
@@ -123,7 +142,8 @@ class MPCConfig:
                      "influence_distance"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
-        for name in ("max_obstacles", "link_pairs", "relinearise_every", "max_iter", "adaptive_rho_interval"):
+        for name in ("max_obstacles", "link_pairs", "relinearise_every", "max_iter", "adaptive_rho_interval",
+                     "free_replan_every"):
             value = getattr(self, name)
             require(value >= 1, name, f"must be at least 1, got {value}")
 
@@ -162,7 +182,14 @@ class HybridConfig:
     settles for waypoints; trained with P-control, a wrong waypoint crashes, and the policy learns to
     change configuration (measured in ``checkpoints/README.md``)."""
 
+    train_free_replan_every: int = 1
+    """``MPCConfig.free_replan_every`` of the MPC while the high level trains with it in the loop
+    (``train_low_level = "mpc"``): a free-space plan is followed this many steps before the next solve;
+    evaluation and use solve every step as ``mpc`` says. 1 solves every step in training too."""
+
     def __post_init__(self):
+        require(self.train_free_replan_every >= 1, "train_free_replan_every",
+                f"must be at least 1 control step, got {self.train_free_replan_every}")
         require(self.mpc_role in MPC_ROLES, "mpc_role",
                 f"must be one of {', '.join(MPC_ROLES)}, got {self.mpc_role!r}")
         require(self.train_low_level in TRAIN_LOW_LEVELS, "train_low_level",

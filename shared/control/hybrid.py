@@ -114,17 +114,27 @@ class EnvMPC:
         self._last_step: tuple | None = None
         self._last_joint_step: tuple | None = None
         self.last = None
+        self._key_at: tuple | None = None
+        self._key_value: tuple | None = None
         self.steps = 0
         self.fallbacks = 0
         self.reseeds = 0
+        self.plan_steps = 0
         self.solve_ms: list[float] = []
 
     @property
     def model(self) -> str:
         return self.base_config.model
 
+    def _cached_env_key(self, env) -> tuple:
+        """:func:`_env_key`, computed once per env and episode (it builds tuples of every limit)."""
+        here = (id(env), id(env.scenario))
+        if self._key_at != here:
+            self._key_at, self._key_value = here, _env_key(env)
+        return self._key_value
+
     def _controller_for(self, env):
-        key = _env_key(env)
+        key = self._cached_env_key(env)
         if self.mpc is None or key != self._key:
             cfg = MPCConfig(**{**asdict(self.base_config), "speed_limit": env.config.speed_limit,
                                "dt": env.world.control_period})
@@ -150,7 +160,7 @@ class EnvMPC:
 
     def _joint_controller_for(self, env, rate: float):
         """The arm MPC tracking a joint target (Move to Configuration), built once per arm and rate."""
-        key = (_env_key(env), rate)
+        key = (self._cached_env_key(env), rate)
         if self.joint_mpc is None or key != self._joint_key:
             from shared.control.arm_mpc import ArmMPC
 
@@ -180,12 +190,10 @@ class EnvMPC:
         norm = float(np.linalg.norm(error))
         step = self.base_config.joint_target_step
         reference = q + (error * (step / norm) if norm > step else error)
-        result = mpc.solve(q, q, np.eye(q.shape[0]), reference, world.obstacles, world.link_distances)
+        result = mpc.solve(q, q, np.eye(q.shape[0]), reference, world.obstacles, world.link_distances,
+                           clearance=world.clearance(), target=target.joints)
         env.command_joint_rates(result.joint_rates)
-        self.last = result
-        self.steps += 1
-        self.fallbacks += int(result.fallback)
-        self.solve_ms.append(result.solve_ms)
+        self._count(result)
         return env.action_from_command(world.ee_jacobian() @ result.joint_rates).astype(np.float32)
 
     def _side_hint(self, env):
@@ -216,7 +224,7 @@ class EnvMPC:
         if self.model == "arm":
             jacobian = world.ee_jacobian()
             result = mpc.solve(world.joint_positions, world.ee_position, jacobian, reference, obstacles,
-                               world.link_distances)
+                               world.link_distances, clearance=world.clearance(), target=reference)
             env.command_joint_rates(result.joint_rates)
             command = result.ee_velocity
         else:
@@ -227,20 +235,30 @@ class EnvMPC:
                                (obstacles.positions, obstacles.velocities, obstacles.radii + inflate),
                                side_hint=self._side_hint(env))
             command = result.command
+        self._count(result)
+        return env.action_from_command(command).astype(np.float32)
+
+    def _count(self, result) -> None:
         self.last = result
         self.steps += 1
         self.fallbacks += int(result.fallback)
-        self.solve_ms.append(result.solve_ms)
-        return env.action_from_command(command).astype(np.float32)
+        if getattr(result, "status", None) == "followed_plan":   # free space, no solve (free_replan_every)
+            self.plan_steps += 1
+        else:
+            self.solve_ms.append(result.solve_ms)
 
     def reset_diagnostics(self) -> None:
-        self.steps, self.fallbacks, self.reseeds, self.solve_ms = 0, 0, 0, []
+        self.steps, self.fallbacks, self.reseeds, self.solve_ms, self.plan_steps = 0, 0, 0, [], 0
 
     def diagnostics(self) -> dict[str, Any]:
-        """``mpc_steps``, ``mpc_solve_ms_median`` and ``mpc_fallbacks`` so far."""
-        return {"mpc_steps": self.steps,
-                "mpc_solve_ms_median": float(np.median(self.solve_ms)) if self.solve_ms else None,
-                "mpc_fallbacks": self.fallbacks}
+        """``mpc_steps`` (steps the MPC acted), ``mpc_solve_ms_median``, ``mpc_fallbacks`` so far, and with
+        ``free_replan_every`` > 1 ``mpc_plan_steps``, the steps that followed a free-space plan unsolved."""
+        out = {"mpc_steps": self.steps,
+               "mpc_solve_ms_median": float(np.median(self.solve_ms)) if self.solve_ms else None,
+               "mpc_fallbacks": self.fallbacks}
+        if self.base_config.free_replan_every > 1:
+            out["mpc_plan_steps"] = self.plan_steps
+        return out
 
 
 def _pair_count(world, max_obstacles: int, dim: int) -> int:

@@ -82,6 +82,7 @@ Stellato et al., "OSQP: an operator splitting solver for quadratic programs".
 
 from __future__ import annotations
 
+import functools
 import itertools
 import time
 import warnings
@@ -168,6 +169,12 @@ def riccati_terminal_weight(
 
 
 def speed_polytope(dim: int, kind: str = "polytope") -> np.ndarray:
+    """:func:`_speed_polytope` (a vertex enumeration, 30 ms in 3D), computed once per shape and copied."""
+    return _speed_polytope(dim, kind).copy()
+
+
+@functools.lru_cache(maxsize=8)
+def _speed_polytope(dim: int, kind: str) -> np.ndarray:
     """Rows D with |D v|_inf <= L implying ||v||_2 <= L ("polytope"), or D = I ("box").
 
     Facet directions: 8 in 2D (a 16-gon), 13 in 3D (axes, face and body
