@@ -433,9 +433,11 @@ def cmd_bench(args, rest: list[str]) -> int:
     names = {"env": "benchmarks.bench_env", "mpc": "benchmarks.bench_mpc",
              "pendulum": "benchmarks.bench_pendulum", "throughput": "benchmarks.bench_throughput",
              "hybrid": "benchmarks.bench_hybrid", "promote": "benchmarks.bench_promote",
-             "options": "benchmarks.bench_options", "sb3": "benchmarks.bench_sb3_defaults"}
-    # "all" is what `make bench` runs: the speed figures (sb3 and options measure learning and reach, minutes each)
-    targets = [n for n in names if n not in ("options", "sb3")] if args.what == "all" else [args.what]
+             "options": "benchmarks.bench_options", "sb3": "benchmarks.bench_sb3_defaults",
+             "cores": "benchmarks.bench_cores"}
+    # "all" is what `make bench` runs: the speed figures (sb3 and options measure learning and reach, minutes
+    # each; cores trains every algorithm in both stages twice over, minutes too)
+    targets = [n for n in names if n not in ("options", "sb3", "cores")] if args.what == "all" else [args.what]
     for what in targets:
         if what not in names:
             raise ToolkitError(f"unknown benchmark {what!r}; known: {', '.join(names)}, all")

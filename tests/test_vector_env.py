@@ -1,10 +1,12 @@
-"""Serial and async vector envs train to the same numbers under the same seed (issue 13)."""
+"""Async env copies (a subprocess each, its own stream of decisions) train reproducibly (issue 13)."""
 
 import csv
 from dataclasses import replace
 
+import numpy as np
 import pytest
 
+from shared.rl.ppo import RewardScaler
 from shared.runs.config import make_preset
 from shared.runs.training import train
 
@@ -16,13 +18,28 @@ def _rows(config, out):
 
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo-smdp"])
-def test_async_env_copies_train_the_same_numbers_as_serial(algo, tmp_path):
-    """Both seed copy i with seed + i and reset a finished copy in the same step, and the SMDP
-    infos (durations, caps) reach the loop the same way, so only the timing columns differ."""
+def test_async_copies_train_the_same_numbers_on_every_run_and_the_exact_budget(algo, tmp_path):
+    """Arrival order depends on timing, the numbers must not: each copy samples from its own stream
+    and everything shared is updated after the rollout in a fixed order (shared/runs/async_copies.py).
+    Serial and async runs of one seed differ by design (different sampling streams, a normaliser
+    frozen during the rollout); both train exactly ``total_timesteps``."""
     # a Move to Configuration decision can run up to 200 steps: 4 decisions per copy per update keep
     # at least two updates inside the budget
     config = replace(make_preset("quick", algo, "2d"), total_timesteps=600 if algo == "ppo" else 1200,
-                     n_steps=128 if algo == "ppo" else 4, num_envs=2, eval_episodes=0, checkpoint_every=0)
+                     n_steps=128 if algo == "ppo" else 4, num_envs=2, eval_episodes=0, checkpoint_every=0,
+                     vector="async")
+    first = _rows(config, tmp_path / "first")
+    second = _rows(config, tmp_path / "second")
+    assert len(first) >= 2 and first == second
+    assert int(first[-1]["timesteps"]) == config.total_timesteps
     serial = _rows(replace(config, vector="serial"), tmp_path / "serial")
-    parallel = _rows(replace(config, vector="async"), tmp_path / "async")
-    assert len(serial) >= 2 and serial == parallel
+    assert int(serial[-1]["timesteps"]) == config.total_timesteps
+    assert serial != first
+
+
+def test_masked_reward_scaling_advances_only_the_copies_given():
+    masked, full = RewardScaler(2, 0.99), RewardScaler(1, 0.99)
+    for reward in (1.0, -2.0, 0.5):
+        out = masked(np.array([reward, 7.0]), np.array([False, True]), np.ones(2), mask=np.array([True, False]))
+        assert out[0] == pytest.approx(full(np.array([reward]), np.array([False]), np.ones(1))[0])
+    assert masked.ret[1] == 0.0 and masked.rms.count == full.rms.count

@@ -236,11 +236,18 @@ class RewardScaler:
         self.ret = np.zeros(num_envs)
         self.gamma = gamma
 
-    def __call__(self, rewards: np.ndarray, dones: np.ndarray, durations: np.ndarray | None = None):
+    def __call__(self, rewards: np.ndarray, dones: np.ndarray, durations: np.ndarray | None = None,
+                 mask: np.ndarray | None = None):
+        """Scaled rewards; with ``mask`` only those copies' returns advance and count (the others'
+        entries of the result are meaningless)."""
         discount = self.gamma if durations is None else self.gamma ** durations
-        self.ret = self.ret * discount + rewards
-        self.rms.update(self.ret)
-        self.ret[dones.astype(bool)] = 0.0
+        if mask is None:
+            self.ret = self.ret * discount + rewards
+            self.rms.update(self.ret)
+        else:
+            self.ret = np.where(mask, self.ret * discount + rewards, self.ret)
+            self.rms.update(self.ret[mask])
+        self.ret[dones.astype(bool) & (True if mask is None else mask)] = 0.0
         return rewards / np.sqrt(self.rms.var + 1e-8)
 
 
@@ -280,12 +287,17 @@ class PPOAgent:
         return cls(policy, cfg, obs_dim, seed)
 
     @torch.inference_mode()
-    def act(self, obs_norm: np.ndarray, deterministic: bool = False):
-        """Actions, log-probs and values for a batch of already-normalised observations (numpy)."""
+    def act(self, obs_norm: np.ndarray, deterministic: bool = False, stream=None):
+        """Actions, log-probs and values for a batch of already-normalised observations (numpy).
+
+        ``stream``: a ``(numpy Generator, torch Generator)`` pair to sample from instead of the
+        agent's own (the async collector gives each env copy its own).
+        """
+        rng, generator = stream if stream is not None else (self.rng, self.generator)
         fast = self._fast()
         if fast is not None:
-            return fast.act(obs_norm, deterministic, self.rng)
-        action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, self.generator)
+            return fast.act(obs_norm, deterministic, rng)
+        action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, generator)
         return action.numpy(), logp.numpy(), value.numpy()
 
     @torch.inference_mode()

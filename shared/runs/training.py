@@ -52,6 +52,7 @@ from shared.runs.agents import build_agent, controller_for_agent
 from shared.runs.checkpoints import read_checkpoint, restore_rng, save_checkpoint
 from shared.runs.config import TrainConfig, training_levels
 from shared.runs.vector_env import (
+    AsyncCopies,
     make_vector_env,
     set_difficulty,
     set_duration_caps,
@@ -334,13 +335,107 @@ def copy_budgets(total: int, n_env: int) -> np.ndarray:
 
 
 def _low_level_fallbacks(envs) -> int | None:
-    """The MPC layer's fallback count so far (in-process copies only; None when there is no MPC)."""
+    """The MPC layer's fallback count so far (None when there is no MPC)."""
+    if isinstance(envs, AsyncCopies):
+        return envs.workers.fallbacks()
     counts = []
     for env in getattr(envs, "envs", []):
         low = getattr(getattr(env, "config", None), "low_level", None)
         if low is not None and hasattr(low, "diagnostics"):
             counts.append(int(low.diagnostics().get("mpc_fallbacks") or 0))
     return sum(counts) if counts else None
+
+
+def _collect_async(envs: AsyncCopies, agent, buf: RolloutBuffer, config: TrainConfig, scaler, stats: EpisodeStats,
+                   curriculum, run: RunState, used: np.ndarray, budgets: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """One rollout with every copy stepping its own decisions; returns each copy's next observation.
+
+    The same transitions as the serial loop's, in the same buffer layout
+    (copy i's decisions fill column i from row 0), but each copy is sent its next
+    decision as soon as its last one ends. The normaliser is frozen while
+    collecting; reward scaling, time-limit bootstraps, normaliser updates,
+    episode statistics and the curriculum run afterwards, row by row, so timing
+    never reaches the numbers (module docstring of :mod:`shared.runs.async_copies`).
+    """
+    from shared.runs.async_copies import copy_streams
+
+    cfg, n_env, n_steps, box = config.ppo, config.num_envs, config.n_steps, envs.single_action_space
+    workers = envs.workers
+    streams = copy_streams(config.seed, run.updates, n_env)
+    rows = np.zeros(n_env, dtype=int)
+    records: list[list] = [[] for _ in range(n_env)]   # per copy: (next_obs, reward, term, trunc, info, final)
+    obs = obs.copy()
+
+    def send(i: int) -> None:
+        obs_n = agent.obs_rms.normalize(obs[i][None])
+        action, logp, value = agent.act(obs_n, stream=streams[i])
+        t = rows[i]
+        buf.obs[t, i], buf.actions[t, i], buf.logprobs[t, i], buf.values[t, i] = obs_n[0], action[0], logp[0], value[0]
+        cap = int(max(budgets[i] - used[i], 1)) if config.smdp else None
+        workers.send(i, np.clip(action[0], box.low, box.high), cap)
+
+    used_before = used.copy()
+    waiting = [i for i in range(n_env) if used[i] < budgets[i]]
+    for i in waiting:
+        send(i)
+    while waiting:
+        for i, (next_obs, reward, term, trunc, info, final) in workers.receive(waiting):
+            duration = int(info.get("duration", 1))
+            used[i] += duration
+            records[i].append((next_obs, reward, term, trunc, info, final))
+            obs[i] = next_obs
+            rows[i] += 1
+            if rows[i] < n_steps and used[i] < budgets[i]:
+                send(i)
+            else:
+                waiting.remove(i)
+
+    # ---- afterwards, row by row in copy order: what the serial loop does as it goes ----
+    spent = used_before.copy()   # steps each copy had trained when row t began
+    for t in range(int(rows.max(initial=0))):
+        here = rows > t
+        reward = np.zeros(n_env)
+        done, term_t, trunc_t, dur = (np.zeros(n_env, dtype=bool), np.zeros(n_env, dtype=bool),
+                                      np.zeros(n_env, dtype=bool), np.ones(n_env))
+        raw = np.zeros(n_env)
+        next_obs = obs.copy()
+        infos: dict[str, Any] = {"final_obs": [None] * n_env, "final_info": [None] * n_env,
+                                 "step_info": [None] * n_env}
+        for i in np.flatnonzero(here):
+            o, r, term, trunc, info, final = records[i][t]
+            reward[i], term_t[i], trunc_t[i], done[i] = r, term, trunc, term or trunc
+            dur[i] = info.get("duration", 1)
+            raw[i] = info.get("undiscounted_reward", r)
+            next_obs[i] = o
+            infos["step_info"][i] = info
+            if final is not None:
+                infos["final_obs"][i], infos["final_info"][i] = final
+        spent += np.where(here, dur, 0).astype(np.int64)
+        out_of_budget = here & (spent >= budgets)
+        if scaler is not None:
+            reward = scaler(reward, done, np.maximum(dur, 1), mask=here)
+        for i in np.flatnonzero(here & ((trunc_t & ~term_t) | (out_of_budget & ~done))):
+            last = infos["final_obs"][i] if done[i] else next_obs[i]
+            v_last = agent.value(agent.obs_rms.normalize(np.asarray(last)[None]))[0]
+            reward[i] += float(cfg.gamma ** dur[i]) * v_last
+        buf.rewards[t, here], buf.dones[t, here] = reward[here], (done | out_of_budget)[here]
+        buf.durations[t, here], buf.valid[t] = np.maximum(dur, 1)[here], here
+        if config.smdp:
+            stats.record_decisions(infos, np.where(here, dur, 0), here)
+        stats.ret += np.where(here, raw, 0.0)
+        stats.length += np.where(here, dur, 0).astype(int)
+        run.timesteps += int(np.where(here, dur, 0).sum())
+        for i in np.flatnonzero(done & here):
+            final_info = infos["final_info"][i] or {}
+            stats.recent_ret.append(stats.ret[i])
+            stats.recent_len.append(stats.length[i])
+            stats.recent_succ.append(float(final_info.get("is_success", np.nan)))
+            stats.ret[i], stats.length[i] = 0.0, 0
+            run.episodes += 1
+            if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
+                envs.set_difficulty(curriculum.difficulty)  # takes effect at each copy's next reset
+        agent.obs_rms.update(np.stack([records[i][t][0] for i in np.flatnonzero(here)]))
+    return obs
 
 
 # -- the training loop -------------------------------------------------------------------
@@ -424,7 +519,9 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
             # ---- collect a rollout (the buffer); stop early only when every copy used its budget ----
             active = used < budgets
             buf.valid[:] = False
-            for t in range(n_steps):
+            if isinstance(envs, AsyncCopies):   # each copy its own stream of decisions (async_copies.py)
+                obs = _collect_async(envs, agent, buf, config, scaler, stats, curriculum, run, used, budgets, obs)
+            for t in range(n_steps if not isinstance(envs, AsyncCopies) else 0):
                 if not active.any():
                     break
                 if config.smdp:

@@ -1,11 +1,15 @@
 """Vector envs for training: the stage env (or any gymnasium id), wrapped for the SMDP agents.
 
 ``vector="serial"`` (default) steps the copies in this process through
-:class:`SerialVectorEnv`; ``"async"`` uses gymnasium's ``AsyncVectorEnv`` (one
-subprocess per copy). Measured on the 2-core machine with the 2D env:
-gymnasium's ``SyncVectorEnv`` adds ~150 us of info batching to a ~100 us env
-step, so the serial env keeps only what the loop reads
-(``benchmarks/bench_throughput.py`` measures the async comparison).
+:class:`SerialVectorEnv`, in lockstep; ``"async"`` puts each copy in its own
+subprocess and steps it on its own (:class:`AsyncCopies`,
+:mod:`shared.runs.async_copies`: no copy waits for another's macro-action to
+end). Measured on the 2-core machine with the 2D env: gymnasium's
+``SyncVectorEnv`` adds ~150 us of info batching to a ~100 us env step, so the
+serial env keeps only what the loop reads; gymnasium's lockstep
+``AsyncVectorEnv`` trained the hybrid no faster than one process (0.91x in 2D,
+1.05x in 3D), which is why ``"async"`` is not lockstep
+(``benchmarks/bench_cores.py`` measures both modes).
 """
 
 from __future__ import annotations
@@ -23,8 +27,8 @@ from shared.runs.registry import resolve
 from shared.task.env import ArmReachEnv
 
 
-class _EnvFactory:
-    """Picklable env constructor (AsyncVectorEnv sends it to a subprocess)."""
+class EnvFactory:
+    """Picklable env constructor (the async copies send it to their subprocesses)."""
 
     def __init__(self, config_dict: dict[str, Any]):
         self.config_dict = config_dict
@@ -62,13 +66,18 @@ def options_for(config: TrainConfig, training: bool = False) -> OptionsConfig:
 
     ``training=True`` (the training envs): a ppo-smdp-mpc run whose
     ``hybrid.train_low_level`` is "option" gets the options' P-control instead, so its
-    high level trains as PPO+SMDP does; the MPC executes it everywhere else. The
+    high level trains as PPO+SMDP does; the MPC executes it everywhere else. With the MPC
+    in the loop, its ``free_replan_every`` is ``hybrid.train_free_replan_every`` there. The
     hybrid's module (and with it cvxpy) is imported only when a run uses it.
     """
     entry = LOW_LEVELS.get(config.algo)
-    if training and entry and config.hybrid.train_low_level == "option":
-        entry = None
-    low_level = resolve(entry)(config.hybrid) if entry else None
+    hybrid = config.hybrid
+    if training and entry:
+        if hybrid.train_low_level == "option":
+            entry = None
+        elif hybrid.train_free_replan_every != hybrid.mpc.free_replan_every:
+            hybrid = replace(hybrid, mpc=replace(hybrid.mpc, free_replan_every=hybrid.train_free_replan_every))
+    low_level = resolve(entry)(hybrid) if entry else None
     return replace(config.options, gamma=config.ppo.gamma, low_level=low_level)
 
 
@@ -77,6 +86,8 @@ def set_difficulty(envs: gym.vector.VectorEnv, level: int) -> None:
     if isinstance(envs, SerialVectorEnv):
         for env in envs.envs:
             env.unwrapped.set_difficulty(level)
+    elif callable(getattr(type(envs), "set_difficulty", None)):   # training's AsyncCopies
+        envs.set_difficulty(level)
     else:
         envs.call("set_difficulty", level)
 
@@ -179,12 +190,36 @@ def _any_final_duration(infos: dict) -> bool:
     return isinstance(fi, dict) and "duration" in fi
 
 
-def make_vector_env(config: TrainConfig) -> gym.vector.VectorEnv:
-    fns = [_EnvFactory(config.to_dict()) for _ in range(config.num_envs)]
+class AsyncCopies:
+    """``vector = "async"``: the env copies in subprocesses (:class:`~shared.runs.async_copies.CopyWorkers`),
+    each stepped on its own, with the spaces the agent is built from. Not a lockstep vector env: the
+    training loop's ``_collect_async`` sends each copy its next decision when its last one ends."""
+
+    def __init__(self, config: TrainConfig):
+        from shared.runs.async_copies import CopyWorkers
+
+        probe = make_env(config)   # for the spaces only
+        self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
+        probe.close()
+        self.num_envs = config.num_envs
+        self.workers = CopyWorkers([EnvFactory(config.to_dict()) for _ in range(config.num_envs)])
+
+    def reset(self, seed: int):
+        return self.workers.reset(seed).astype(np.float32), {}
+
+    def set_difficulty(self, level: int) -> None:
+        self.workers.set_difficulty(level)
+
+    def close(self) -> None:
+        self.workers.close()
+
+
+def make_vector_env(config: TrainConfig) -> SerialVectorEnv | AsyncCopies:
+    """The training envs: ``SerialVectorEnv`` (in-process, lockstep) or ``AsyncCopies`` (a process per copy)."""
     if config.vector == "serial":
-        return SerialVectorEnv(fns)
+        return SerialVectorEnv([EnvFactory(config.to_dict()) for _ in range(config.num_envs)])
     if config.vector == "async":
-        return gym.vector.AsyncVectorEnv(fns, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP)
+        return AsyncCopies(config)
     raise ToolkitError(f"unknown vector mode {config.vector!r}; use 'serial' or 'async'")
 
 
