@@ -9,7 +9,12 @@ import pytest
 
 from shared.runs.agents import make_policy_controller
 from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import QUICK_3D_TIMESTEPS, make_preset
+from shared.runs.config import (
+    QUICK_3D_FOLLOW_CLEARANCE,
+    QUICK_3D_FREE_REPLAN_EVERY,
+    QUICK_3D_TIMESTEPS,
+    make_preset,
+)
 from shared.runs.evaluation import evaluate
 from shared.runs.registry import make_controller
 from shared.runs.training import train, validation_suite
@@ -24,8 +29,16 @@ def test_3d_presets_keep_the_2d_settings_but_the_learning_rate_and_the_paper_bud
         assert quick3.stage == "3d" and quick3.total_timesteps == QUICK_3D_TIMESTEPS
         assert quick2.total_timesteps == 100_000  # the 2D quick preset is unchanged
         assert quick3.ppo.learning_rate == 3e-4 and quick2.ppo.learning_rate == 1e-3  # see quick_preset_3d
-        assert replace(quick3, stage="2d", total_timesteps=quick2.total_timesteps,
+        assert replace(quick3, stage="2d", total_timesteps=quick2.total_timesteps, hybrid=quick2.hybrid,
                        ppo=replace(quick3.ppo, learning_rate=1e-3)).to_dict() == quick2.to_dict()
+        if algo == "ppo-smdp-mpc":   # 2D trains the high level on P-control; 3D with the MPC, plans followed
+            assert (quick2.hybrid.train_low_level, quick3.hybrid.train_low_level) == ("option", "mpc")
+            assert quick3.hybrid.train_free_replan_every == QUICK_3D_FREE_REPLAN_EVERY > 1
+            assert quick3.hybrid.mpc.follow_clearance == QUICK_3D_FOLLOW_CLEARANCE
+            assert replace(quick3.hybrid, train_low_level="option", train_free_replan_every=1,
+                           mpc=replace(quick3.hybrid.mpc, follow_clearance=None)) == quick2.hybrid
+        else:
+            assert quick3.hybrid == quick2.hybrid
         assert make_preset("paper", algo, "3d").total_timesteps == 10_000_000
 
 

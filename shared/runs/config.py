@@ -125,6 +125,12 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
       value loss in range without touching the task.
     * max_steps 200 per episode: a reach takes 15-40 steps, and shorter failed
       episodes give more resets (more goals seen) per minute.
+    * the hybrid's high level trains with the options' P-control under it and the
+      whole-arm MPC executes it afterwards (``hybrid.train_low_level = "option"``),
+      as in the ``standard`` preset. Measured on ``suites/tune_2d.json`` (60
+      scenes), seeds 0-2: 95.0 / 93.3 / 96.7 % success against 60.0 / 71.7 %
+      (seeds 0-1) with the MPC in the training loop, in 32-37 s of training
+      against 87-100 s.
     """
     if stage == "3d":
         return quick_preset_3d(algo)
@@ -134,11 +140,16 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     curriculum = CurriculumConfig(levels=(0, 1), promote_at=0.8, window=40, min_episodes=40)
     return TrainConfig(algo=algo, stage=stage, total_timesteps=100_000, num_envs=2, n_steps=n_steps, env=env,
                        ppo=ppo, eval_every=25_000, eval_episodes=20, checkpoint_every=50_000, preset="quick",
-                       curriculum=curriculum)
+                       curriculum=curriculum,
+                       hybrid=HybridConfig(train_low_level="option") if algo == "ppo-smdp-mpc" else HybridConfig())
 
 
 #: the 3D quick preset's training steps (also what `arl promote` trains by default)
 QUICK_3D_TIMESTEPS = 100_000
+#: while the 3D quick hybrid trains, its MPC follows a plan up to this many steps between solves ...
+QUICK_3D_FREE_REPLAN_EVERY = 10
+#: ... while the arm keeps this clearance (m) and the obstacles move as predicted (MPCConfig docstrings)
+QUICK_3D_FOLLOW_CLEARANCE = 0.05
 
 
 def quick_preset_3d(algo: str = "ppo") -> TrainConfig:
@@ -160,6 +171,15 @@ def quick_preset_3d(algo: str = "ppo") -> TrainConfig:
       (A likely cause: at level 0 the obstacle inputs are always 0, so their
       first-layer weights are still untrained when obstacles appear, and the
       -500 collisions that follow push a large-step policy into holding still.)
+    * the hybrid's high level trains with the MPC in the loop (in 3D the options'
+      P-control under it measured worse in the ``standard`` preset, 75-78 % against 89-97 %),
+      and that MPC follows its plan up to ``QUICK_3D_FREE_REPLAN_EVERY`` (10) steps
+      between solves while the arm keeps ``QUICK_3D_FOLLOW_CLEARANCE`` (0.05 m) from every
+      obstacle and the obstacles move as predicted (``MPCConfig.free_replan_every``);
+      evaluation solves every step. Measured on ``suites/tune_3d.json`` (36 scenes),
+      seeds 0-1: 100 / 88.9 % success, no collisions, in 158-168 s of training, against
+      75.0 / 97.2 % in 234-250 s solving every step (two runs at a time on 2 cores);
+      following plans in free space only (0.3 m) gave 80.6 / 83.3 % in 212-230 s.
     * 100k steps, as in 2D: the hybrid's MPC (~2.5 ms a solve) acts on most of
       its steps in 3D (goals lie 0.2-0.6 m away and it takes over within
       0.15 m of the goal), so ppo-smdp-mpc trains at ~100-250 steps/s here
@@ -180,8 +200,12 @@ def quick_preset_3d(algo: str = "ppo") -> TrainConfig:
     25-50k steps) in 577 s.
     """
     config = quick_preset(algo, "2d")
+    hybrid = config.hybrid
+    if algo == "ppo-smdp-mpc":
+        hybrid = replace(hybrid, train_low_level="mpc", train_free_replan_every=QUICK_3D_FREE_REPLAN_EVERY,
+                         mpc=replace(hybrid.mpc, follow_clearance=QUICK_3D_FOLLOW_CLEARANCE))
     return replace(config, stage="3d", total_timesteps=QUICK_3D_TIMESTEPS,
-                   ppo=replace(config.ppo, learning_rate=3e-4))
+                   ppo=replace(config.ppo, learning_rate=3e-4), hybrid=hybrid)
 
 
 #: the standard preset's training steps per stage
