@@ -110,7 +110,7 @@ def cmd_suite(args) -> int:
 def _train_config(args):
     """The run's TrainConfig: --config FILE or the preset, then the named options, then --set KEY=VALUE."""
     from shared.config import apply_overrides, load_config_file
-    from shared.runs.config import TrainConfig, make_preset
+    from shared.runs.config import TrainConfig, default_vector, make_preset
 
     for name, value in (("--timesteps", args.timesteps), ("--num-envs", args.num_envs)):
         if value is not None and value < 1:
@@ -130,6 +130,8 @@ def _train_config(args):
     overrides = {"seed": args.seed, "total_timesteps": args.timesteps, "num_envs": args.num_envs,
                  "vector": args.vector}
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
+    if args.vector is None and not args.config:   # the faster mode for this algorithm (shared.runs.config)
+        config = replace(config, vector=default_vector(config))
     if args.no_curriculum:
         config = replace(config, curriculum=replace(config.curriculum, enabled=False))
     return apply_overrides(config, args.set)
@@ -453,12 +455,12 @@ def cmd_bench(args, rest: list[str]) -> int:
 def cmd_demo(args) -> int:
     """The main job on built-in defaults: the 2D quick check of the paper's full system.
 
-    Trains PPO+SMDP+MPC with the ``quick`` preset (40k steps instead of 100k,
-    to stay under 5 minutes), then evaluates it beside the ``greedy`` and
+    Trains PPO+SMDP+MPC with the ``quick`` preset (its 100k steps, under a minute on 2 cores since its 2D
+    high level trains on the options' P-control; ``--vector`` the faster mode), then evaluates it beside the ``greedy`` and
     ``mpc`` baselines on the default seeded 2D suite, with pictures.
     """
     from shared.runs.agents import make_policy_controller
-    from shared.runs.config import make_preset
+    from shared.runs.config import default_vector, make_preset
     from shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
     from shared.runs.registry import make_controller
     from shared.runs.training import train
@@ -470,6 +472,7 @@ def cmd_demo(args) -> int:
     out = Path(args.out)
     run = out / "run_ppo-smdp-mpc"
     config = make_preset("quick", "ppo-smdp-mpc", "2d", total_timesteps=args.timesteps)
+    config = replace(config, vector=default_vector(config))
     print(f"1/3 training PPO+SMDP+MPC on the 2D arm ({config.total_timesteps:,} steps, quick preset) -> {run}/")
     resume = (run / "checkpoints" / "latest.pt").exists()
     train(config, run, resume=resume, progress=True)
@@ -527,7 +530,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int)
     tr.add_argument("--timesteps", type=int, help="override the preset's total timesteps")
     tr.add_argument("--num-envs", type=int, help="env copies stepped together")
-    tr.add_argument("--vector", choices=("serial", "async"), help="env copies in this process or subprocesses")
+    tr.add_argument("--vector", choices=("serial", "async"),
+                    help="env copies in this process, in lockstep, or each in its own process (default: the "
+                         "faster for the algorithm: async for ppo-smdp and ppo-smdp-mpc, serial for ppo)")
     tr.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
     tr.add_argument("--out", help="run directory (default runs/<stage>_<algo>_s<seed>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")
@@ -571,7 +576,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     de = sub.add_parser("demo", help="the main job on built-in defaults")
     de.add_argument("--out", default="outputs/demo")
-    de.add_argument("--timesteps", type=int, default=40_000, help="training steps of the quick check")
+    de.add_argument("--timesteps", type=int, default=100_000, help="training steps of the quick check")
     de.set_defaults(func=cmd_demo)
     return parser
 

@@ -43,3 +43,28 @@ def test_masked_reward_scaling_advances_only_the_copies_given():
         out = masked(np.array([reward, 7.0]), np.array([False, True]), np.ones(2), mask=np.array([True, False]))
         assert out[0] == pytest.approx(full(np.array([reward]), np.array([False]), np.ones(1))[0])
     assert masked.ret[1] == 0.0 and masked.rms.count == full.rms.count
+
+
+def test_arl_train_takes_the_faster_vector_mode_per_algorithm_unless_told(tmp_path, monkeypatch):
+    import json
+    import subprocess
+    import sys
+
+    from shared.runs import config as run_config
+
+    monkeypatch.setattr(run_config.os, "cpu_count", lambda: 2)
+    assert run_config.default_vector(make_preset("quick", "ppo-smdp-mpc", "3d")) == "async"
+    assert run_config.default_vector(make_preset("quick", "ppo", "2d")) == "serial"
+    assert run_config.default_vector(replace(make_preset("quick", "ppo-smdp", "2d"), num_envs=1)) == "serial"
+    monkeypatch.setattr(run_config.os, "cpu_count", lambda: 1)
+    assert run_config.default_vector(make_preset("quick", "ppo-smdp", "2d")) == "serial"
+    monkeypatch.undo()   # the subprocess below sees this machine's cores
+
+    arl = [sys.executable, "-m", "shared.cli", "train", "--algo", "ppo-smdp", "--timesteps", "300",
+           "--set", "eval_episodes=0", "n_steps=8"]
+    for extra, expected in (([], run_config.default_vector(make_preset("quick", "ppo-smdp", "2d"))),
+                            (["--vector", "serial"], "serial")):
+        out = tmp_path / f"run_{expected}_{len(extra)}"
+        proc = subprocess.run([*arl, *extra, "--out", str(out)], capture_output=True, text=True, timeout=300)
+        assert proc.returncode == 0, proc.stderr[-2000:]
+        assert json.loads((out / "config.json").read_text())["vector"] == expected

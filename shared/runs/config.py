@@ -8,6 +8,7 @@ values) and ``quick`` (a check that learns in minutes on a laptop CPU).
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 
 from shared.config import Section, require
@@ -251,6 +252,20 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
     return replace(config, stage=stage, total_timesteps=STANDARD_TIMESTEPS[stage], env=env, curriculum=curriculum,
                    n_steps=64 if algo in SMDP_ALGOS else config.n_steps, ppo=ppo, eval_every=50_000,
                    hybrid=hybrid, preset="standard")
+
+
+#: the faster ``vector`` mode per algorithm with two env copies on two cores, what ``arl train`` and ``arl demo``
+#: use unless told (``arl bench cores``, quick preset, async / serial): flat PPO 0.52x (2D) and 0.74x (3D), its
+#: one-step decisions each costing a pipe round trip; ppo-smdp 1.18x and 2.16x; ppo-smdp-mpc 1.20x and 1.77x
+FASTER_VECTOR = {"ppo": "serial", "ppo-smdp": "async", "ppo-smdp-mpc": "async"}
+
+
+def default_vector(config: TrainConfig) -> str:
+    """``FASTER_VECTOR`` for the config's algorithm when it has two or more env copies and the machine two or
+    more cores; "serial" otherwise (and for gymnasium envs, which the measurement did not cover)."""
+    if config.env_id is not None or config.num_envs < 2 or (os.cpu_count() or 1) < 2:
+        return "serial"
+    return FASTER_VECTOR.get(config.algo, "serial")
 
 
 PRESETS = {"paper": paper_preset, "quick": quick_preset, "standard": standard_preset}
