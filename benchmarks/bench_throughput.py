@@ -163,6 +163,10 @@ def main(argv=None) -> dict:
           f"minibatch {BATCH}, {EPOCHS} epochs, MLP {HIDDEN} tanh, one env copy, one torch thread")
     ours, sb3, ours_cpu, sb3_cpu, ours_async = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
+        # untimed warm-up of both sides: one-time imports (torch's optimiser pulls in torch._dynamo, ~1.4 s;
+        # stable_baselines3 its own) would otherwise be charged to whichever first round comes first
+        run_ours(N_STEPS, Path(tmp) / "warmup")
+        run_sb3(N_STEPS)
         for k in range(args.rounds):
             rate, cpu_rate, n_ours = run_ours(args.steps, Path(tmp) / f"ours{k}")
             ours.append(rate)

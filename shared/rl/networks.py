@@ -187,6 +187,22 @@ class ActorCritic(nn.Module):
                 self.critic_head(hc).squeeze(-1))
 
 
+def _numpy_layers(seq) -> list:
+    """``[weight^T, bias, activation or None]`` per Linear of a torch Sequential (Tanh or ReLU after it)."""
+    out = []
+    for m in seq:
+        if isinstance(m, nn.Linear):
+            out.append([m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy(), None])
+        else:
+            out[-1][2] = np.tanh if isinstance(m, nn.Tanh) else (lambda x: np.maximum(x, 0.0))
+    return out
+
+
+def _log_softmax(x: np.ndarray) -> np.ndarray:
+    x = x - x.max(axis=-1, keepdims=True)
+    return x - np.log(np.exp(x).sum(axis=-1, keepdims=True))
+
+
 class NumpyActorCritic:
     """The same forward pass as :class:`ActorCritic` in numpy, for the rollout loop.
 
@@ -196,14 +212,7 @@ class NumpyActorCritic:
     """
 
     def __init__(self, net: ActorCritic):
-        def layers(seq):
-            out = []
-            for m in seq:
-                if isinstance(m, nn.Linear):
-                    out.append([m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy(), None])
-                else:
-                    out[-1][2] = np.tanh if isinstance(m, nn.Tanh) else (lambda x: np.maximum(x, 0.0))
-            return out
+        layers = _numpy_layers
         self.shared = net.shared_backbone
         if self.shared:
             self.body = layers(net.backbone)
@@ -371,6 +380,10 @@ class OptionsActorCritic(nn.Module):
         logp, _ = self._decision_log_prob(means, option_logp, duration_logits, option, param, d_index)
         return torch.cat(parts, -1), logp, self._state_value(values, option_logp)
 
+    def numpy_rollout_snapshot(self) -> NumpyOptionsActorCritic:
+        """The decision sampler in numpy, for the async collector (``shared.runs.async_copies``)."""
+        return NumpyOptionsActorCritic(self)
+
     def evaluate(self, obs: torch.Tensor, decision: torch.Tensor):
         """``log pi(o,a,d|s)`` (eq. 5), entropy and ``V(s)`` for stored decisions."""
         means, values, option_logits, duration_logits = self._heads(obs)
@@ -380,3 +393,61 @@ class OptionsActorCritic(nn.Module):
         param = decision[:, 1:1 + self.param_dim] if self.continuous else None
         logp, entropy = self._decision_log_prob(means, option_logp, duration_logits, option, param, d_index)
         return logp, entropy, self._state_value(values, option_logp)
+
+
+class NumpyOptionsActorCritic:
+    """:meth:`OptionsActorCritic.act` in numpy: the same decision distribution, logp (eq. 5) and V(s).
+
+    For the async collector, which asks for one decision at a time: a batch-1
+    forward of the options network costs a few hundred us in torch (five heads)
+    and a few tens in numpy. It samples from a numpy Generator (inverse CDF for
+    the option and the duration), so its draws differ from torch's for the same
+    seed; the serial loop keeps the torch path and its numbers.
+    """
+
+    def __init__(self, net: OptionsActorCritic):
+        self.k, self.p, self.d = net.num_options, net.param_dim, net.max_duration
+        self.continuous = net.continuous
+        self.backbone = _numpy_layers(net.backbone)
+        self.selector = _numpy_layers(net.selector)
+        heads = [_numpy_layers(head)[0] for head in net.actor_heads]
+        self.actor_w = np.concatenate([w for w, _, _ in heads], axis=1)
+        self.actor_b = np.concatenate([b for _, b, _ in heads])
+        critics = [_numpy_layers([head])[0] for head in net.critic_heads]
+        self.critic_w = np.concatenate([w for w, _, _ in critics], axis=1)
+        self.critic_b = np.concatenate([b for _, b, _ in critics])
+        self.duration_w, self.duration_b, _ = _numpy_layers([net.duration_head])[0]
+        self.log_stds = net.log_stds.detach().numpy().astype(np.float64).copy()
+        self.stds = np.exp(self.log_stds)
+
+    def _heads(self, obs: np.ndarray):
+        h = NumpyActorCritic._run(obs, self.backbone)
+        means = np.tanh(h @ self.actor_w + self.actor_b).reshape(-1, self.k, self.p)
+        values = h @ self.critic_w + self.critic_b
+        option_logp = _log_softmax(NumpyActorCritic._run(obs, self.selector))
+        duration_logp = _log_softmax((h @ self.duration_w + self.duration_b).reshape(-1, self.k, self.d))
+        return means, values, option_logp, duration_logp
+
+    @staticmethod
+    def _sample(logp: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One index per row of ``logp`` (B, n), drawn from exp(logp) by inverse CDF."""
+        cdf = np.cumsum(np.exp(logp), axis=-1)
+        u = rng.random(logp.shape[0]) * cdf[:, -1]
+        return np.minimum((cdf < u[:, None]).sum(-1), logp.shape[-1] - 1)
+
+    def act(self, obs: np.ndarray, deterministic: bool, rng: np.random.Generator):
+        means, values, option_logp, duration_logp = self._heads(np.asarray(obs, dtype=np.float64))
+        rows = np.arange(obs.shape[0])
+        option = option_logp.argmax(-1) if deterministic else self._sample(option_logp, rng)
+        d_logp = duration_logp[rows, option]
+        d_index = d_logp.argmax(-1) if deterministic else self._sample(d_logp, rng)
+        logp = option_logp[rows, option] + d_logp[rows, d_index]
+        parts = [option[:, None].astype(np.float64)]
+        if self.continuous:
+            mean, log_std = means[rows, option], self.log_stds[option]
+            noise = np.zeros_like(mean) if deterministic else rng.standard_normal(mean.shape)
+            parts.append(mean + noise * self.stds[option])
+            logp = logp + (-0.5 * noise * noise - log_std - 0.5 * LOG_2PI).sum(-1)
+        parts.append((d_index + 1)[:, None].astype(np.float64))
+        value = (np.exp(option_logp) * values).sum(-1)
+        return np.concatenate(parts, axis=1).astype(np.float32), logp.astype(np.float32), value

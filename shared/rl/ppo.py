@@ -273,6 +273,7 @@ class PPOAgent:
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self._snapshot = None  # numpy copy of the weights for rollouts (flat policy only)
+        self._rollout_snapshot = None  # the options network's, used with a per-copy stream (async)
 
     def _fast(self):
         if self._snapshot is None and hasattr(self.policy, "numpy_snapshot"):
@@ -295,6 +296,10 @@ class PPOAgent:
         """
         rng, generator = stream if stream is not None else (self.rng, self.generator)
         fast = self._fast()
+        if fast is None and stream is not None and hasattr(self.policy, "numpy_rollout_snapshot"):
+            if self._rollout_snapshot is None:   # the options network, for the async collector only
+                self._rollout_snapshot = self.policy.numpy_rollout_snapshot()
+            fast = self._rollout_snapshot
         if fast is not None:
             return fast.act(obs_norm, deterministic, rng)
         action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, generator)
@@ -317,7 +322,7 @@ class PPOAgent:
             for group in self.optimizer.param_groups:
                 group["lr"] = progress_remaining * self.cfg.learning_rate
         stats = ppo_update(self.policy, self.optimizer, buf.batch(), self.cfg, self.generator)
-        self._snapshot = None
+        self._snapshot = self._rollout_snapshot = None
         return stats
 
     def state_dict(self) -> dict:
@@ -333,4 +338,4 @@ class PPOAgent:
             self.generator.set_state(state["generator"])
         if "rng" in state:
             self.rng.bit_generator.state = state["rng"]
-        self._snapshot = None
+        self._snapshot = self._rollout_snapshot = None

@@ -256,7 +256,8 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
 
 #: the faster ``vector`` mode per algorithm with two env copies on two cores, what ``arl train`` and ``arl demo``
 #: use unless told (``arl bench cores``, quick preset, async / serial): flat PPO 0.52x (2D) and 0.74x (3D), its
-#: one-step decisions each costing a pipe round trip; ppo-smdp 1.18x and 2.16x; ppo-smdp-mpc 1.20x and 1.77x
+#: one-step decisions each costing a pipe round trip; ppo-smdp 1.59x and 2.01x; ppo-smdp-mpc 1.60x and 2.42x
+#: (30k steps; 1.43x over the 2D hybrid's whole 100k)
 FASTER_VECTOR = {"ppo": "serial", "ppo-smdp": "async", "ppo-smdp-mpc": "async"}
 
 
