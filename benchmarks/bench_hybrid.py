@@ -8,8 +8,10 @@ are alternated so the machine's noise hits both alike. The figure is env steps
 *trained* (the run's progress.csv, last ``timesteps``) per second of the whole
 training loop (rollout with the MPC in it, plus PPO updates), so a loop that
 overshoots or stops short of the request is not credited for steps it did not
-train. The 2D ``standard`` hybrid trains its high level on the options' P-control
-(``hybrid.train_low_level = "option"``), so its training runs no MPC and the ratio is about 1.
+train. The 2D hybrid (``quick`` and ``standard``) trains its high level on the options' P-control
+(``hybrid.train_low_level = "option"``), so its training runs no MPC and the ratio is about 1; the 3D
+``quick`` hybrid keeps the MPC in the loop and follows its plans between solves
+(``hybrid.train_free_replan_every``).
 """
 
 from __future__ import annotations
