@@ -531,8 +531,9 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--timesteps", type=int, help="override the preset's total timesteps")
     tr.add_argument("--num-envs", type=int, help="env copies stepped together")
     tr.add_argument("--vector", choices=("serial", "async"),
-                    help="env copies in this process, in lockstep, or each in its own process (default: the "
-                         "faster for the algorithm: async for ppo-smdp and ppo-smdp-mpc, serial for ppo)")
+                    help="env copies in this process, in lockstep, or each collecting its rollout in its own "
+                         "process (default: async with two or more copies and cores, measured faster for every "
+                         "algorithm; serial for --env)")
     tr.add_argument("--no-curriculum", action="store_true", help="train at the preset's difficulty throughout")
     tr.add_argument("--out", help="run directory (default runs/<stage>_<algo>_s<seed>)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out from its latest checkpoint")

@@ -54,7 +54,8 @@ def test_arl_train_takes_the_faster_vector_mode_per_algorithm_unless_told(tmp_pa
 
     monkeypatch.setattr(run_config.os, "cpu_count", lambda: 2)
     assert run_config.default_vector(make_preset("quick", "ppo-smdp-mpc", "3d")) == "async"
-    assert run_config.default_vector(make_preset("quick", "ppo", "2d")) == "serial"
+    assert run_config.default_vector(make_preset("quick", "ppo", "2d")) == "async"
+    assert run_config.default_vector(replace(make_preset("quick", "ppo", "2d"), env_id="Pendulum-v1")) == "serial"
     assert run_config.default_vector(replace(make_preset("quick", "ppo-smdp", "2d"), num_envs=1)) == "serial"
     monkeypatch.setattr(run_config.os, "cpu_count", lambda: 1)
     assert run_config.default_vector(make_preset("quick", "ppo-smdp", "2d")) == "serial"

@@ -187,6 +187,10 @@ class ActorCritic(nn.Module):
                 self.critic_head(hc).squeeze(-1))
 
 
+def _relu(x: np.ndarray) -> np.ndarray:
+    return np.maximum(x, 0.0)
+
+
 def _numpy_layers(seq) -> list:
     """``[weight^T, bias, activation or None]`` per Linear of a torch Sequential (Tanh or ReLU after it)."""
     out = []
@@ -194,7 +198,7 @@ def _numpy_layers(seq) -> list:
         if isinstance(m, nn.Linear):
             out.append([m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy(), None])
         else:
-            out[-1][2] = np.tanh if isinstance(m, nn.Tanh) else (lambda x: np.maximum(x, 0.0))
+            out[-1][2] = np.tanh if isinstance(m, nn.Tanh) else _relu
     return out
 
 
@@ -381,7 +385,7 @@ class OptionsActorCritic(nn.Module):
         return torch.cat(parts, -1), logp, self._state_value(values, option_logp)
 
     def numpy_rollout_snapshot(self) -> NumpyOptionsActorCritic:
-        """The decision sampler in numpy, for the async collector (``shared.runs.async_copies``)."""
+        """The decision sampler in numpy, for the async env copies (``shared.runs.async_copies``)."""
         return NumpyOptionsActorCritic(self)
 
     def evaluate(self, obs: torch.Tensor, decision: torch.Tensor):
@@ -398,11 +402,12 @@ class OptionsActorCritic(nn.Module):
 class NumpyOptionsActorCritic:
     """:meth:`OptionsActorCritic.act` in numpy: the same decision distribution, logp (eq. 5) and V(s).
 
-    For the async collector, which asks for one decision at a time: a batch-1
-    forward of the options network costs a few hundred us in torch (five heads)
-    and a few tens in numpy. It samples from a numpy Generator (inverse CDF for
-    the option and the duration), so its draws differ from torch's for the same
-    seed; the serial loop keeps the torch path and its numbers.
+    For the async env copies, which sample one decision at a time in their own
+    processes (``shared.runs.async_copies``): a batch-1 forward of the options
+    network costs a few hundred us in torch (five heads) and a few tens in numpy,
+    and it pickles without torch. It samples from a numpy Generator (inverse CDF
+    for the option and the duration), so its draws differ from torch's for the
+    same seed; the serial loop keeps the torch path and its numbers.
     """
 
     def __init__(self, net: OptionsActorCritic):

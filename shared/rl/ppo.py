@@ -273,7 +273,7 @@ class PPOAgent:
         self.generator = torch.Generator().manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self._snapshot = None  # numpy copy of the weights for rollouts (flat policy only)
-        self._rollout_snapshot = None  # the options network's, used with a per-copy stream (async)
+        self._rollout_snapshot = None  # the options network's numpy sampler, for the async copies
 
     def _fast(self):
         if self._snapshot is None and hasattr(self.policy, "numpy_snapshot"):
@@ -287,22 +287,23 @@ class PPOAgent:
                              cfg.log_std_init)
         return cls(policy, cfg, obs_dim, seed)
 
-    @torch.inference_mode()
-    def act(self, obs_norm: np.ndarray, deterministic: bool = False, stream=None):
-        """Actions, log-probs and values for a batch of already-normalised observations (numpy).
-
-        ``stream``: a ``(numpy Generator, torch Generator)`` pair to sample from instead of the
-        agent's own (the async collector gives each env copy its own).
-        """
-        rng, generator = stream if stream is not None else (self.rng, self.generator)
+    def rollout_sampler(self):
+        """The policy's numpy sampler (``act(obs_norm, deterministic, rng)``), picklable: what the async env
+        copies sample their own decisions with, or None for a policy without one."""
         fast = self._fast()
-        if fast is None and stream is not None and hasattr(self.policy, "numpy_rollout_snapshot"):
-            if self._rollout_snapshot is None:   # the options network, for the async collector only
+        if fast is None and hasattr(self.policy, "numpy_rollout_snapshot"):
+            if self._rollout_snapshot is None:
                 self._rollout_snapshot = self.policy.numpy_rollout_snapshot()
             fast = self._rollout_snapshot
+        return fast
+
+    @torch.inference_mode()
+    def act(self, obs_norm: np.ndarray, deterministic: bool = False):
+        """Actions, log-probs and values for a batch of already-normalised observations (numpy)."""
+        fast = self._fast()
         if fast is not None:
-            return fast.act(obs_norm, deterministic, rng)
-        action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, generator)
+            return fast.act(obs_norm, deterministic, self.rng)
+        action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, self.generator)
         return action.numpy(), logp.numpy(), value.numpy()
 
     @torch.inference_mode()

@@ -1,4 +1,4 @@
-"""Env copies in subprocesses that each run their own stream of decisions: both cores, no lockstep.
+"""Env copies in subprocesses that each collect their own rollout: both cores, no lockstep.
 
 ``TrainConfig.vector = "async"``. A vector env steps its copies in lockstep:
 every copy waits at each decision for the slowest. For the SMDP agents that
@@ -6,8 +6,14 @@ wait is most of the time, since one copy's macro-action may last 3 primitive
 steps and the other's 200 (measured with gymnasium's ``AsyncVectorEnv``: 2
 subprocess copies trained the hybrid at 0.91x (2D) and 1.05x (3D) of one
 in-process loop). Here each copy lives in its own process (:class:`CopyWorkers`)
-and is sent its next decision as soon as it has finished the last one; the
-policy stays in the training process and acts on one observation at a time.
+and collects its whole rollout there (:func:`collect`): it is sent the policy's
+numpy sampler and the observation normaliser, both frozen for the rollout, and
+samples its own decisions. A first version kept the policy in the training
+process and sent each decision down a pipe; three processes on two cores then
+waited on each other's scheduling (the copies idled 20 % of the time), and the
+2D hybrid trained only 1.43x faster than one process. Now the training process
+sleeps while the copies collect: 2.0-2.6x for the options agents, 1.1-1.4x for
+flat PPO (``arl bench cores``).
 
 Each copy fills its own column of the rollout buffer (``n_steps`` decisions,
 or fewer when its step budget runs out), so the buffer, the advantages and the
@@ -15,52 +21,90 @@ update are the serial loop's. What differs from ``"serial"``, and why the
 same seed gives the same numbers on every run all the same:
 
 ==========================================  ==========================================================
-serial (in-process, lockstep)               async (a process per copy, a stream of decisions each)
+serial (in-process, lockstep)               async (a process per copy, its own rollout)
 ==========================================  ==========================================================
 one sampling stream for all copies          one per copy and update, seeded by (seed, update, copy)
+the options agent samples in torch          in numpy (the same distribution, log-probs and values)
 observation normaliser updated every step   frozen during a rollout, updated after it, row by row
 reward scaler and time-limit bootstraps     the same, applied after the rollout, row by row
   applied as each row is collected
 curriculum level changes at the next reset  at the first reset after the rollout it was earned in
 ==========================================  ==========================================================
 
-Arrival order depends on timing; nothing that reaches the numbers does: each
-copy's actions depend only on its own stream and the frozen normaliser, and
-everything shared (normaliser, reward scaler, episode counters, curriculum) is
-updated after the rollout in a fixed order (row, then copy). So async and
-serial runs of one seed differ, and each is reproducible (``tests/test_vector_env.py``).
+Each copy's decisions depend only on its own stream and the frozen policy and
+normaliser, and everything shared (normaliser, reward scaler, episode counters,
+curriculum) is updated after the rollout in a fixed order (row, then copy). So
+async and serial runs of one seed differ, and each is reproducible
+(``tests/test_vector_env.py``).
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
 import traceback
-from multiprocessing.connection import wait
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import torch
 
 from shared.errors import ToolkitError
 
 
+def collect(env, obs: np.ndarray, request: RolloutRequest) -> tuple[list[tuple], np.ndarray]:
+    """One copy's rollout: up to ``n_steps`` decisions or its remaining step budget, same-step autoreset.
+
+    Returns one record per decision, ``(obs_n, action, logp, value, next_obs, reward,
+    terminated, truncated, info, final)`` with ``final = (obs, info)`` of an episode that
+    ended there, and the observation to continue from.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence(request.entropy))
+    records, used = [], 0
+    while len(records) < request.n_steps and used < request.budget:
+        obs_n = request.normaliser.normalize(obs[None])
+        action, logp, value = request.sampler.act(obs_n, False, rng)
+        if request.smdp:   # the last macro-action stops at the budget
+            env.duration_cap = int(max(request.budget - used, 1))
+        next_obs, reward, term, trunc, info = env.step(np.clip(action[0], request.low, request.high))
+        final = None
+        if term or trunc:
+            final = (next_obs, info)
+            next_obs, _ = env.reset()
+        used += int(info.get("duration", 1))
+        records.append((obs_n[0], action[0], float(logp[0]), float(value[0]), next_obs, float(reward), bool(term),
+                        bool(trunc), info, final))
+        obs = next_obs
+    return records, obs
+
+
+@dataclass
+class RolloutRequest:
+    """What a copy needs to collect its rollout on its own: the frozen policy and normaliser, its stream."""
+
+    sampler: Any
+    """the policy's numpy sampler (``PPOAgent.rollout_sampler``): ``act(obs_norm, deterministic, rng)``"""
+    normaliser: Any
+    """the observation normaliser, frozen for the rollout"""
+    entropy: tuple[int, ...]
+    """the sampling stream's seed, (seed, update, copy)"""
+    n_steps: int
+    budget: int
+    """primitive steps this copy may still train"""
+    smdp: bool
+    low: np.ndarray
+    high: np.ndarray
+
+
 def _worker(conn, factory) -> None:
-    """One env copy: reset, step (with same-step autoreset), set_difficulty, diagnostics, close."""
+    """One env copy: reset, rollout, set_difficulty, fallbacks, close."""
     env = None
+    obs = None
     try:
         env = factory()
         while True:
             command, payload = conn.recv()
-            if command == "step":
-                action, cap = payload
-                if cap is not None:
-                    env.duration_cap = int(cap)
-                obs, reward, term, trunc, info = env.step(action)
-                final = None
-                if term or trunc:
-                    final = (obs, info)
-                    obs, _ = env.reset()
-                conn.send(("ok", (obs, float(reward), bool(term), bool(trunc), info, final)))
+            if command == "rollout":
+                records, obs = collect(env, obs, payload)
+                conn.send(("ok", records))
             elif command == "reset":
                 obs, _ = env.reset(seed=payload)
                 conn.send(("ok", obs))
@@ -101,7 +145,6 @@ class CopyWorkers:
             self.pipes.append(parent)
             self.processes.append(process)
         self.num_envs = len(factories)
-        self._index = {id(pipe): i for i, pipe in enumerate(self.pipes)}
 
     def _reply(self, i: int):
         try:
@@ -127,13 +170,9 @@ class CopyWorkers:
         counts = [c for c in self.call_all("fallbacks", [None] * self.num_envs) if c is not None]
         return int(sum(counts)) if counts else None
 
-    def send(self, i: int, action: np.ndarray, cap: int | None) -> None:
-        self.pipes[i].send(("step", (action, cap)))
-
-    def receive(self, waiting: list[int]) -> list[tuple[int, Any]]:
-        """The replies of the copies in ``waiting`` that are ready (at least one), in copy order."""
-        ready = wait([self.pipes[i] for i in waiting])
-        return [(i, self._reply(i)) for i in sorted(self._index[id(pipe)] for pipe in ready)]
+    def rollouts(self, requests: list[RolloutRequest]) -> list[list[tuple]]:
+        """Every copy collects its rollout at once, each in its own process (:func:`collect`)."""
+        return self.call_all("rollout", requests)
 
     def close(self) -> None:
         for pipe in self.pipes:
@@ -148,12 +187,3 @@ class CopyWorkers:
         for pipe in self.pipes:
             pipe.close()
 
-
-def copy_streams(seed: int, update: int, n: int) -> list[tuple[np.random.Generator, torch.Generator]]:
-    """Each copy's sampling streams for one rollout (numpy and torch), from (seed, update, copy)."""
-    streams = []
-    for i in range(n):
-        sequence = np.random.SeedSequence([seed, update, i])
-        torch_seed = int(sequence.generate_state(1, dtype=np.uint64)[0] >> np.uint64(1))
-        streams.append((np.random.default_rng(sequence), torch.Generator().manual_seed(torch_seed)))
-    return streams

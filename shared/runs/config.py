@@ -255,10 +255,10 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
 
 
 #: the faster ``vector`` mode per algorithm with two env copies on two cores, what ``arl train`` and ``arl demo``
-#: use unless told (``arl bench cores``, quick preset, async / serial): flat PPO 0.52x (2D) and 0.74x (3D), its
-#: one-step decisions each costing a pipe round trip; ppo-smdp 1.59x and 2.01x; ppo-smdp-mpc 1.60x and 2.42x
-#: (30k steps; 1.43x over the 2D hybrid's whole 100k)
-FASTER_VECTOR = {"ppo": "serial", "ppo-smdp": "async", "ppo-smdp-mpc": "async"}
+#: use unless told (``arl bench cores --steps 30000``, quick preset, async / serial, each copy collecting its
+#: rollout in its own process): flat PPO 1.10x (2D) and 1.42x (3D); ppo-smdp 2.00x and 2.21x; ppo-smdp-mpc
+#: 2.22x and 2.59x (above 2x: the serial copies also wait for each other's macro-actions)
+FASTER_VECTOR = {"ppo": "async", "ppo-smdp": "async", "ppo-smdp-mpc": "async"}
 
 
 def default_vector(config: TrainConfig) -> str:

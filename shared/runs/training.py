@@ -348,47 +348,36 @@ def _low_level_fallbacks(envs) -> int | None:
 
 def _collect_async(envs: AsyncCopies, agent, buf: RolloutBuffer, config: TrainConfig, scaler, stats: EpisodeStats,
                    curriculum, run: RunState, used: np.ndarray, budgets: np.ndarray, obs: np.ndarray) -> np.ndarray:
-    """One rollout with every copy stepping its own decisions; returns each copy's next observation.
+    """One rollout with every copy collecting its own decisions; returns each copy's next observation.
 
-    The same transitions as the serial loop's, in the same buffer layout
-    (copy i's decisions fill column i from row 0), but each copy is sent its next
-    decision as soon as its last one ends. The normaliser is frozen while
-    collecting; reward scaling, time-limit bootstraps, normaliser updates,
-    episode statistics and the curriculum run afterwards, row by row, so timing
-    never reaches the numbers (module docstring of :mod:`shared.runs.async_copies`).
+    The same transitions as the serial loop's, in the same buffer layout (copy i's
+    decisions fill column i from row 0), but each copy samples its decisions in its
+    own process from the frozen policy and normaliser, with no round trip per
+    decision. Reward scaling, time-limit bootstraps, normaliser updates, episode
+    statistics and the curriculum run afterwards, row by row, so timing never
+    reaches the numbers (module docstring of :mod:`shared.runs.async_copies`).
     """
-    from shared.runs.async_copies import copy_streams
+    from shared.runs.async_copies import RolloutRequest
 
     cfg, n_env, n_steps, box = config.ppo, config.num_envs, config.n_steps, envs.single_action_space
-    workers = envs.workers
-    streams = copy_streams(config.seed, run.updates, n_env)
-    rows = np.zeros(n_env, dtype=int)
-    records: list[list] = [[] for _ in range(n_env)]   # per copy: (next_obs, reward, term, trunc, info, final)
-    obs = obs.copy()
-
-    def send(i: int) -> None:
-        obs_n = agent.obs_rms.normalize(obs[i][None])
-        action, logp, value = agent.act(obs_n, stream=streams[i])
-        t = rows[i]
-        buf.obs[t, i], buf.actions[t, i], buf.logprobs[t, i], buf.values[t, i] = obs_n[0], action[0], logp[0], value[0]
-        cap = int(max(budgets[i] - used[i], 1)) if config.smdp else None
-        workers.send(i, np.clip(action[0], box.low, box.high), cap)
-
+    sampler = agent.rollout_sampler()
+    if sampler is None:
+        raise ToolkitError(f"--vector async needs a policy with a numpy sampler; {type(agent.policy).__name__} "
+                           "has none (use --vector serial)")
+    requests = [RolloutRequest(sampler, agent.obs_rms, (config.seed, run.updates, i), n_steps,
+                               int(max(budgets[i] - used[i], 0)), config.smdp, box.low, box.high)
+                for i in range(n_env)]
+    collected = envs.workers.rollouts(requests)
     used_before = used.copy()
-    waiting = [i for i in range(n_env) if used[i] < budgets[i]]
-    for i in waiting:
-        send(i)
-    while waiting:
-        for i, (next_obs, reward, term, trunc, info, final) in workers.receive(waiting):
-            duration = int(info.get("duration", 1))
-            used[i] += duration
-            records[i].append((next_obs, reward, term, trunc, info, final))
+    rows = np.array([len(c) for c in collected], dtype=int)
+    records: list[list] = []   # per copy: (next_obs, reward, term, trunc, info, final), as the serial loop sees them
+    obs = obs.copy()
+    for i, copy_records in enumerate(collected):
+        for t, (obs_n, action, logp, value, next_obs, reward, term, trunc, info, final) in enumerate(copy_records):
+            buf.obs[t, i], buf.actions[t, i], buf.logprobs[t, i], buf.values[t, i] = obs_n, action, logp, value
+            used[i] += int(info.get("duration", 1))
             obs[i] = next_obs
-            rows[i] += 1
-            if rows[i] < n_steps and used[i] < budgets[i]:
-                send(i)
-            else:
-                waiting.remove(i)
+        records.append([r[4:] for r in copy_records])
 
     # ---- afterwards, row by row in copy order: what the serial loop does as it goes ----
     spent = used_before.copy()   # steps each copy had trained when row t began

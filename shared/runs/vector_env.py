@@ -2,9 +2,9 @@
 
 ``vector="serial"`` (default) steps the copies in this process through
 :class:`SerialVectorEnv`, in lockstep; ``"async"`` puts each copy in its own
-subprocess and steps it on its own (:class:`AsyncCopies`,
-:mod:`shared.runs.async_copies`: no copy waits for another's macro-action to
-end). Measured on the 2-core machine with the 2D env: gymnasium's
+subprocess, where it collects its whole rollout with the frozen policy
+(:class:`AsyncCopies`, :mod:`shared.runs.async_copies`: no copy waits for
+another's macro-action to end). Measured on the 2-core machine with the 2D env: gymnasium's
 ``SyncVectorEnv`` adds ~150 us of info batching to a ~100 us env step, so the
 serial env keeps only what the loop reads; gymnasium's lockstep
 ``AsyncVectorEnv`` trained the hybrid no faster than one process (0.91x in 2D,
@@ -192,8 +192,8 @@ def _any_final_duration(infos: dict) -> bool:
 
 class AsyncCopies:
     """``vector = "async"``: the env copies in subprocesses (:class:`~shared.runs.async_copies.CopyWorkers`),
-    each stepped on its own, with the spaces the agent is built from. Not a lockstep vector env: the
-    training loop's ``_collect_async`` sends each copy its next decision when its last one ends."""
+    each collecting its own rollout, with the spaces the agent is built from. Not a lockstep vector env:
+    the training loop's ``_collect_async`` hands every copy the frozen policy and gathers their rollouts."""
 
     def __init__(self, config: TrainConfig):
         from shared.runs.async_copies import CopyWorkers
