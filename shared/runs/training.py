@@ -47,6 +47,7 @@ import torch
 
 from shared.control.options import OPTION_NAMES
 from shared.errors import ToolkitError
+from shared.rl.networks import IdentityNormalizer
 from shared.rl.ppo import PPOAgent, RewardScaler, RolloutBuffer
 from shared.runs.agents import build_agent, controller_for_agent
 from shared.runs.checkpoints import read_checkpoint, restore_rng, save_checkpoint
@@ -346,6 +347,58 @@ def _low_level_fallbacks(envs) -> int | None:
     return sum(counts) if counts else None
 
 
+def _collect_serial(envs, agent, buf: RolloutBuffer, config: TrainConfig, scaler, stats: EpisodeStats, curriculum,
+                    run: RunState, used: np.ndarray, budgets: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    """One rollout of the in-process copies in lockstep (``vector = "serial"``); returns the next observations."""
+    cfg, box = config.ppo, envs.single_action_space
+    active = used < budgets
+    normalising = not isinstance(agent.obs_rms, IdentityNormalizer)
+    for t in range(config.n_steps):
+        if not active.any():
+            break
+        if config.smdp:
+            set_duration_caps(envs, np.maximum(budgets - used, 1).tolist())
+        obs_n = agent.obs_rms.normalize(obs)
+        action, logp, value = agent.act(obs_n)
+        next_obs, reward, term, trunc, infos = envs.step(np.clip(action, box.low, box.high))
+        dur, raw = step_durations(infos, reward)
+        dur = np.where(active, dur, 0)  # a copy past its budget steps in lockstep but trains nothing
+        used += dur.astype(np.int64)
+        out_of_budget = active & (used >= budgets)
+        done = term | trunc
+        if scaler is not None:
+            reward = scaler(reward, done, np.maximum(dur, 1))
+        # time limit or end of budget: bootstrap with V(last state), eq. (4); a true termination does not
+        bootstrap = active & ((trunc & ~term) | (out_of_budget & ~done))
+        for i in (np.flatnonzero(bootstrap) if bootstrap.any() else ()):
+            last = unbatch_final(infos, i)[0] if done[i] else next_obs[i]
+            v_last = agent.value(agent.obs_rms.normalize(last[None]))[0]
+            reward[i] += float(cfg.gamma ** dur[i]) * v_last
+        buf.obs[t], buf.actions[t], buf.logprobs[t], buf.values[t] = obs_n, action, logp, value
+        buf.rewards[t], buf.dones[t], buf.durations[t] = reward, done | out_of_budget, np.maximum(dur, 1)
+        buf.valid[t] = active
+        if config.smdp:
+            stats.record_decisions(infos, dur, active)
+        stats.ret += np.where(active, raw, 0.0)
+        stats.length += dur.astype(int)
+        run.timesteps += int(dur.sum())
+        finished = done & active
+        for i in (np.flatnonzero(finished) if finished.any() else ()):
+            final_info = unbatch_final(infos, i)[1] or {}
+            stats.recent_ret.append(stats.ret[i])
+            stats.recent_len.append(stats.length[i])
+            stats.recent_succ.append(float(final_info.get("is_success", np.nan)))
+            stats.ret[i], stats.length[i] = 0.0, 0
+            run.episodes += 1
+            if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
+                set_difficulty(envs, curriculum.difficulty)  # takes effect at each copy's next reset
+        if normalising:
+            agent.obs_rms.update(next_obs[active])
+        obs = next_obs
+        active = active & ~out_of_budget
+    return obs
+
+
 def _collect_async(envs: AsyncCopies, agent, buf: RolloutBuffer, config: TrainConfig, scaler, stats: EpisodeStats,
                    curriculum, run: RunState, used: np.ndarray, budgets: np.ndarray, obs: np.ndarray) -> np.ndarray:
     """One rollout with every copy collecting its own decisions; returns each copy's next observation.
@@ -373,7 +426,7 @@ def _collect_async(envs: AsyncCopies, agent, buf: RolloutBuffer, config: TrainCo
     records: list[list] = []   # per copy: (next_obs, reward, term, trunc, info, final), as the serial loop sees them
     obs = obs.copy()
     for i, copy_records in enumerate(collected):
-        for t, (obs_n, action, logp, value, next_obs, reward, term, trunc, info, final) in enumerate(copy_records):
+        for t, (obs_n, action, logp, value, next_obs, *_, info, _final) in enumerate(copy_records):
             buf.obs[t, i], buf.actions[t, i], buf.logprobs[t, i], buf.values[t, i] = obs_n, action, logp, value
             used[i] += int(info.get("duration", 1))
             obs[i] = next_obs
@@ -506,50 +559,9 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
             run.steps_before = run.timesteps
             stats.reset_update()
             # ---- collect a rollout (the buffer); stop early only when every copy used its budget ----
-            active = used < budgets
             buf.valid[:] = False
-            if isinstance(envs, AsyncCopies):   # each copy its own stream of decisions (async_copies.py)
-                obs = _collect_async(envs, agent, buf, config, scaler, stats, curriculum, run, used, budgets, obs)
-            for t in range(n_steps if not isinstance(envs, AsyncCopies) else 0):
-                if not active.any():
-                    break
-                if config.smdp:
-                    set_duration_caps(envs, np.maximum(budgets - used, 1).tolist())
-                obs_n = agent.obs_rms.normalize(obs)
-                action, logp, value = agent.act(obs_n)
-                next_obs, reward, term, trunc, infos = envs.step(np.clip(action, box.low, box.high))
-                dur, raw = step_durations(infos, reward)
-                dur = np.where(active, dur, 0)  # a copy past its budget steps in lockstep but trains nothing
-                used += dur.astype(np.int64)
-                out_of_budget = active & (used >= budgets)
-                done = term | trunc
-                if scaler is not None:
-                    reward = scaler(reward, done, np.maximum(dur, 1))
-                # time limit or end of budget: bootstrap with V(last state), eq. (4); a true termination does not
-                for i in np.flatnonzero(active & ((trunc & ~term) | (out_of_budget & ~done))):
-                    last = unbatch_final(infos, i)[0] if done[i] else next_obs[i]
-                    v_last = agent.value(agent.obs_rms.normalize(last[None]))[0]
-                    reward[i] += float(cfg.gamma ** dur[i]) * v_last
-                buf.obs[t], buf.actions[t], buf.logprobs[t], buf.values[t] = obs_n, action, logp, value
-                buf.rewards[t], buf.dones[t], buf.durations[t] = reward, done | out_of_budget, np.maximum(dur, 1)
-                buf.valid[t] = active
-                if config.smdp:
-                    stats.record_decisions(infos, dur, active)
-                stats.ret += np.where(active, raw, 0.0)
-                stats.length += dur.astype(int)
-                run.timesteps += int(dur.sum())
-                for i in np.flatnonzero(done & active):
-                    final_info = unbatch_final(infos, i)[1] or {}
-                    stats.recent_ret.append(stats.ret[i])
-                    stats.recent_len.append(stats.length[i])
-                    stats.recent_succ.append(float(final_info.get("is_success", np.nan)))
-                    stats.ret[i], stats.length[i] = 0.0, 0
-                    run.episodes += 1
-                    if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
-                        set_difficulty(envs, curriculum.difficulty)  # takes effect at each copy's next reset
-                agent.obs_rms.update(next_obs[active])
-                obs = next_obs
-                active = active & ~out_of_budget
+            collect = _collect_async if isinstance(envs, AsyncCopies) else _collect_serial
+            obs = collect(envs, agent, buf, config, scaler, stats, curriculum, run, used, budgets, obs)
             # ---- advantages and update ----
             agent.advantages(buf, agent.value(agent.obs_rms.normalize(obs)))
             update_stats = agent.update(buf, max(0.0, 1.0 - run.timesteps / config.total_timesteps))
