@@ -132,7 +132,7 @@ def _worker(conn, factory) -> None:
 
 
 class CopyWorkers:
-    """``n`` env copies, one subprocess each, stepped one at a time: ``send(i, action)``, then ``receive()``."""
+    """``n`` env copies, one subprocess each: ``reset``, then ``rollouts`` (every copy collects its own at once)."""
 
     def __init__(self, factories: list):
         context = mp.get_context("fork")
