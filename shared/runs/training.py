@@ -318,16 +318,32 @@ class EpisodeStats:
 
 
 def _copy_info(infos: dict, i: int) -> dict | None:
-    """Copy ``i``'s step info (its final info when the episode ended there), from either vector env."""
+    """Copy ``i``'s step info (its final info when the episode ended there)."""
     _, final = unbatch_final(infos, i)
-    if final is not None:
-        return final
-    per_copy = infos.get("step_info")
-    if isinstance(per_copy, list):  # SerialVectorEnv
-        return per_copy[i]
-    if "option" not in infos:
-        return None
-    return {k: v[i] for k, v in infos.items() if isinstance(v, np.ndarray) and not k.startswith("_")}
+    return final if final is not None else infos["step_info"][i]
+
+
+def _record_row(envs, stats: EpisodeStats, run: RunState, curriculum, config: TrainConfig, infos: dict,
+                dur: np.ndarray, raw: np.ndarray, done: np.ndarray, mask: np.ndarray) -> None:
+    """One row of decisions into the counters: macro-action statistics, returns, finished episodes, curriculum.
+
+    ``dur`` is 0 for copies outside ``mask`` (past their budget, or without a decision in this row).
+    """
+    if config.smdp:
+        stats.record_decisions(infos, dur, mask)
+    stats.ret += np.where(mask, raw, 0.0)
+    stats.length += dur.astype(int)
+    run.timesteps += int(dur.sum())
+    finished = done & mask
+    for i in (np.flatnonzero(finished) if finished.any() else ()):
+        final_info = unbatch_final(infos, i)[1] or {}
+        stats.recent_ret.append(stats.ret[i])
+        stats.recent_len.append(stats.length[i])
+        stats.recent_succ.append(float(final_info.get("is_success", np.nan)))
+        stats.ret[i], stats.length[i] = 0.0, 0
+        run.episodes += 1
+        if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
+            set_difficulty(envs, curriculum.difficulty)  # takes effect at each copy's next reset
 
 
 def copy_budgets(total: int, n_env: int) -> np.ndarray:
@@ -377,21 +393,7 @@ def _collect_serial(envs, agent, buf: RolloutBuffer, config: TrainConfig, scaler
         buf.obs[t], buf.actions[t], buf.logprobs[t], buf.values[t] = obs_n, action, logp, value
         buf.rewards[t], buf.dones[t], buf.durations[t] = reward, done | out_of_budget, np.maximum(dur, 1)
         buf.valid[t] = active
-        if config.smdp:
-            stats.record_decisions(infos, dur, active)
-        stats.ret += np.where(active, raw, 0.0)
-        stats.length += dur.astype(int)
-        run.timesteps += int(dur.sum())
-        finished = done & active
-        for i in (np.flatnonzero(finished) if finished.any() else ()):
-            final_info = unbatch_final(infos, i)[1] or {}
-            stats.recent_ret.append(stats.ret[i])
-            stats.recent_len.append(stats.length[i])
-            stats.recent_succ.append(float(final_info.get("is_success", np.nan)))
-            stats.ret[i], stats.length[i] = 0.0, 0
-            run.episodes += 1
-            if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
-                set_difficulty(envs, curriculum.difficulty)  # takes effect at each copy's next reset
+        _record_row(envs, stats, run, curriculum, config, infos, dur, raw, done, active)
         if normalising:
             agent.obs_rms.update(next_obs[active])
         obs = next_obs
@@ -436,46 +438,29 @@ def _collect_async(envs: AsyncCopies, agent, buf: RolloutBuffer, config: TrainCo
     spent = used_before.copy()   # steps each copy had trained when row t began
     for t in range(int(rows.max(initial=0))):
         here = rows > t
-        reward = np.zeros(n_env)
-        done, term_t, trunc_t, dur = (np.zeros(n_env, dtype=bool), np.zeros(n_env, dtype=bool),
-                                      np.zeros(n_env, dtype=bool), np.ones(n_env))
-        raw = np.zeros(n_env)
-        next_obs = obs.copy()
+        reward, raw, dur = np.zeros(n_env), np.zeros(n_env), np.zeros(n_env)   # dur 0: no decision in this row
+        done, term_t, trunc_t = np.zeros(n_env, dtype=bool), np.zeros(n_env, dtype=bool), np.zeros(n_env, dtype=bool)
         infos: dict[str, Any] = {"final_obs": [None] * n_env, "final_info": [None] * n_env,
                                  "step_info": [None] * n_env}
         for i in np.flatnonzero(here):
-            o, r, term, trunc, info, final = records[i][t]
+            _, r, term, trunc, info, final = records[i][t]
             reward[i], term_t[i], trunc_t[i], done[i] = r, term, trunc, term or trunc
             dur[i] = info.get("duration", 1)
             raw[i] = info.get("undiscounted_reward", r)
-            next_obs[i] = o
             infos["step_info"][i] = info
             if final is not None:
                 infos["final_obs"][i], infos["final_info"][i] = final
-        spent += np.where(here, dur, 0).astype(np.int64)
+        spent += dur.astype(np.int64)
         out_of_budget = here & (spent >= budgets)
         if scaler is not None:
             reward = scaler(reward, done, np.maximum(dur, 1), mask=here)
         for i in np.flatnonzero(here & ((trunc_t & ~term_t) | (out_of_budget & ~done))):
-            last = infos["final_obs"][i] if done[i] else next_obs[i]
+            last = infos["final_obs"][i] if done[i] else records[i][t][0]
             v_last = agent.value(agent.obs_rms.normalize(np.asarray(last)[None]))[0]
             reward[i] += float(cfg.gamma ** dur[i]) * v_last
         buf.rewards[t, here], buf.dones[t, here] = reward[here], (done | out_of_budget)[here]
         buf.durations[t, here], buf.valid[t] = np.maximum(dur, 1)[here], here
-        if config.smdp:
-            stats.record_decisions(infos, np.where(here, dur, 0), here)
-        stats.ret += np.where(here, raw, 0.0)
-        stats.length += np.where(here, dur, 0).astype(int)
-        run.timesteps += int(np.where(here, dur, 0).sum())
-        for i in np.flatnonzero(done & here):
-            final_info = infos["final_info"][i] or {}
-            stats.recent_ret.append(stats.ret[i])
-            stats.recent_len.append(stats.length[i])
-            stats.recent_succ.append(float(final_info.get("is_success", np.nan)))
-            stats.ret[i], stats.length[i] = 0.0, 0
-            run.episodes += 1
-            if curriculum is not None and curriculum.record(bool(final_info.get("is_success"))):
-                envs.set_difficulty(curriculum.difficulty)  # takes effect at each copy's next reset
+        _record_row(envs, stats, run, curriculum, config, infos, dur, raw, done, here)
         agent.obs_rms.update(np.stack([records[i][t][0] for i in np.flatnonzero(here)]))
     return obs
 

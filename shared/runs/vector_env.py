@@ -81,15 +81,9 @@ def options_for(config: TrainConfig, training: bool = False) -> OptionsConfig:
     return replace(config.options, gamma=config.ppo.gamma, low_level=low_level)
 
 
-def set_difficulty(envs: gym.vector.VectorEnv, level: int) -> None:
+def set_difficulty(envs: SerialVectorEnv | AsyncCopies, level: int) -> None:
     """Make every env copy generate its next scenarios at difficulty ``level`` (the curriculum)."""
-    if isinstance(envs, SerialVectorEnv):
-        for env in envs.envs:
-            env.unwrapped.set_difficulty(level)
-    elif callable(getattr(type(envs), "set_difficulty", None)):   # training's AsyncCopies
-        envs.set_difficulty(level)
-    else:
-        envs.call("set_difficulty", level)
+    envs.set_difficulty(level)
 
 
 class SerialVectorEnv(gym.vector.VectorEnv):
@@ -147,47 +141,32 @@ class SerialVectorEnv(gym.vector.VectorEnv):
             infos["step_info"] = step_info
         return self._obs.copy(), self._rew.copy(), self._term.copy(), self._trunc.copy(), infos
 
+    def set_difficulty(self, level: int) -> None:
+        for env in self.envs:
+            env.unwrapped.set_difficulty(level)
+
     def close_extras(self, **kwargs):
         for env in self.envs:
             env.close()
 
 
 def unbatch_final(infos: dict, i: int) -> tuple[np.ndarray | None, dict | None]:
-    """Final obs/info of copy ``i`` from either SerialVectorEnv's lists or gymnasium's batched dicts."""
+    """Final obs/info of copy ``i`` (``None, None`` unless its episode ended at this step)."""
     fo, fi = infos.get("final_obs"), infos.get("final_info")
     if fo is None:
         return None, None
-    if isinstance(fi, list):
-        return fo[i], fi[i]
-    if not infos["_final_obs"][i]:
-        return None, None
-    return fo[i], {k: v[i] for k, v in fi.items() if not k.startswith("_")}
+    return fo[i], fi[i]
 
 
 def step_durations(infos: dict, rewards: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Durations tau and undiscounted rewards of the decisions just taken, whichever vector env batched them.
+    """Durations tau and undiscounted rewards of the decisions just taken.
 
     A flat env's decision lasts one step (tau = 1, reward as given): flat PPO is
-    the SMDP path with duration 1. gymnasium's vector envs replace a finished
-    copy's info by its reset info and keep the step's info under
-    ``final_info``, so a finished copy's duration is read from there.
+    the SMDP path with duration 1.
     """
-    n = rewards.shape[0]
-    if "duration" not in infos and not _any_final_duration(infos):
-        return np.ones(n), np.array(rewards, dtype=float)  # a copy: the loop adds bootstraps to rewards
-    if isinstance(infos.get("final_info"), list):  # SerialVectorEnv: flat arrays for every copy
-        return infos["duration"], infos["undiscounted_reward"]
-    dur, raw = np.ones(n), np.zeros(n)
-    for i in range(n):
-        _, final = unbatch_final(infos, i)
-        source = final if final is not None else {k: infos[k][i] for k in ("duration", "undiscounted_reward")}
-        dur[i], raw[i] = source["duration"], source["undiscounted_reward"]
-    return dur, raw
-
-
-def _any_final_duration(infos: dict) -> bool:
-    fi = infos.get("final_info")
-    return isinstance(fi, dict) and "duration" in fi
+    if "duration" not in infos:
+        return np.ones(rewards.shape[0]), np.array(rewards, dtype=float)  # a copy: the loop adds bootstraps
+    return infos["duration"], infos["undiscounted_reward"]
 
 
 class AsyncCopies:
@@ -223,13 +202,10 @@ def make_vector_env(config: TrainConfig) -> SerialVectorEnv | AsyncCopies:
     raise ToolkitError(f"unknown vector mode {config.vector!r}; use 'serial' or 'async'")
 
 
-def set_duration_caps(envs: gym.vector.VectorEnv, caps: list[int]) -> None:
+def set_duration_caps(envs: SerialVectorEnv, caps: list[int]) -> None:
     """Cap the next macro-action of copy ``i`` at ``caps[i]`` primitive steps (exact training budgets).
 
     Sets :attr:`~shared.control.options.OptionsWrapper.duration_cap` in each copy.
     """
-    if isinstance(envs, SerialVectorEnv):
-        for env, cap in zip(envs.envs, caps):
-            env.duration_cap = int(cap)
-    else:
-        envs.set_attr("duration_cap", [int(c) for c in caps])
+    for env, cap in zip(envs.envs, caps):
+        env.duration_cap = int(cap)
