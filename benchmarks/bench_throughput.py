@@ -1,8 +1,9 @@
 """Training throughput: our PPO against Stable-Baselines3's PPO on the same task with the same settings.
 
 The task (both sides): the 2D planar arm, ``ArmReachEnv("2d", EnvConfig())``,
-i.e. what ``gym.make("ARL/PlanarArmReach-v0")`` builds: difficulty 2 ("moving",
-two to three moving obstacles), the default reward and observation, each
+i.e. what ``gym.make("ARL/PlanarArmReach-v0")`` builds: the default difficulty
+(``EnvConfig.difficulty``, 7, "starter": open scenes, a static blocker, or one or
+two obstacles crossing the path), the default reward and observation, each
 scenario's 400-step limit, scenarios drawn by the env itself; no curriculum.
 
 The settings (both sides): one env copy, rollout 2048 steps, minibatch 64,
@@ -10,8 +11,10 @@ The settings (both sides): one env copy, rollout 2048 steps, minibatch 64,
 clipping, entropy 0.01, value coefficient 0.5, gradient-norm clip 0.5,
 per-minibatch advantage normalisation, no observation or reward
 normalisation (SB3's defaults; ours switched off to match), separate actor
-and critic MLPs 128-128 tanh with orthogonal init, state-independent log-std
-starting at 0, actions clipped to the box; CPU, one torch thread.
+and critic MLPs 128-128 tanh with orthogonal init (ours stores the two side by
+side and evaluates both in one batched matmul per layer,
+``shared.rl.networks.StackedLinear``: the same networks and gradients, fewer
+kernel calls), state-independent log-std starting at 0, actions clipped to the box; CPU, one torch thread.
 :func:`our_settings` and :func:`sb3_settings` read these back from the two
 configs, and ``tests/test_benchmarks.py`` asserts they are equal.
 

@@ -86,7 +86,7 @@ def test_lifted_network_computes_the_2d_function_on_z0_inputs(runs_2d, tmp_path,
     with torch.no_grad():
         torch.testing.assert_close(p3.value(x3), p2.value(x2), **close)
         if algo == "ppo":
-            mean2, mean3 = p2._mean(p2._features(x2)[0]), p3._mean(p3._features(x3)[0])
+            mean2, mean3 = p2._mean_value(x2)[0], p3._mean_value(x3)[0]
             torch.testing.assert_close(mean3[:, :2], mean2, **close)
             assert torch.all(mean3[:, 2] == 0)
             torch.testing.assert_close(p3.log_std[:2], p2.log_std, **close)
@@ -132,7 +132,7 @@ def test_from_scratch_has_the_same_config_and_seed_but_fresh_weights(runs_2d, tm
     assert (lifted / "config.json").read_text() == (scratch / "config.json").read_text()
     w_lifted = read_checkpoint(lifted)["agent"]["policy"]
     w_scratch = read_checkpoint(scratch)["agent"]["policy"]
-    assert not torch.equal(w_lifted["actor_body.0.weight"], w_scratch["actor_body.0.weight"])
+    assert not torch.equal(w_lifted["bodies.0.weight"], w_scratch["bodies.0.weight"])
     # fresh means exactly what `arl train` with this config would start from
     config = TrainConfig.from_dict(json.loads((scratch / "config.json").read_text()))
     from shared.runs.agents import build_agent

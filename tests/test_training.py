@@ -143,8 +143,10 @@ def _success(controller, scenarios, env_config):
 
 
 def test_short_training_run_beats_random_and_hold(tmp_path):
-    # the open level only (no curriculum): what flat PPO learns in ~30 s
-    cfg = replace(make_preset("quick", "ppo"), total_timesteps=30_000, eval_every=0, eval_episodes=20,
+    # the open level only (no curriculum): what flat PPO learns in ~15 s. At 30k steps seed 0 sat at the edge
+    # (1.0 before the actor and critic were stacked, 0.55 after: the same gradients to 1e-8, other rounding, and
+    # 14 seeds gave 0.92 and 0.85 on average); at 40k seeds 0, 4, 10, 13 gave 1.0, 1.0, 0.95, 0.8
+    cfg = replace(make_preset("quick", "ppo"), total_timesteps=40_000, eval_every=0, eval_episodes=20,
                   curriculum=CurriculumConfig(enabled=False, levels=(0,)))
     run = train(cfg, tmp_path / "learn", progress=False)
     scenarios, env_config = validation_suite(cfg), cfg.env

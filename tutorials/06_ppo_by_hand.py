@@ -211,7 +211,10 @@ def step4_network(obs: np.ndarray) -> dict:
     total = count(net)
     print(f"    {'total':<16} {'':<28} = {total:>6,}")
     flat = ActorCritic(obs_dim, param_dim)
-    print(f"  for contrast, flat PPO's ActorCritic (separate 128-128 tanh actor and critic): {count(flat):,}")
+    padding = count(flat.heads) - (128 * param_dim + param_dim) - (128 + 1)   # the critic's head, padded
+    print(f"  for contrast, flat PPO's ActorCritic (separate 128-128 tanh actor and critic): "
+          f"{count(flat) - padding:,} (stored side by side, the critic's head padded to the actor's width with "
+          f"{padding} zeros that never train)")
 
     x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
     with torch.no_grad():

@@ -72,7 +72,7 @@ def outputs(agent, obs_norm: np.ndarray) -> dict[str, np.ndarray]:
             out.update(option_logits=option_logits.numpy(), duration_logits=duration_logits.numpy(),
                        param_means=means.numpy(), log_stds=p.log_stds.numpy())
         else:
-            out.update(action_mean=p._mean(p._features(x)[0]).numpy(), log_std=p.log_std.numpy())
+            out.update(action_mean=p._mean_value(x)[0].numpy(), log_std=p.log_std.numpy())
     return out
 
 

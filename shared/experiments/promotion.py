@@ -42,8 +42,8 @@ option selector's output,
 duration head
 =============================  ==========================================================
 
-Inputs: "input layers" are ``actor_body.0`` and ``critic_body.0`` of
-:class:`~shared.rl.networks.ActorCritic` (``backbone.0`` with a shared backbone)
+Inputs: "input layers" are ``bodies.0`` of :class:`~shared.rl.networks.ActorCritic`
+(the actor's and the critic's first layers, stacked; ``backbone.0`` with a shared backbone)
 and ``backbone.0`` and ``selector.0`` of
 :class:`~shared.rl.networks.OptionsActorCritic`. In the discrete options mode
 the parameter heads have size 1 in both stages and are copied unchanged.
@@ -117,14 +117,19 @@ def _input_layers(policy) -> list[str]:
     """Names of the Linear layers that read the observation."""
     if isinstance(policy, OptionsActorCritic):
         return ["backbone.0", "selector.0"]
-    return ["backbone.0"] if policy.shared_backbone else ["actor_body.0", "critic_body.0"]
+    return ["backbone.0"] if policy.shared_backbone else ["bodies.0"]
 
 
 def _action_layers(policy) -> list[str]:
     """Names of the Linear layers whose output rows are action (or option-parameter) axes."""
     if isinstance(policy, OptionsActorCritic):
         return [f"actor_heads.{k}.0" for k in range(policy.num_options)] if policy.continuous else []
-    return ["actor_head"]
+    return ["actor_head"] if policy.shared_backbone else ["heads"]
+
+
+def _stacked(policy) -> bool:
+    """Whether the flat policy's layers are :class:`~shared.rl.networks.StackedLinear` (weight ``(2, in, out)``)."""
+    return not isinstance(policy, OptionsActorCritic) and not policy.shared_backbone
 
 
 def lift_policy_state(state_2d: dict[str, torch.Tensor], policy_3d, obs_map: np.ndarray,
@@ -137,6 +142,11 @@ def lift_policy_state(state_2d: dict[str, torch.Tensor], policy_3d, obs_map: np.
     """
     target = policy_3d.state_dict()
     inputs, actions = set(_input_layers(policy_3d)), set(_action_layers(policy_3d))
+    if _stacked(policy_3d):  # a checkpoint of the earlier flat layout reads as the stacked one
+        from shared.rl.networks import stack_actor_critic_state
+
+        state_2d = dict(state_2d)
+        stack_actor_critic_state(state_2d, "")
     out: dict[str, torch.Tensor] = {}
     obs_idx, act_idx = torch.as_tensor(obs_map), torch.as_tensor(act_map)
     for name, like in target.items():
@@ -145,7 +155,12 @@ def lift_policy_state(state_2d: dict[str, torch.Tensor], policy_3d, obs_map: np.
         old = state_2d[name].detach().clone()
         layer, _, kind = name.rpartition(".")
         new = torch.zeros_like(like)
-        if layer in inputs and kind == "weight":
+        if _stacked(policy_3d) and layer in inputs and kind == "weight":
+            new[:, obs_idx, :] = old                   # (2, in, out): zero input rows for z
+        elif _stacked(policy_3d) and layer in actions:
+            new[0][..., act_idx] = old[0]              # the actor's mean columns; mean_z = 0
+            new[1][..., 0] = old[1][..., 0]            # the critic's V column (the rest is zero padding)
+        elif layer in inputs and kind == "weight":
             new[:, obs_idx] = old                      # zero columns for the z inputs
         elif layer in actions and kind == "weight":
             new[act_idx, :] = old                      # zero rows: mean_z = 0 (tanh(0) = 0 too)

@@ -10,7 +10,8 @@ Two policies share one interface, so one PPO update trains both::
   Box action with a state-independent learned ``log_std`` (CleanRL's
   ``ppo_continuous_action``). By default actor and critic are separate
   MLPs 128-128 with tanh (the usual continuous-control choice; the paper gives
-  sizes only for the options network). ``shared_backbone``/``activation``/
+  sizes only for the options network), stored side by side so one batched
+  matmul evaluates both (:class:`StackedLinear`). ``shared_backbone``/``activation``/
   ``tanh_mean`` switch it to the options network's layout, which the
   SMDP-reduces-to-PPO test uses.
 * :class:`OptionsActorCritic` - the paper's hierarchical actor-critic for the
@@ -115,6 +116,37 @@ def mlp(sizes: list[int], activation: str, orthogonal: bool, last_activation: bo
     return nn.Sequential(*layers)
 
 
+class StackedLinear(nn.Module):
+    """``n`` Linear layers of one input size evaluated as one batched matmul: ``y[k] = x[k] @ W[k] + b[k]``.
+
+    Built from ``n`` initialised ``nn.Linear`` layers (so they keep their own
+    init): ``weight (n, in, out)`` holds layer k's ``nn.Linear.weight``
+    transposed, ``bias (n, 1, out)`` its bias, and a layer with fewer than ``out``
+    outputs is padded with zero columns (they never get a gradient, so they stay
+    zero). ``x`` is ``(n, B, in)``, or ``(B, in)`` for the same input to every layer.
+    Flat PPO's actor and critic are two such stacks (:class:`ActorCritic`): one
+    ``baddbmm`` instead of two ``addmm`` per layer, forward and backward, which
+    makes its update ~15 % faster (``benchmarks/bench_throughput.py``).
+    """
+
+    def __init__(self, layers: list[nn.Linear]):
+        super().__init__()
+        out = max(layer.out_features for layer in layers)
+        weight = torch.zeros(len(layers), layers[0].in_features, out)
+        bias = torch.zeros(len(layers), 1, out)
+        with torch.no_grad():
+            for k, layer in enumerate(layers):
+                weight[k, :, :layer.out_features] = layer.weight.T
+                bias[k, 0, :layer.out_features] = layer.bias
+        self.weight = nn.Parameter(weight)
+        self.bias = nn.Parameter(bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.dim() == 2:
+            x = x.expand(self.weight.shape[0], -1, -1)
+        return torch.baddbmm(self.bias, x, self.weight)
+
+
 def gaussian_log_prob(x: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor) -> torch.Tensor:
     """log N(x; mean, exp(log_std)^2) summed over the last axis (diagonal Gaussian)."""
     z = (x - mean) * torch.exp(-log_std)
@@ -131,6 +163,16 @@ class ActorCritic(nn.Module):
     """Gaussian actor-critic for a Box action: ``a ~ N(mu(s), exp(log_std)^2)``, ``V(s)``.
 
     Shapes: ``obs (B, obs_dim)``, ``action (B, act_dim)``, ``logp/entropy/value (B,)``.
+
+    Layout: the actor and critic MLPs are separate networks stored side by side
+    (:class:`StackedLinear`, index 0 the actor, 1 the critic): ``bodies`` are the
+    hidden layers, ``heads`` the output layers, where the actor's head gives the
+    ``act_dim`` means and the critic's gives V(s) in its first column (the others
+    are zero padding). Each is initialised as its own ``nn.Linear`` would be, in
+    the order actor body, critic body, actor head, critic head. A checkpoint of
+    the earlier layout (``actor_body``/``critic_body``/``actor_head``/``critic_head``
+    Linear layers) loads into it unchanged (:func:`stack_actor_critic_state`).
+    With ``shared_backbone`` one MLP feeds both heads (plain Linear layers).
     """
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...] = (128, 128),
@@ -139,40 +181,51 @@ class ActorCritic(nn.Module):
         super().__init__()
         self.shared_backbone = shared_backbone
         self.tanh_mean = tanh_mean
+        self.act_dim = act_dim
         sizes = [obs_dim, *hidden]
         if shared_backbone:
             self.backbone = mlp(sizes, activation, orthogonal_init)
         else:
-            self.actor_body = mlp(sizes, activation, orthogonal_init)
-            self.critic_body = mlp(sizes, activation, orthogonal_init)
+            actor, critic = mlp(sizes, activation, orthogonal_init), mlp(sizes, activation, orthogonal_init)
         # small actor gain: the initial policy is close to N(0, exp(log_std_init)), CleanRL's 0.01
-        self.actor_head = layer_init(nn.Linear(hidden[-1], act_dim), std=0.01, orthogonal=orthogonal_init)
-        self.critic_head = layer_init(nn.Linear(hidden[-1], 1), std=1.0, orthogonal=orthogonal_init)
+        actor_head = layer_init(nn.Linear(hidden[-1], act_dim), std=0.01, orthogonal=orthogonal_init)
+        critic_head = layer_init(nn.Linear(hidden[-1], 1), std=1.0, orthogonal=orthogonal_init)
+        if shared_backbone:
+            self.actor_head, self.critic_head = actor_head, critic_head
+        else:
+            self.bodies = nn.Sequential(*[StackedLinear([a, c]) if isinstance(a, nn.Linear) else a
+                                          for a, c in zip(actor, critic)])
+            self.heads = StackedLinear([actor_head, critic_head])
+            self._register_load_state_dict_pre_hook(stack_actor_critic_state)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(log_std_init)))
 
-    def _features(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _outputs(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The actor's mean (before ``tanh_mean``) and the critic's V(s)."""
+        if obs.dim() == 1:
+            mean, value = self._outputs(obs[None])
+            return mean[0], value[0]
         if self.shared_backbone:
             h = self.backbone(obs)
-            return h, h
-        return self.actor_body(obs), self.critic_body(obs)
+            return self.actor_head(h), self.critic_head(h).squeeze(-1)
+        out = self.heads(self.bodies(obs))
+        return out[0, :, :self.act_dim], out[1, :, 0]
 
-    def _mean(self, h: torch.Tensor) -> torch.Tensor:
-        mean = self.actor_head(h)
-        return torch.tanh(mean) if self.tanh_mean else mean
+    def _mean_value(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        mean, value = self._outputs(obs)
+        return (torch.tanh(mean) if self.tanh_mean else mean), value
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        return self.critic_head(self._features(obs)[1]).squeeze(-1)
+        return self._outputs(obs)[1]
 
     def act(self, obs: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
         """Sample (or take the mean of) the policy: returns ``action, logp, value``."""
-        ha, hc = self._features(obs)
-        mean = self._mean(ha)
+        mean, value = self._mean_value(obs)
         if deterministic:
             action = mean
         else:
             noise = torch.randn(mean.shape, generator=generator)
             action = mean + noise * torch.exp(self.log_std)
-        return action, gaussian_log_prob(action, mean, self.log_std), self.critic_head(hc).squeeze(-1)
+        return action, gaussian_log_prob(action, mean, self.log_std), value
 
     def numpy_snapshot(self) -> NumpyActorCritic:
         """A numpy copy of the current weights for fast rollouts (see :class:`NumpyActorCritic`)."""
@@ -180,11 +233,31 @@ class ActorCritic(nn.Module):
 
     def evaluate(self, obs: torch.Tensor, action: torch.Tensor):
         """``log pi(a|s)``, entropy and ``V(s)`` for a batch (the PPO update's forward pass)."""
-        ha, hc = self._features(obs)
-        mean = self._mean(ha)
+        mean, value = self._mean_value(obs)
         log_std = self.log_std.expand_as(mean)
-        return (gaussian_log_prob(action, mean, log_std), gaussian_entropy(log_std),
-                self.critic_head(hc).squeeze(-1))
+        return gaussian_log_prob(action, mean, log_std), gaussian_entropy(log_std), value
+
+
+def stack_actor_critic_state(state_dict: dict, prefix: str, *args) -> None:
+    """Load hook of :class:`ActorCritic`: a ``state_dict`` of the earlier layout (separate
+    ``actor_body``/``critic_body`` MLPs and ``actor_head``/``critic_head`` Linear layers) rewritten
+    in place into the stacked one (``bodies``, ``heads``); a stacked ``state_dict`` is left alone."""
+    def take(name):
+        return state_dict.pop(prefix + name)
+
+    layers = sorted({int(k[len(prefix + "actor_body."):].split(".")[0]) for k in state_dict
+                     if k.startswith(prefix + "actor_body.")})
+    pairs = [(f"actor_body.{i}", f"critic_body.{i}", f"bodies.{i}") for i in layers]
+    if prefix + "actor_head.weight" in state_dict:
+        pairs.append(("actor_head", "critic_head", "heads"))
+    for actor, critic, stacked in pairs:
+        wa, wc = take(actor + ".weight"), take(critic + ".weight")
+        ba, bc = take(actor + ".bias"), take(critic + ".bias")
+        out = max(wa.shape[0], wc.shape[0])
+        weight, bias = torch.zeros(2, wa.shape[1], out), torch.zeros(2, 1, out)
+        weight[0, :, :wa.shape[0]], weight[1, :, :wc.shape[0]] = wa.T, wc.T
+        bias[0, 0, :ba.shape[0]], bias[1, 0, :bc.shape[0]] = ba, bc
+        state_dict[prefix + stacked + ".weight"], state_dict[prefix + stacked + ".bias"] = weight, bias
 
 
 def _relu(x: np.ndarray) -> np.ndarray:
@@ -192,11 +265,14 @@ def _relu(x: np.ndarray) -> np.ndarray:
 
 
 def _numpy_layers(seq) -> list:
-    """``[weight^T, bias, activation or None]`` per Linear of a torch Sequential (Tanh or ReLU after it)."""
+    """``[weight^T, bias, activation or None]`` per Linear (or StackedLinear) of a torch Sequential (Tanh or
+    ReLU after it)."""
     out = []
     for m in seq:
         if isinstance(m, nn.Linear):
             out.append([m.weight.detach().numpy().T.copy(), m.bias.detach().numpy().copy(), None])
+        elif isinstance(m, StackedLinear):   # already (n, in, out) and (n, 1, out)
+            out.append([m.weight.detach().numpy().copy(), m.bias.detach().numpy().copy(), None])
         else:
             out[-1][2] = np.tanh if isinstance(m, nn.Tanh) else _relu
     return out
@@ -212,18 +288,24 @@ class NumpyActorCritic:
 
     A batch-1 MLP forward costs ~36 us in torch and ~8 us in numpy on this
     machine (timeit of one 128-128 forward, batch 1), and the rollout needs no gradients; the update
-    still runs in torch. Refresh the snapshot after every update.
+    still runs in torch. Refresh the snapshot after every update. The stacked
+    layers stay stacked: ``(B, in) @ (2, in, out)`` evaluates actor and critic in one call.
     """
 
     def __init__(self, net: ActorCritic):
         layers = _numpy_layers
         self.shared = net.shared_backbone
+        self.act_dim = net.act_dim
         if self.shared:
             self.body = layers(net.backbone)
+            self.heads = None
+            self.actor_head = layers([net.actor_head])[0]
+            self.critic_head = layers([net.critic_head])[0]
         else:
-            self.actor_body, self.critic_body = layers(net.actor_body), layers(net.critic_body)
-        self.actor_head = layers([net.actor_head])[0]
-        self.critic_head = layers([net.critic_head])[0]
+            self.body = layers(net.bodies)
+            self.heads = layers([net.heads])[0]
+            self.critic_body = [[w[1], b[1], f] for w, b, f in self.body]   # the critic alone, for value()
+            self.critic_head = [self.heads[0][1][:, :1], self.heads[1][1][:, :1], None]
         self.tanh_mean = net.tanh_mean
         self.log_std = net.log_std.detach().numpy().astype(np.float64).copy()
         self.std = np.exp(self.log_std)
@@ -237,12 +319,16 @@ class NumpyActorCritic:
         return x
 
     def act(self, obs: np.ndarray, deterministic: bool, rng: np.random.Generator):
+        h = self._run(obs, self.body)
         if self.shared:
-            ha = hc = self._run(obs, self.body)
+            w, b, _ = self.actor_head
+            mean = h @ w + b
+            w, b, _ = self.critic_head
+            value = (h @ w + b)[:, 0]
         else:
-            ha, hc = self._run(obs, self.actor_body), self._run(obs, self.critic_body)
-        w, b, _ = self.actor_head
-        mean = ha @ w + b
+            w, b, _ = self.heads
+            out = h @ w + b
+            mean, value = out[0, :, :self.act_dim], out[1, :, 0]
         if self.tanh_mean:
             mean = np.tanh(mean)
         if deterministic:
@@ -252,8 +338,6 @@ class NumpyActorCritic:
             noise = rng.standard_normal(mean.shape)
             action = mean + noise * self.std
             logp = (-0.5 * noise * noise - self.log_std - 0.5 * LOG_2PI).sum(-1)
-        w, b, _ = self.critic_head
-        value = (hc @ w + b)[:, 0]
         return action.astype(np.float32), logp.astype(np.float32), value
 
     def value(self, obs: np.ndarray) -> np.ndarray:

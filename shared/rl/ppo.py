@@ -118,9 +118,12 @@ def gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, last_value: 
 
 
 def clipped_surrogate_loss(logp: torch.Tensor, old_logp: torch.Tensor, advantages: torch.Tensor,
-                           clip_coef: float) -> torch.Tensor:
-    """The negated clipped surrogate objective of eq. (2): ``-E[min(r A, clip(r, 1-eps, 1+eps) A)]``."""
-    ratio = torch.exp(logp - old_logp)
+                           clip_coef: float, ratio: torch.Tensor | None = None) -> torch.Tensor:
+    """The negated clipped surrogate objective of eq. (2): ``-E[min(r A, clip(r, 1-eps, 1+eps) A)]``.
+
+    ``r = exp(logp - old_logp)``; pass ``ratio`` when it is already computed."""
+    if ratio is None:
+        ratio = torch.exp(logp - old_logp)
     unclipped = ratio * advantages
     clipped = torch.clamp(ratio, 1.0 - clip_coef, 1.0 + clip_coef) * advantages
     return -torch.min(unclipped, clipped).mean()
@@ -183,14 +186,16 @@ def ppo_losses(policy, mb: dict[str, torch.Tensor], cfg: PPOConfig):
     adv = mb["advantages"]
     if cfg.norm_adv and adv.numel() > 1:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-    pg_loss = clipped_surrogate_loss(logp, mb["logprobs"], adv, cfg.clip_coef)
+    logratio = logp - mb["logprobs"]
+    ratio = torch.exp(logratio)
+    pg_loss = clipped_surrogate_loss(logp, mb["logprobs"], adv, cfg.clip_coef, ratio=ratio)
     v_loss = value_loss(values, mb["returns"], mb["values"], cfg.clip_coef if cfg.clip_vloss else None)
     ent = entropy.mean()
     loss = pg_loss + cfg.vf_coef * v_loss - cfg.ent_coef * ent
     with torch.no_grad():
-        logratio = logp - mb["logprobs"]
-        approx_kl = ((torch.exp(logratio) - 1.0) - logratio).mean()  # Schulman's unbiased k3 estimator
-        clip_frac = ((torch.exp(logratio) - 1.0).abs() > cfg.clip_coef).float().mean()
+        excess = ratio - 1.0
+        approx_kl = (excess - logratio).mean()  # Schulman's unbiased k3 estimator
+        clip_frac = (excess.abs() > cfg.clip_coef).float().mean()
     return loss, {"policy_loss": pg_loss.detach(), "value_loss": v_loss.detach(), "entropy": ent.detach(),
                   "approx_kl": approx_kl, "clip_fraction": clip_frac}
 
@@ -297,21 +302,21 @@ class PPOAgent:
             fast = self._rollout_snapshot
         return fast
 
-    @torch.inference_mode()
     def act(self, obs_norm: np.ndarray, deterministic: bool = False):
         """Actions, log-probs and values for a batch of already-normalised observations (numpy)."""
         fast = self._fast()
-        if fast is not None:
+        if fast is not None:  # numpy: no torch context needed (it costs a few us a step)
             return fast.act(obs_norm, deterministic, self.rng)
-        action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, self.generator)
+        with torch.inference_mode():
+            action, logp, value = self.policy.act(torch.from_numpy(obs_norm), deterministic, self.generator)
         return action.numpy(), logp.numpy(), value.numpy()
 
-    @torch.inference_mode()
     def value(self, obs_norm: np.ndarray) -> np.ndarray:
         fast = self._fast()
         if fast is not None:
             return fast.value(obs_norm)
-        return self.policy.value(torch.from_numpy(obs_norm)).numpy()
+        with torch.inference_mode():
+            return self.policy.value(torch.from_numpy(obs_norm)).numpy()
 
     def advantages(self, buf: RolloutBuffer, last_value: np.ndarray) -> None:
         """Fill ``buf.advantages`` and ``buf.returns`` by GAE, eqs. (3)-(4)."""

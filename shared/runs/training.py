@@ -376,7 +376,7 @@ def _collect_serial(envs, agent, buf: RolloutBuffer, config: TrainConfig, scaler
             set_duration_caps(envs, np.maximum(budgets - used, 1).tolist())
         obs_n = agent.obs_rms.normalize(obs)
         action, logp, value = agent.act(obs_n)
-        next_obs, reward, term, trunc, infos = envs.step(np.clip(action, box.low, box.high))
+        next_obs, reward, term, trunc, infos = envs.step(np.minimum(np.maximum(action, box.low), box.high))  # np.clip, cheaper
         dur, raw = step_durations(infos, reward)
         dur = np.where(active, dur, 0)  # a copy past its budget steps in lockstep but trains nothing
         used += dur.astype(np.int64)
