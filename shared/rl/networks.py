@@ -196,7 +196,7 @@ class ActorCritic(nn.Module):
             self.bodies = nn.Sequential(*[StackedLinear([a, c]) if isinstance(a, nn.Linear) else a
                                           for a, c in zip(actor, critic)])
             self.heads = StackedLinear([actor_head, critic_head])
-            self._register_load_state_dict_pre_hook(stack_actor_critic_state)
+            self.register_load_state_dict_pre_hook(_stack_on_load)
         self.log_std = nn.Parameter(torch.full((act_dim,), float(log_std_init)))
 
     def _outputs(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -238,7 +238,11 @@ class ActorCritic(nn.Module):
         return gaussian_log_prob(action, mean, log_std), gaussian_entropy(log_std), value
 
 
-def stack_actor_critic_state(state_dict: dict, prefix: str, *args) -> None:
+def _stack_on_load(module, state_dict: dict, prefix: str, *args) -> None:
+    stack_actor_critic_state(state_dict, prefix)
+
+
+def stack_actor_critic_state(state_dict: dict, prefix: str = "") -> None:
     """Load hook of :class:`ActorCritic`: a ``state_dict`` of the earlier layout (separate
     ``actor_body``/``critic_body`` MLPs and ``actor_head``/``critic_head`` Linear layers) rewritten
     in place into the stacked one (``bodies``, ``heads``); a stacked ``state_dict`` is left alone."""
