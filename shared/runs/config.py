@@ -256,8 +256,9 @@ def standard_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
 
 #: the faster ``vector`` mode per algorithm with two env copies on two cores, what ``arl train`` and ``arl demo``
 #: use unless told (``arl bench cores --steps 30000``, quick preset, async / serial, each copy collecting its
-#: rollout in its own process): flat PPO 1.10x (2D) and 1.42x (3D); ppo-smdp 2.00x and 2.21x; ppo-smdp-mpc
-#: 2.22x and 2.59x (above 2x: the serial copies also wait for each other's macro-actions)
+#: rollout in its own process): flat PPO 1.00-1.10x (2D, two runs: no slower, so async too) and 1.47x (3D);
+#: ppo-smdp 2.00x and 2.21x; ppo-smdp-mpc 2.22x and 2.59x (above 2x: the serial copies also wait for each
+#: other's macro-actions)
 FASTER_VECTOR = {"ppo": "async", "ppo-smdp": "async", "ppo-smdp-mpc": "async"}
 
 
