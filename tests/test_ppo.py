@@ -1,5 +1,7 @@
 """Tests of shared/ppo.py and shared/networks.py: GAE, the clipped loss, the normaliser."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -21,6 +23,8 @@ from shared.rl.ppo import (
     ppo_losses,
     ppo_update,
 )
+
+DATA = Path(__file__).parent / "data"
 
 
 def test_gae_matches_hand_computed_case():
@@ -169,3 +173,28 @@ def test_stacked_critic_padding_stays_zero_through_updates():
     heads = agent.policy.heads
     assert not torch.equal(heads.weight[1, :, 0], before[1, :, 0])     # the critic's column learned
     assert torch.count_nonzero(heads.weight[1, :, 1:]) == 0 and torch.count_nonzero(heads.bias[1, :, 1:]) == 0
+
+
+def test_an_agent_saved_with_the_earlier_flat_layout_loads_and_resumes():
+    """tests/data/old_layout_ppo_agent.pt was saved by the separate actor_body/critic_body layout (commit
+    826f2e9, tests/data/make_old_layout_ppo_agent.py) after one update, with its outputs on a probe batch
+    then and after one more update: the stacked agent loads it (weights and Adam moments) and computes the
+    same, before and after that next update."""
+    saved = torch.load(DATA / "old_layout_ppo_agent.pt", weights_only=False)
+    assert "actor_body.0.weight" in saved["agent"]["policy"] and len(saved["agent"]["optimizer"]["state"]) == 13
+    cfg = PPOConfig(normalize_obs=False, hidden=(8, 8), n_epochs=2, batch_size=16)
+    agent = PPOAgent.build(7, 2, cfg, seed=5)
+    agent.load_state_dict(saved["agent"])
+    probe = saved["probe"]
+    with torch.no_grad():
+        for ours, theirs in zip(agent.policy.evaluate(probe["obs"], probe["actions"]), saved["before"]):
+            torch.testing.assert_close(ours, theirs, rtol=1e-5, atol=1e-6)
+    g = torch.Generator().manual_seed(2)
+    n = 32
+    batch = {"obs": torch.randn(n, 7, generator=g), "actions": torch.randn(n, 2, generator=g),
+             "logprobs": torch.randn(n, generator=g) - 3, "advantages": torch.randn(n, generator=g),
+             "returns": torch.randn(n, generator=g), "values": torch.randn(n, generator=g)}
+    ppo_update(agent.policy, agent.optimizer, batch, cfg, agent.generator)
+    with torch.no_grad():
+        for ours, theirs in zip(agent.policy.evaluate(probe["obs"], probe["actions"]), saved["after_next_update"]):
+            torch.testing.assert_close(ours, theirs, rtol=1e-4, atol=1e-5)

@@ -287,6 +287,42 @@ def _log_softmax(x: np.ndarray) -> np.ndarray:
     return x - np.log(np.exp(x).sum(axis=-1, keepdims=True))
 
 
+def stack_optimizer_state(opt_state: dict, policy: ActorCritic, saved_names: list[str]) -> dict:
+    """An optimizer ``state_dict`` saved with the earlier flat layout, rewritten for the stacked one.
+
+    Adam keeps a state per parameter in parameter order, which is the order of
+    the saved policy's ``state_dict`` (``saved_names``): 13 tensors for the
+    earlier layout (log_std, actor body, critic body, actor head, critic head),
+    fewer stacked. Each per-parameter moment is stacked as its parameter is
+    (:func:`stack_actor_critic_state`), so training resumes with the moments it
+    had. A state that already matches the policy is returned unchanged.
+    """
+    names = [name for name, _ in policy.named_parameters()]
+    saved = opt_state.get("state", {})
+    groups = opt_state.get("param_groups", [])
+    n_saved = sum(len(g["params"]) for g in groups)
+    old_names = list(saved_names)
+    if policy.shared_backbone or n_saved == len(names) or not any(n.startswith("actor_body.") for n in old_names):
+        return opt_state
+    if len(groups) != 1 or n_saved != len(old_names):
+        return opt_state   # neither layout: let the optimizer's own check name the mismatch
+    order = groups[0]["params"]
+    per_param = {old_names[k]: saved[pid] for k, pid in enumerate(order) if pid in saved}
+    moments = {key for st in per_param.values() for key, v in st.items() if key != "step"}
+    stacked: dict[str, dict] = {name: {} for name in names}
+    for key in moments:
+        tensors = {name: st[key] for name, st in per_param.items()}
+        stack_actor_critic_state(tensors, "")
+        for name in names:
+            stacked[name][key] = tensors[name]
+    step = next(iter(per_param.values()))["step"] if per_param else None
+    # a step tensor per parameter: Adam increments each in place
+    state = {i: ({**stacked[name], "step": step.clone() if isinstance(step, torch.Tensor) else step}
+                 if step is not None else {}) for i, name in enumerate(names)}
+    return {"state": {i: st for i, st in state.items() if st},
+            "param_groups": [{**groups[0], "params": list(range(len(names)))}]}
+
+
 class NumpyActorCritic:
     """The same forward pass as :class:`ActorCritic` in numpy, for the rollout loop.
 

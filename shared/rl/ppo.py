@@ -45,7 +45,12 @@ import numpy as np
 import torch
 
 from shared.config import Section
-from shared.rl.networks import ActorCritic, IdentityNormalizer, RunningMeanStd
+from shared.rl.networks import (
+    ActorCritic,
+    IdentityNormalizer,
+    RunningMeanStd,
+    stack_optimizer_state,
+)
 
 
 @dataclass
@@ -337,8 +342,12 @@ class PPOAgent:
                 "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
+        saved_names = list(state["policy"])
         self.policy.load_state_dict(state["policy"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        optimizer = state["optimizer"]
+        if isinstance(self.policy, ActorCritic):   # a checkpoint of the earlier flat layout resumes too
+            optimizer = stack_optimizer_state(optimizer, self.policy, saved_names)
+        self.optimizer.load_state_dict(optimizer)
         self.obs_rms.load_state_dict(state["obs_rms"])
         if "generator" in state:
             self.generator.set_state(state["generator"])
