@@ -193,3 +193,37 @@ def test_promoting_a_3d_run_or_a_non_run_directory_is_a_one_line_error(runs_2d, 
         start_promoted_run(runs_2d["ppo"], run_3d)
     with pytest.raises(ToolkitError, match="--timesteps"):
         start_promoted_run(runs_2d["ppo"], tmp_path / "w", timesteps=0)
+
+
+def _unstacked(state: dict) -> dict:
+    """A stacked ActorCritic state_dict in the earlier flat layout (actor_body/critic_body, two heads)."""
+    act_dim = state["log_std"].shape[0]
+    old = {"log_std": state["log_std"]}
+    for name, tensor in state.items():
+        layer, _, kind = name.rpartition(".")
+        if layer.startswith("bodies."):
+            i = layer.split(".")[1]
+            for k, body in enumerate(("actor_body", "critic_body")):
+                old[f"{body}.{i}.{kind}"] = tensor[k].T.contiguous() if kind == "weight" else tensor[k, 0]
+        elif layer == "heads":
+            width = {"actor_head": act_dim, "critic_head": 1}
+            for k, head in enumerate(("actor_head", "critic_head")):
+                part = tensor[k, :, :width[head]]
+                old[f"{head}.{kind}"] = part.T.contiguous() if kind == "weight" else part[0]
+    return old
+
+
+def test_a_2d_checkpoint_of_the_earlier_flat_layout_lifts_as_the_stacked_one(runs_2d):
+    from shared.experiments.promotion import action_index_map, lift_policy_state
+    from shared.rl.networks import ActorCritic
+
+    a2, _ = load_agent(runs_2d["ppo"])
+    stacked = a2.policy.state_dict()
+    old = _unstacked(stacked)
+    assert "actor_body.0.weight" in old and not any(k.startswith("bodies") for k in old)
+    policy_3d = ActorCritic(45, 3, tuple(a2.cfg.hidden), a2.cfg.activation)
+    maps = (observation_index_map(extended=True), action_index_map("ppo"))
+    lifted, lifted_old = lift_policy_state(stacked, policy_3d, *maps), lift_policy_state(old, policy_3d, *maps)
+    assert lifted.keys() == lifted_old.keys() == policy_3d.state_dict().keys()
+    for name, tensor in lifted.items():
+        assert torch.equal(tensor, lifted_old[name]), name
