@@ -78,3 +78,25 @@ def test_a_saved_config_file_reloads_to_the_same_config(tmp_path):
     path.write_text("{not json")
     with pytest.raises(ToolkitError, match=r"run\.json: not valid JSON"):
         load_config_file(TrainConfig, path)
+
+
+@pytest.mark.parametrize("override, message", [
+    ("ppo.hidden=[]", r"ppo\.hidden must be one or more layer sizes"),
+    ("ppo.batch_size=0", r"ppo\.batch_size must be >= 1"),
+    ("ppo.learning_rate=-1", r"ppo\.learning_rate must be a number > 0"),
+    ("ppo.gamma=1.5", r"ppo\.gamma must be in \[0, 1\]"),
+    ("ppo.target_kl=0", r"ppo\.target_kl must be null or a number > 0"),
+    ("ppo.activation=gelu", r"ppo\.activation must be one of tanh, relu"),
+    ("curriculum.levels=[]", r"curriculum\.levels must be one or more difficulty levels"),
+    ("curriculum.levels=[0,9]", r"curriculum\.levels must be one or more difficulty levels 0\.\.7"),
+    ("curriculum.promote_at=2", r"curriculum\.promote_at must be in \(0, 1\]"),
+    ("curriculum.window=0", r"curriculum\.window must be >= 1"),
+    ("env.difficulty=99", r"env\.difficulty must be a level 0\.\.7"),
+    ("env.speed_limit=-1", r"env\.speed_limit must be a number > 0"),
+    ("env.max_steps=0", r"env\.max_steps must be null"),
+    ("env.reward.expl_cell=0", r"env\.reward\.expl_cell must be a number > 0"),
+])
+def test_values_out_of_range_are_refused_naming_the_field(override, message):
+    """Each of these once trained silently on a meaningless setting or ended in a traceback."""
+    with pytest.raises(ToolkitError, match=message):
+        apply_overrides(TrainConfig(), [override])

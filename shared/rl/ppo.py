@@ -39,13 +39,15 @@ You should know
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from shared.config import Section
+from shared.config import Section, require
 from shared.rl.networks import (
+    ACTIVATIONS,
     ActorCritic,
     IdentityNormalizer,
     RunningMeanStd,
@@ -95,6 +97,27 @@ class PPOConfig(Section):
     """Hidden activation of the flat MLPs: "tanh" (default) or "relu"."""
     log_std_init: float = 0.0
     """Initial log standard deviation of the Gaussian policy."""
+
+    def __post_init__(self):
+        for name in ("learning_rate", "clip_coef"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        for name in ("ent_coef", "vf_coef", "max_grad_norm"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            require(0.0 <= value <= 1.0, name, f"must be in [0, 1], got {value}")
+        for name in ("batch_size", "n_epochs"):
+            value = getattr(self, name)
+            require(value >= 1, name, f"must be >= 1, got {value}")
+        require(self.target_kl is None or (math.isfinite(self.target_kl) and self.target_kl > 0), "target_kl",
+                f"must be null or a number > 0, got {self.target_kl}")
+        require(len(self.hidden) >= 1 and all(int(h) >= 1 for h in self.hidden), "hidden",
+                f"must be one or more layer sizes >= 1, e.g. [128, 128], got {list(self.hidden)}")
+        require(self.activation in ACTIVATIONS, "activation",
+                f"must be one of {', '.join(ACTIVATIONS)}, got {self.activation!r}")
+        require(math.isfinite(self.log_std_init), "log_std_init", f"must be a number, got {self.log_std_init}")
 
 
 # -- the equations -----------------------------------------------------------------------

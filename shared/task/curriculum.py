@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from shared.config import Section
+from shared.config import Section, require
 
 
 @dataclass
@@ -31,6 +31,15 @@ class CurriculumConfig(Section):
     """Episodes in the rolling success rate (counted at the current level only)."""
     min_episodes: int = 20
     """Episodes at least spent on a level before a promotion."""
+
+    def __post_init__(self):
+        from shared.task.suites import LEVELS
+
+        require(len(self.levels) >= 1 and all(0 <= int(k) < len(LEVELS) for k in self.levels), "levels",
+                f"must be one or more difficulty levels 0..{len(LEVELS) - 1}, got {list(self.levels)}")
+        require(0.0 < self.promote_at <= 1.0, "promote_at", f"must be in (0, 1], got {self.promote_at}")
+        require(self.window >= 1, "window", f"must be >= 1 episode, got {self.window}")
+        require(self.min_episodes >= 0, "min_episodes", f"must be >= 0, got {self.min_episodes}")
 
 
 @dataclass

@@ -16,11 +16,11 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from shared.config import Section
+from shared.config import Section, require
 from shared.task.observation import build_observation, observation_size
 from shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
 from shared.task.scenario import Scenario
-from shared.task.suites import sample_scenario
+from shared.task.suites import LEVELS, sample_scenario
 from shared.world.kinematics import clip_speed
 from shared.world.stages import get_stage
 
@@ -50,6 +50,15 @@ class EnvConfig(Section):
     paper's, ``TOOLKIT`` the training presets'."""
     world: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for the stage's world (physics settings; stage-specific, checked by the world)."""
+
+    def __post_init__(self):
+        for name in ("speed_limit", "delta_goal"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        require(self.max_steps is None or self.max_steps >= 1, "max_steps",
+                f"must be null (each scenario's own) or >= 1 control step, got {self.max_steps}")
+        require(0 <= self.difficulty < len(LEVELS), "difficulty",
+                f"must be a level 0..{len(LEVELS) - 1}, got {self.difficulty}")
 
 
 class ArmReachEnv(gym.Env):

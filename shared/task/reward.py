@@ -26,7 +26,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from shared.config import Section
+from shared.config import Section, require
 from shared.errors import ToolkitError
 
 
@@ -50,6 +50,10 @@ class RewardConfig(Section):
     """r_expl = w_expl / sqrt(visits of the current grid cell) (not in the paper; off by default)."""
     expl_cell: float = 0.1
     """Grid cell size (m) for the r_expl visit counts."""
+
+    def __post_init__(self):
+        require(math.isfinite(self.expl_cell) and self.expl_cell > 0, "expl_cell",
+                f"must be a number > 0 (m), got {self.expl_cell}")
 
 
 def r_dist(distance: float, w: float) -> float:
