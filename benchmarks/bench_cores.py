@@ -21,6 +21,7 @@ import tempfile
 import time
 from dataclasses import replace
 
+from benchmarks import at_least_one
 from shared.runs.config import make_preset
 from shared.runs.registry import PRESET_NAMES
 from shared.runs.training import train
@@ -65,8 +66,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", nargs="+", default=["2d", "3d"])
     parser.add_argument("--algo", nargs="+", default=list(ALGOS), choices=ALGOS)
-    parser.add_argument("--steps", type=int, default=6000)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--steps", type=at_least_one, default=6000)
+    parser.add_argument("--repeats", type=at_least_one, default=2)
     parser.add_argument("--preset", default="quick", choices=PRESET_NAMES)
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)

@@ -28,6 +28,8 @@ import pstats
 import statistics
 import time
 
+from benchmarks import at_least_one
+
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
@@ -196,8 +198,8 @@ def profile_env(stage: str, steps: int, top: int = 15, extended_obs: bool = Fals
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", choices=sorted(BARS), help="one stage (default: both)")
-    parser.add_argument("--steps", type=int, help="control steps per timing (default 4000 in 2D, 1000 in 3D)")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--steps", type=at_least_one, help="control steps per timing (default 4000 in 2D, 1000 in 3D)")
+    parser.add_argument("--repeats", type=at_least_one, default=5)
     parser.add_argument("--extended-obs", action="store_true", help="time the extended observation layout")
     parser.add_argument("--profile", action="store_true", help="also print the profile's top entries per stage")
     parser.add_argument("--top", type=int, default=15, help="profile entries to print")

@@ -23,6 +23,7 @@ import tempfile
 import time
 from dataclasses import replace
 
+from benchmarks import at_least_one
 from shared.runs.config import make_preset
 from shared.runs.registry import PRESET_NAMES
 from shared.runs.training import train
@@ -62,8 +63,8 @@ def run(stage: str = "2d", steps: int = 8000, repeats: int = 2, preset: str = "q
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", default="2d")
-    parser.add_argument("--steps", type=int, default=8000)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--steps", type=at_least_one, default=8000)
+    parser.add_argument("--repeats", type=at_least_one, default=2)
     parser.add_argument("--preset", default="quick", choices=PRESET_NAMES)
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)

@@ -78,6 +78,7 @@ import numpy as np
 import osqp
 import scipy.sparse as sp
 
+from benchmarks import at_least_one
 from shared.control.mpc import (
     MPCConfig,
     MPCController,
@@ -660,8 +661,8 @@ def format_table(results: dict) -> str:
 def main(argv=None) -> dict:
     """Command-line entry (``arl bench mpc``): run, print the table, optionally save JSON."""
     parser = argparse.ArgumentParser(prog="arl bench mpc", description=__doc__.split("\n")[0])
-    parser.add_argument("--steps", type=int, default=200, help="timed closed-loop steps per repeat")
-    parser.add_argument("--repeats", type=int, default=1, help="closed loops with different seeds")
+    parser.add_argument("--steps", type=at_least_one, default=200, help="timed closed-loop steps per repeat")
+    parser.add_argument("--repeats", type=at_least_one, default=1, help="closed loops with different seeds")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--dims", type=int, nargs="+", default=[2, 3])
     parser.add_argument("--horizons", type=int, nargs="+", default=[10, 20])

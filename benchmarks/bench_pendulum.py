@@ -21,6 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import at_least_one
+
 
 def run_seed(args: tuple[int, int, str]) -> dict[int, float]:
     seed, steps, tmp = args
@@ -45,7 +47,7 @@ def run_seed(args: tuple[int, int, str]) -> dict[int, float]:
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    parser.add_argument("--steps", type=int, default=200_000)
+    parser.add_argument("--steps", type=at_least_one, default=200_000)
     parser.add_argument("--processes", type=int, default=2)
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:

@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks import at_least_one
+
 
 def _finished(run: Path, steps: int) -> bool:
     from shared.runs.checkpoints import read_checkpoint
@@ -111,8 +113,8 @@ def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--algo", default="ppo-smdp", choices=("ppo", "ppo-smdp", "ppo-smdp-mpc"))
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
-    parser.add_argument("--steps-2d", type=int, default=100_000, help="2D training steps (the 2D quick preset's)")
-    parser.add_argument("--steps-3d", type=int, default=100_000, help="3D training steps of each 3D run")
+    parser.add_argument("--steps-2d", type=at_least_one, default=100_000, help="2D training steps (the 2D quick preset's)")
+    parser.add_argument("--steps-3d", type=at_least_one, default=100_000, help="3D training steps of each 3D run")
     parser.add_argument("--out", default="outputs/bench_promote")
     parser.add_argument("--no-speed", action="store_true", help="skip the ppo-smdp vs ppo-smdp-mpc speed check")
     args = parser.parse_args(argv)

@@ -50,6 +50,8 @@ from multiprocessing import get_context
 
 import numpy as np
 
+from benchmarks import at_least_one
+
 #: first reset seed of the evaluation episodes (training resets are seeded from the run's seed)
 EVAL_SEED = 50_000
 
@@ -157,7 +159,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--at", type=int, nargs="+", default=[60_000, 240_000],
                         help="timesteps at which the deterministic policy is evaluated")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
-    parser.add_argument("--episodes", type=int, default=40, help="evaluation episodes per mark")
+    parser.add_argument("--episodes", type=at_least_one, default=40, help="evaluation episodes per mark")
     parser.add_argument("--processes", type=int, default=2)
     parser.add_argument("--set", action="append", metavar="KEY=VALUE",
                         help="change an EnvConfig default (e.g. difficulty=0); repeatable. Default: none")

@@ -40,6 +40,8 @@ from typing import Any
 
 import torch
 
+from benchmarks import at_least_one
+
 N_STEPS, BATCH, EPOCHS, HIDDEN = 2048, 64, 10, (128, 128)
 STAGE = "2d"
 
@@ -150,8 +152,8 @@ def run_sb3(steps: int) -> tuple[float, float, int]:
 
 def main(argv=None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=8192, help="timesteps per training call (a multiple of 2048)")
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds (median reported)")
+    parser.add_argument("--steps", type=at_least_one, default=8192, help="timesteps per training call (a multiple of 2048)")
+    parser.add_argument("--rounds", type=at_least_one, default=3, help="interleaved rounds (median reported)")
     parser.add_argument("--async-envs", action="store_true", help="also time ours with 2 async env copies")
     parser.add_argument("--profile", action="store_true", help="also print the top entries of a profile of ours")
     args = parser.parse_args(argv)
