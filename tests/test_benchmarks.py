@@ -49,3 +49,13 @@ def test_the_hybrid_benchmark_divides_trained_steps_not_requested_ones(monkeypat
     monkeypatch.setattr(bench_hybrid.time, "perf_counter", lambda: float(next(clock)))  # each call takes 1 s
     out = bench_hybrid.run("2d", steps=8000, repeats=1)
     assert out["ppo-smdp_steps_trained"] == [700] and out["ppo-smdp_steps_per_s"] == pytest.approx(700.0)
+
+
+@pytest.mark.parametrize("argv", [["--rounds", "0"], ["--steps", "-1"], ["--rounds", "two"]])
+def test_a_benchmark_count_below_one_is_a_usage_error(argv, capsys):
+    from benchmarks import bench_throughput
+
+    with pytest.raises(SystemExit) as exit_:
+        bench_throughput.main(argv)
+    assert exit_.value.code == 2
+    assert "error: argument" in capsys.readouterr().err
