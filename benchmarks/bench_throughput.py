@@ -14,7 +14,8 @@ normalisation (SB3's defaults; ours switched off to match), separate actor
 and critic MLPs 128-128 tanh with orthogonal init (ours stores the two side by
 side and evaluates both in one batched matmul per layer,
 ``shared.rl.networks.StackedLinear``: the same networks and gradients, fewer
-kernel calls), state-independent log-std starting at 0, actions clipped to the box; CPU, one torch thread.
+kernel calls), state-independent log-std starting at 0, actions clipped to the
+box; CPU, one torch thread.
 :func:`our_settings` and :func:`sb3_settings` read these back from the two
 configs, and ``tests/test_benchmarks.py`` asserts they are equal.
 

@@ -81,7 +81,7 @@ import numpy as np
 import torch
 
 from shared.errors import ToolkitError
-from shared.rl.networks import OptionsActorCritic
+from shared.rl.networks import OptionsActorCritic, stack_actor_critic_state
 from shared.task.observation import observation_labels
 
 AXES = "xyz"
@@ -142,11 +142,10 @@ def lift_policy_state(state_2d: dict[str, torch.Tensor], policy_3d, obs_map: np.
     """
     target = policy_3d.state_dict()
     inputs, actions = set(_input_layers(policy_3d)), set(_action_layers(policy_3d))
-    if _stacked(policy_3d):  # a checkpoint of the earlier flat layout reads as the stacked one
-        from shared.rl.networks import stack_actor_critic_state
-
+    stacked = _stacked(policy_3d)
+    if stacked:  # a checkpoint of the earlier flat layout reads as the stacked one
         state_2d = dict(state_2d)
-        stack_actor_critic_state(state_2d, "")
+        stack_actor_critic_state(state_2d)
     out: dict[str, torch.Tensor] = {}
     obs_idx, act_idx = torch.as_tensor(obs_map), torch.as_tensor(act_map)
     for name, like in target.items():
@@ -155,9 +154,9 @@ def lift_policy_state(state_2d: dict[str, torch.Tensor], policy_3d, obs_map: np.
         old = state_2d[name].detach().clone()
         layer, _, kind = name.rpartition(".")
         new = torch.zeros_like(like)
-        if _stacked(policy_3d) and layer in inputs and kind == "weight":
+        if stacked and layer in inputs and kind == "weight":
             new[:, obs_idx, :] = old                   # (2, in, out): zero input rows for z
-        elif _stacked(policy_3d) and layer in actions:
+        elif stacked and layer in actions:
             new[0][..., act_idx] = old[0]              # the actor's mean columns; mean_z = 0
             new[1][..., 0] = old[1][..., 0]            # the critic's V column (the rest is zero padding)
         elif layer in inputs and kind == "weight":

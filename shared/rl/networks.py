@@ -295,32 +295,26 @@ def stack_optimizer_state(opt_state: dict, policy: ActorCritic, saved_names: lis
     earlier layout (log_std, actor body, critic body, actor head, critic head),
     fewer stacked. Each per-parameter moment is stacked as its parameter is
     (:func:`stack_actor_critic_state`), so training resumes with the moments it
-    had. A state that already matches the policy is returned unchanged.
+    had. A state saved with the stacked layout (or any other) is returned unchanged.
     """
-    names = [name for name, _ in policy.named_parameters()]
-    saved = opt_state.get("state", {})
     groups = opt_state.get("param_groups", [])
-    n_saved = sum(len(g["params"]) for g in groups)
-    old_names = list(saved_names)
-    if policy.shared_backbone or n_saved == len(names) or not any(n.startswith("actor_body.") for n in old_names):
-        return opt_state
-    if len(groups) != 1 or n_saved != len(old_names):
-        return opt_state   # neither layout: let the optimizer's own check name the mismatch
-    order = groups[0]["params"]
-    per_param = {old_names[k]: saved[pid] for k, pid in enumerate(order) if pid in saved}
-    moments = {key for st in per_param.values() for key, v in st.items() if key != "step"}
-    stacked: dict[str, dict] = {name: {} for name in names}
-    for key in moments:
-        tensors = {name: st[key] for name, st in per_param.items()}
-        stack_actor_critic_state(tensors, "")
-        for name in names:
-            stacked[name][key] = tensors[name]
-    step = next(iter(per_param.values()))["step"] if per_param else None
-    # a step tensor per parameter: Adam increments each in place
-    state = {i: ({**stacked[name], "step": step.clone() if isinstance(step, torch.Tensor) else step}
-                 if step is not None else {}) for i, name in enumerate(names)}
-    return {"state": {i: st for i, st in state.items() if st},
-            "param_groups": [{**groups[0], "params": list(range(len(names)))}]}
+    earlier = any(name.startswith("actor_body.") for name in saved_names)
+    if policy.shared_backbone or not earlier or len(groups) != 1 or len(groups[0]["params"]) != len(saved_names):
+        return opt_state   # not the earlier layout: the optimizer's own check names any mismatch
+    per_param = {saved_names[k]: opt_state["state"][pid] for k, pid in enumerate(groups[0]["params"])
+                 if pid in opt_state["state"]}
+    names = [name for name, _ in policy.named_parameters()]
+    state: dict[int, dict] = {}
+    if per_param:
+        moments = {key: {name: st[key] for name, st in per_param.items()}
+                   for key in next(iter(per_param.values())) if key != "step"}
+        for tensors in moments.values():
+            stack_actor_critic_state(tensors)
+        step = next(iter(per_param.values()))["step"]
+        for i, name in enumerate(names):   # a step tensor per parameter: Adam increments each in place
+            state[i] = {**{key: tensors[name] for key, tensors in moments.items()},
+                        "step": step.clone() if isinstance(step, torch.Tensor) else step}
+    return {"state": state, "param_groups": [{**groups[0], "params": list(range(len(names)))}]}
 
 
 class NumpyActorCritic:
@@ -338,7 +332,6 @@ class NumpyActorCritic:
         self.act_dim = net.act_dim
         if self.shared:
             self.body = layers(net.backbone)
-            self.heads = None
             self.actor_head = layers([net.actor_head])[0]
             self.critic_head = layers([net.critic_head])[0]
         else:

@@ -14,6 +14,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from shared.config import Section, require
+from shared.task.suites import LEVELS
 
 
 @dataclass
@@ -33,8 +34,6 @@ class CurriculumConfig(Section):
     """Episodes at least spent on a level before a promotion."""
 
     def __post_init__(self):
-        from shared.task.suites import LEVELS
-
         require(len(self.levels) >= 1 and all(0 <= int(k) < len(LEVELS) for k in self.levels), "levels",
                 f"must be one or more difficulty levels 0..{len(LEVELS) - 1}, got {list(self.levels)}")
         require(0.0 < self.promote_at <= 1.0, "promote_at", f"must be in (0, 1], got {self.promote_at}")
