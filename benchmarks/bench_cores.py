@@ -6,7 +6,7 @@
 Each algorithm trains from its preset (two env copies, no evaluation, no
 checkpoint but the last) once with the copies in this process (``serial``: one
 core) and once with each copy in its own process stepping its own decisions
-(``async``, :mod:`shared.runs.async_copies`); the two alternate, so the
+(``async``, :mod:`arl.shared.runs.async_copies`); the two alternate, so the
 machine's noise hits both alike. The figure is env steps trained (progress.csv)
 per second of the whole ``train`` call, and the ratio async / serial per
 algorithm and stage. Bar (issue 13): the hybrid >= 1.6x on 2 cores.
@@ -21,11 +21,11 @@ import tempfile
 import time
 from dataclasses import replace
 
-from benchmarks import at_least_one
-from shared.runs.config import make_preset
-from shared.runs.registry import PRESET_NAMES
-from shared.runs.training import train
-from shared.viz.curves import read_progress
+from arl.bench import at_least_one
+from arl.shared.runs.config import make_preset
+from arl.shared.runs.registry import PRESET_NAMES
+from arl.shared.runs.training import train
+from arl.shared.viz.curves import read_progress
 
 ALGOS = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 MODES = ("serial", "async")

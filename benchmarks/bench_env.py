@@ -2,7 +2,7 @@
 
     arl bench env                         # both stages: figures and bars in one run
     arl bench env --stage 2d --profile    # one stage, and the top entries of a profile of the env step
-    python -m benchmarks.bench_env ...    # the same without the CLI
+    python -m arl.bench.bench_env ...    # the same without the CLI
 
 Scenario: 3 moving obstacles that bounce off the walls, the greedy controller
 (its goal moved every 40 steps so the arm keeps moving), one core. Each figure
@@ -28,16 +28,15 @@ import pstats
 import statistics
 import time
 
-from benchmarks import at_least_one
+from arl.bench import at_least_one
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
-
-from shared.runs.registry import make_controller  # noqa: E402
-from shared.task.env import ArmReachEnv, EnvConfig  # noqa: E402
-from shared.task.scenario import ObstacleSpec, Scenario  # noqa: E402
-from shared.world.stages import get_stage  # noqa: E402
+from arl.shared.runs.registry import make_controller  # noqa: E402
+from arl.shared.task.env import ArmReachEnv, EnvConfig  # noqa: E402
+from arl.shared.task.scenario import ObstacleSpec, Scenario  # noqa: E402
+from arl.shared.world.stages import get_stage  # noqa: E402
 
 
 def bench_scenario(stage: str) -> Scenario:

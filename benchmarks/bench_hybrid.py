@@ -23,11 +23,11 @@ import tempfile
 import time
 from dataclasses import replace
 
-from benchmarks import at_least_one
-from shared.runs.config import make_preset
-from shared.runs.registry import PRESET_NAMES
-from shared.runs.training import train
-from shared.viz.curves import read_progress
+from arl.bench import at_least_one
+from arl.shared.runs.config import make_preset
+from arl.shared.runs.registry import PRESET_NAMES
+from arl.shared.runs.training import train
+from arl.shared.viz.curves import read_progress
 
 
 def _config(preset: str, algo: str, stage: str, **fields):

@@ -52,7 +52,7 @@ collision course with the resting arm (issue 10), and the wall and open
 kinds; ``--roles`` runs the hybrid's two MPC roles under a fixed option
 sequence instead.
 
-Usage: ``python -m benchmarks.bench_mpc --steps 200 --json out.json`` (the
+Usage: ``python -m arl.bench.bench_mpc --steps 200 --json out.json`` (the
 CLI runs it as ``arl bench mpc``); ``--suites [--per-kind 10]`` for the
 scene suites.
 """
@@ -77,9 +77,8 @@ from dataclasses import asdict, replace
 import numpy as np
 import osqp
 import scipy.sparse as sp
-
-from benchmarks import at_least_one
-from shared.control.mpc import (
+from arl.bench import at_least_one
+from arl.shared.control.mpc import (
     MPCConfig,
     MPCController,
     braking_command,
@@ -90,6 +89,7 @@ from shared.control.mpc import (
     riccati_terminal_weight,
     speed_polytope,
 )
+from arl.shared.resources import suites_dir
 
 BAR_MS = 3.0
 CONTROLLERS = ("cvxpy_osqp", "cvxpy_clarabel", "raw_osqp")
@@ -392,9 +392,9 @@ def run_case(dim: int, horizon: int, steps: int = 200, repeats: int = 1, seed: i
 # -- whole-arm model ----------------------------------------------------------------------------
 def _three_moving(stage: str, rng: np.random.Generator):
     """A scenario of ``stage`` with 3 obstacles moving at 0.15 m/s around the arm, clear of it at the start."""
-    from shared.task.scenario import ObstacleSpec, Scenario
-    from shared.world.geometry import points_to_polyline_distance
-    from shared.world.stages import get_stage
+    from arl.shared.task.scenario import ObstacleSpec, Scenario
+    from arl.shared.world.geometry import points_to_polyline_distance
+    from arl.shared.world.stages import get_stage
 
     spec = get_stage(stage)
     q0 = np.asarray(spec.default_start_joints)
@@ -416,7 +416,7 @@ def _three_moving(stage: str, rng: np.random.Generator):
 
 
 def _random_goal(stage: str, rng: np.random.Generator) -> np.ndarray:
-    from shared.task.suites import sample_scenario
+    from arl.shared.task.suites import sample_scenario
 
     return np.asarray(sample_scenario(stage, 0, rng).goal)
 
@@ -426,10 +426,9 @@ def run_arm_case(stage: str, horizon: int, steps: int = 200, seed: int = 0, **ov
 
     ``overrides`` are MPCConfig fields (e.g. ``link_pairs=6``)."""
     import cvxpy as cp
-
-    from shared.control.config import MPCConfig as Config
-    from shared.control.hybrid import EnvMPC
-    from shared.task.env import ArmReachEnv
+    from arl.shared.control.config import MPCConfig as Config
+    from arl.shared.control.hybrid import EnvMPC
+    from arl.shared.task.env import ArmReachEnv
 
     rng = np.random.default_rng(seed)
     env = ArmReachEnv(stage)
@@ -515,13 +514,12 @@ SUITE_KINDS = ("blocker", "crossing", "three-moving", "collision-course", "wall"
 
 def _kind_scenes(stage: str, kind: str, per_kind: int, seed: int, source: str):
     """The scenes of one kind: from the committed held-out suite (``source="heldout"``) or drawn anew."""
-    from pathlib import Path
 
-    from shared.task.scenario import load_suite_for_stage
-    from shared.task.suites import kind_suite
+    from arl.shared.task.scenario import load_suite_for_stage
+    from arl.shared.task.suites import kind_suite
 
     if source == "heldout":
-        path = Path(__file__).resolve().parent.parent / "suites" / f"heldout_{stage}.json"
+        path = suites_dir() / f"heldout_{stage}.json"
         return [s for s in load_suite_for_stage(path, stage) if s.group == kind][:per_kind]
     return kind_suite(stage, [kind], per_kind=per_kind, seed=seed)
 
@@ -533,9 +531,9 @@ def run_suites(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0,
     ``source="heldout"`` (default): the committed ``suites/heldout_<stage>.json``
     (what results are reported on, suites/README.md); ``"draw"``: ``kind_suite(seed)``.
     """
-    from shared.control.config import point_mpc_config
-    from shared.runs.evaluation import evaluate
-    from shared.runs.registry import make_controller
+    from arl.shared.control.config import point_mpc_config
+    from arl.shared.runs.evaluation import evaluate
+    from arl.shared.runs.registry import make_controller
 
     rows = []
     for stage in stages:
@@ -561,10 +559,10 @@ def run_roles(stages=("2d", "3d"), per_kind: int = 10, seed: int = 0, source: st
     the goal with a 5-step duration, every decision (what an untrained agent
     that has learned only to head for the goal does).
     """
-    from shared.control.config import HybridConfig
-    from shared.control.hybrid import HybridLowLevel
-    from shared.control.options import OptionsConfig, OptionsWrapper
-    from shared.task.env import ArmReachEnv
+    from arl.shared.control.config import HybridConfig
+    from arl.shared.control.hybrid import HybridLowLevel
+    from arl.shared.control.options import OptionsConfig, OptionsWrapper
+    from arl.shared.task.env import ArmReachEnv
 
     rows = []
     for stage in stages:

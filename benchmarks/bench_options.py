@@ -20,16 +20,15 @@ import argparse
 import json
 
 import numpy as np
-
-from shared.control.hybrid import HybridLowLevel
-from shared.control.options import (
+from arl.shared.control.hybrid import HybridLowLevel
+from arl.shared.control.options import (
     MOVE_TO_CONFIGURATION,
     MOVE_TO_WAYPOINT,
     OptionsConfig,
     OptionsWrapper,
 )
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.scenario import load_suite_for_stage
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import load_suite_for_stage
 
 SEQUENCES = {"mpc": None, "c++": (1.0, 1.0), "c+-": (1.0, -1.0), "c-+": (-1.0, 1.0), "c--": (-1.0, -1.0)}
 

@@ -20,17 +20,15 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
-
-from benchmarks import at_least_one
+from arl.bench import at_least_one
 
 
 def run_seed(args: tuple[int, int, str]) -> dict[int, float]:
     seed, steps, tmp = args
     import torch
-
-    from shared.rl.ppo import PPOConfig
-    from shared.runs.config import TrainConfig
-    from shared.runs.training import train
+    from arl.shared.rl.ppo import PPOConfig
+    from arl.shared.runs.config import TrainConfig
+    from arl.shared.runs.training import train
 
     torch.set_num_threads(1)
     ppo = PPOConfig(learning_rate=1e-3, batch_size=64, n_epochs=10, gamma=0.9, gae_lambda=0.95, ent_coef=0.0,

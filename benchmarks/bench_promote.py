@@ -1,7 +1,7 @@
 """Does promotion help? Promoted (2D weights lifted to 3D) against from-scratch 3D runs, same seeds.
 
 For each seed: train a 2D run with the quick preset, then two 3D runs from it
-with ``shared.experiments.promotion`` -- the promoted one (lifted weights, normaliser and
+with ``arl.shared.experiments.promotion`` -- the promoted one (lifted weights, normaliser and
 reward-scaler statistics) and the control (``--from-scratch``: the same
 config and seed, fresh weights) -- for the same number of steps. Reports the
 learning curves (training return and validation success, all runs on one
@@ -32,12 +32,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-
-from benchmarks import at_least_one
+from arl.bench import at_least_one
 
 
 def _finished(run: Path, steps: int) -> bool:
-    from shared.runs.checkpoints import read_checkpoint
+    from arl.shared.runs.checkpoints import read_checkpoint
 
     latest = run / "checkpoints" / "latest.pt"
     return latest.exists() and read_checkpoint(latest)["timesteps"] >= steps
@@ -45,8 +44,8 @@ def _finished(run: Path, steps: int) -> bool:
 
 def training_speed(steps: int = 3000, rounds: int = 2) -> dict[str, float]:
     """3D training steps/s of ppo-smdp and ppo-smdp-mpc, fresh policies, interleaved round by round."""
-    from shared.runs.config import make_preset
-    from shared.runs.training import train
+    from arl.shared.runs.config import make_preset
+    from arl.shared.runs.training import train
 
     speeds: dict[str, list[float]] = {"ppo-smdp": [], "ppo-smdp-mpc": []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,10 +63,10 @@ def training_speed(steps: int = 3000, rounds: int = 2) -> dict[str, float]:
 
 def run_seed(algo: str, seed: int, steps_2d: int, steps_3d: int, out: Path) -> dict[str, Path]:
     """The 2D run and its promoted and from-scratch 3D runs for one seed (reused when finished)."""
-    from shared.experiments.promotion import start_promoted_run
-    from shared.runs.checkpoints import read_checkpoint
-    from shared.runs.config import TrainConfig, make_preset
-    from shared.runs.training import train
+    from arl.shared.experiments.promotion import start_promoted_run
+    from arl.shared.runs.checkpoints import read_checkpoint
+    from arl.shared.runs.config import TrainConfig, make_preset
+    from arl.shared.runs.training import train
 
     run_2d = out / f"2d_s{seed}"
     if not _finished(run_2d, steps_2d):
@@ -88,8 +87,8 @@ def run_seed(algo: str, seed: int, steps_2d: int, steps_3d: int, out: Path) -> d
 
 def start_success(run: Path) -> float:
     """Validation success of the run's step-0 agent (lifted or fresh), before any 3D training."""
-    from shared.runs.agents import load_agent
-    from shared.runs.training import evaluate_agent
+    from arl.shared.runs.agents import load_agent
+    from arl.shared.runs.training import evaluate_agent
 
     agent, config = load_agent(run / "checkpoints" / "step_00000000.pt")
     return float(evaluate_agent(agent, config)["success_rate"])
@@ -97,11 +96,11 @@ def start_success(run: Path) -> float:
 
 def held_out_success(run: Path, per_level: int = 10) -> float:
     """Success of the run's final policy on a held-out seeded 3D suite of its training levels."""
-    from shared.runs.agents import make_policy_controller
-    from shared.runs.checkpoints import read_checkpoint
-    from shared.runs.config import TrainConfig
-    from shared.runs.evaluation import evaluate
-    from shared.task.suites import default_suite
+    from arl.shared.runs.agents import make_policy_controller
+    from arl.shared.runs.checkpoints import read_checkpoint
+    from arl.shared.runs.config import TrainConfig
+    from arl.shared.runs.evaluation import evaluate
+    from arl.shared.task.suites import default_suite
 
     config = TrainConfig.from_dict(read_checkpoint(run)["config"])
     suite = default_suite("3d", per_level=per_level, seed=0, levels=tuple(config.curriculum.levels))
@@ -119,8 +118,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--no-speed", action="store_true", help="skip the ppo-smdp vs ppo-smdp-mpc speed check")
     args = parser.parse_args(argv)
     import torch
-
-    from shared.viz.curves import plot_learning_curves, read_progress
+    from arl.shared.viz.curves import plot_learning_curves, read_progress
 
     torch.set_num_threads(1)
     out = Path(args.out)

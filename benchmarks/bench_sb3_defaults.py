@@ -7,7 +7,7 @@ This is what someone outside the toolkit does first::
 
 Nothing is tuned on either side: SB3's PPO defaults (rollout 2048, minibatch
 64, 10 epochs, Adam 3e-4, MLP 64-64 tanh, no normalisation) and the env's
-defaults (:class:`shared.task.env.EnvConfig`: observation layout, reward
+defaults (:class:`arl.shared.task.env.EnvConfig`: observation layout, reward
 preset, difficulty, episode length). The deterministic policy is measured at
 each ``--at`` mark of one run per seed (SB3's default learning rate and clip
 range are constants, so the policy at 60k steps of a 240k-step run is the
@@ -49,8 +49,7 @@ import time
 from multiprocessing import get_context
 
 import numpy as np
-
-from benchmarks import at_least_one
+from arl.bench import at_least_one
 
 #: first reset seed of the evaluation episodes (training resets are seeded from the run's seed)
 EVAL_SEED = 50_000
@@ -60,18 +59,17 @@ def make_env(env_id: str, overrides: list[str] | None = None, reward: str | None
              max_episode_steps: int | None = None):
     """``gym.make(env_id)``, or with an EnvConfig changed by ``KEY=VALUE`` overrides and a reward preset
     (and another episode limit than the registered one)."""
+    import arl.shared  # noqa: F401  (registers the env ids)
     import gymnasium as gym
-
-    import shared  # noqa: F401  (registers the env ids)
 
     limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
     if not overrides and reward is None:
         return gym.make(env_id, **limit)
     from dataclasses import replace
 
-    from shared.config import apply_overrides
-    from shared.task.env import EnvConfig
-    from shared.task.reward import reward_preset
+    from arl.shared.config import apply_overrides
+    from arl.shared.task.env import EnvConfig
+    from arl.shared.task.reward import reward_preset
 
     config = EnvConfig() if reward is None else replace(EnvConfig(), reward=reward_preset(reward))
     return gym.make(env_id, config=apply_overrides(config, overrides), **limit)
@@ -101,11 +99,10 @@ def evaluate_policy(model, env_id: str, episodes: int, overrides=None, reward=No
 def run_seed(job: tuple) -> dict:
     """Train SB3 PPO with its defaults on ``env_id`` and evaluate at every mark of ``at``."""
     seed, env_id, at, episodes, overrides, reward, limit = job
+    import arl.shared  # noqa: F401
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
-
-    import shared  # noqa: F401
 
     torch.set_num_threads(1)
 

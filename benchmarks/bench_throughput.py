@@ -13,7 +13,7 @@ per-minibatch advantage normalisation, no observation or reward
 normalisation (SB3's defaults; ours switched off to match), separate actor
 and critic MLPs 128-128 tanh with orthogonal init (ours stores the two side by
 side and evaluates both in one batched matmul per layer,
-``shared.rl.networks.StackedLinear``: the same networks and gradients, fewer
+``arl.shared.rl.networks.StackedLinear``: the same networks and gradients, fewer
 kernel calls), state-independent log-std starting at 0, actions clipped to the
 box; CPU, one torch thread.
 :func:`our_settings` and :func:`sb3_settings` read these back from the two
@@ -40,8 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-
-from benchmarks import at_least_one
+from arl.bench import at_least_one
 
 N_STEPS, BATCH, EPOCHS, HIDDEN = 2048, 64, 10, (128, 128)
 STAGE = "2d"
@@ -49,16 +48,16 @@ STAGE = "2d"
 
 def task_env_config():
     """The one EnvConfig both sides train on."""
-    from shared.task.env import EnvConfig
+    from arl.shared.task.env import EnvConfig
 
     return EnvConfig()
 
 
 def our_config(steps: int, vector: str = "serial", num_envs: int = 1):
     """Our TrainConfig of the benchmark (no evaluation, one checkpoint at the end)."""
-    from shared.rl.ppo import PPOConfig
-    from shared.runs.config import TrainConfig
-    from shared.task.curriculum import CurriculumConfig
+    from arl.shared.rl.ppo import PPOConfig
+    from arl.shared.runs.config import TrainConfig
+    from arl.shared.task.curriculum import CurriculumConfig
 
     return TrainConfig(algo="ppo", stage=STAGE, total_timesteps=steps, n_steps=N_STEPS // num_envs,
                        num_envs=num_envs, vector=vector, eval_episodes=0, checkpoint_every=0,
@@ -83,14 +82,14 @@ def sb3_kwargs() -> dict[str, Any]:
 
 def make_sb3_env():
     """SB3's env: the same stage env with the same EnvConfig (SB3 adds its Monitor and DummyVecEnv)."""
-    from shared.task.env import ArmReachEnv
+    from arl.shared.task.env import ArmReachEnv
 
     return ArmReachEnv(STAGE, task_env_config())
 
 
 def our_settings(config) -> dict[str, Any]:
     """The task and settings of our side, read from its TrainConfig."""
-    from shared.config import config_to_dict
+    from arl.shared.config import config_to_dict
 
     p = config.ppo
     return {"stage": config.stage, "env": config_to_dict(config.env),
@@ -107,7 +106,7 @@ def our_settings(config) -> dict[str, Any]:
 
 def sb3_settings(kwargs: dict[str, Any], env) -> dict[str, Any]:
     """The task and settings of SB3's side, read from its PPO arguments and env."""
-    from shared.config import config_to_dict
+    from arl.shared.config import config_to_dict
 
     pk = kwargs["policy_kwargs"]
     activation = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu"}[pk.get("activation_fn", torch.nn.Tanh)]
@@ -127,8 +126,8 @@ def sb3_settings(kwargs: dict[str, Any], env) -> dict[str, Any]:
 
 def run_ours(steps: int, out: Path, vector: str = "serial", num_envs: int = 1) -> tuple[float, float, int]:
     """(env steps per wall second, per CPU second of this process, steps trained) of one call of ours."""
-    from shared.runs.training import train
-    from shared.viz.curves import read_progress
+    from arl.shared.runs.training import train
+    from arl.shared.viz.curves import read_progress
 
     cfg = our_config(steps, vector, num_envs)
     t0, c0 = time.perf_counter(), time.process_time()
@@ -194,8 +193,8 @@ def main(argv=None) -> dict:
     result["ratio_median_of_rounds"] = statistics.median(result["ratio_per_round"])
     if ours_async:
         result["ours_async2"] = statistics.median(ours_async)
-    if args.profile:  # one more training call of ours, under cProfile (benchmarks.bench_env.profile_top)
-        from benchmarks.bench_env import profile_top
+    if args.profile:  # one more training call of ours, under cProfile (arl.bench.bench_env.profile_top)
+        from arl.bench.bench_env import profile_top
 
         with tempfile.TemporaryDirectory() as tmp:
             result["profile"] = profile_top(lambda: run_ours(args.steps, Path(tmp) / "profile"))

@@ -14,21 +14,21 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from shared.errors import ToolkitError
-from shared.runs.registry import LEARNED, PRESET_NAMES
+from arl.shared.errors import ToolkitError
+from arl.shared.runs.registry import LEARNED, PRESET_NAMES
 
 EXIT_USAGE = 2
 
 
 def _set_threads() -> None:
     # Small networks and simulators: one thread is as fast as two for a 2048-sample PPO epoch here
-    # (python -m benchmarks.bench_throughput measures it) and leaves the other core to a second env or job.
+    # (python -m arl.bench.bench_throughput measures it) and leaves the other core to a second env or job.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 
 def _suite_from_args(args) -> list:
-    from shared.task.scenario import load_suite_for_stage
-    from shared.task.suites import default_suite
+    from arl.shared.task.scenario import load_suite_for_stage
+    from arl.shared.task.suites import default_suite
 
     if args.suite:
         return load_suite_for_stage(args.suite, args.stage)
@@ -46,13 +46,13 @@ def cmd_evaluate(args) -> int:
     _check_record_and_render(args)
     if args.episodes < 1:
         raise ToolkitError(f"--episodes must be >= 1, got {args.episodes}")
-    from shared.runs.evaluation import evaluate, format_summary_table, save_results
-    from shared.runs.registry import controller_names, make_controller
-    from shared.task.env import EnvConfig
+    from arl.shared.runs.evaluation import evaluate, format_summary_table, save_results
+    from arl.shared.runs.registry import controller_names, make_controller
+    from arl.shared.task.env import EnvConfig
 
     env_config = EnvConfig()
     if args.checkpoint:
-        from shared.runs.agents import load_agent, make_policy_controller
+        from arl.shared.runs.agents import load_agent, make_policy_controller
 
         controller = make_policy_controller(args.checkpoint, algo=args.controller)
         train_config = load_agent(args.checkpoint)[1]
@@ -83,14 +83,14 @@ def cmd_evaluate(args) -> int:
 
 
 def _dim(stage: str) -> int:
-    from shared.world.stages import get_stage
+    from arl.shared.world.stages import get_stage
 
     return get_stage(stage).dim
 
 
 def cmd_suite(args) -> int:
-    from shared.task.scenario import save_suite
-    from shared.task.suites import default_suite, generate_suite, kind_suite
+    from arl.shared.task.scenario import save_suite
+    from arl.shared.task.suites import default_suite, generate_suite, kind_suite
 
     if args.kind and args.level is not None:
         raise ToolkitError("give --kind or --level, not both")
@@ -109,8 +109,8 @@ def cmd_suite(args) -> int:
 
 def _train_config(args):
     """The run's TrainConfig: --config FILE or the preset, then the named options, then --set KEY=VALUE."""
-    from shared.config import apply_overrides, load_config_file
-    from shared.runs.config import TrainConfig, default_vector, make_preset
+    from arl.shared.config import apply_overrides, load_config_file
+    from arl.shared.runs.config import TrainConfig, default_vector, make_preset
 
     for name, value in (("--timesteps", args.timesteps), ("--num-envs", args.num_envs)):
         if value is not None and value < 1:
@@ -130,7 +130,7 @@ def _train_config(args):
     overrides = {"seed": args.seed, "total_timesteps": args.timesteps, "num_envs": args.num_envs,
                  "vector": args.vector}
     config = replace(config, **{k: v for k, v in overrides.items() if v is not None})
-    if args.vector is None and not args.config:   # the faster mode for this algorithm (shared.runs.config)
+    if args.vector is None and not args.config:   # the faster mode for this algorithm (arl.shared.runs.config)
         config = replace(config, vector=default_vector(config))
     if args.no_curriculum:
         config = replace(config, curriculum=replace(config.curriculum, enabled=False))
@@ -138,7 +138,7 @@ def _train_config(args):
 
 
 def cmd_train(args) -> int:
-    from shared.runs.training import train
+    from arl.shared.runs.training import train
 
     out = Path(args.out or f"runs/{args.env.replace('/', '_') if args.env else args.stage or '2d'}_{args.algo}_s{args.seed or 0}")
     fresh = args.timesteps is not None or args.env or args.set or args.config
@@ -152,7 +152,7 @@ def cmd_train(args) -> int:
 
 
 def _report_run(run: Path) -> None:
-    from shared.viz.curves import plot_learning_curves
+    from arl.shared.viz.curves import plot_learning_curves
 
     curve = plot_learning_curves([run], run / "learning_curve.png")
     print(f"run directory: {run}/ (config.json, progress.csv, checkpoints/, eval.json)")
@@ -167,7 +167,7 @@ def _report_run(run: Path) -> None:
 
 
 def cmd_plot(args) -> int:
-    from shared.viz.curves import plot_learning_curves
+    from arl.shared.viz.curves import plot_learning_curves
 
     if args.options:
         return _plot_options(args)
@@ -179,15 +179,15 @@ def cmd_plot(args) -> int:
 def _plot_options(args) -> int:
     """``arl plot RUN --options``: option shares and durations over training, plus a map and a histogram
     of the final policy's decisions on the run's validation scenarios."""
-    from shared.control.options import OPTION_NAMES
-    from shared.runs.agents import make_policy_controller
-    from shared.runs.checkpoints import read_checkpoint
-    from shared.runs.config import TrainConfig
-    from shared.runs.evaluation import run_episode
-    from shared.runs.training import validation_suite
-    from shared.task.env import ArmReachEnv
-    from shared.viz.curves import read_progress
-    from shared.viz.options import plot_options
+    from arl.shared.control.options import OPTION_NAMES
+    from arl.shared.runs.agents import make_policy_controller
+    from arl.shared.runs.checkpoints import read_checkpoint
+    from arl.shared.runs.config import TrainConfig
+    from arl.shared.runs.evaluation import run_episode
+    from arl.shared.runs.training import validation_suite
+    from arl.shared.task.env import ArmReachEnv
+    from arl.shared.viz.curves import read_progress
+    from arl.shared.viz.options import plot_options
 
     if len(args.runs) != 1:
         raise ToolkitError(f"--options draws one run; got {len(args.runs)}")
@@ -207,7 +207,7 @@ def _plot_options(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from shared.experiments.compare import run_compare
+    from arl.shared.experiments.compare import run_compare
 
     if args.override:
         print("arl: warning: --override is deprecated; use --set KEY=VALUE ... (the syntax of arl train)",
@@ -253,8 +253,8 @@ def _add_compare_parser(sub) -> None:
 
 
 def cmd_promote(args) -> int:
-    from shared.experiments.promotion import start_promoted_run
-    from shared.runs.training import train
+    from arl.shared.experiments.promotion import start_promoted_run
+    from arl.shared.runs.training import train
 
     run, info = start_promoted_run(args.run_2d, args.out, timesteps=args.timesteps,
                                    from_scratch=args.from_scratch)
@@ -294,7 +294,7 @@ def _add_replay_options(parser, record: bool = False) -> None:
 
 
 def _replay_options(args):
-    from shared.viz.replay import ReplayOptions, parse_size
+    from arl.shared.viz.replay import ReplayOptions, parse_size
 
     return ReplayOptions(fps=args.fps, size=parse_size(args.size), stride=args.stride, length=args.length,
                          format=getattr(args, "record_format", "auto"))
@@ -305,7 +305,7 @@ def _check_record_and_render(args) -> None:
     if args.record:
         options = _replay_options(args)
         if options.format == "mp4":
-            from shared.viz.replay import ffmpeg_available
+            from arl.shared.viz.replay import ffmpeg_available
 
             if not ffmpeg_available():
                 raise ToolkitError("--record-format mp4 needs ffmpeg on PATH (e.g. apt-get install ffmpeg); "
@@ -314,7 +314,7 @@ def _check_record_and_render(args) -> None:
         if args.stage != "3d":
             raise ToolkitError(f"--render human opens PyBullet's GUI of the 3D stage; stage {args.stage} has "
                                "no window: use --record DIR for replays")
-        from stage2_3d import display_available
+        from arl.stage2_3d import display_available
 
         if not display_available():
             raise ToolkitError("--render human opens PyBullet's GUI, which needs a display (DISPLAY is not "
@@ -335,9 +335,9 @@ def _run_env_config(config):
 
 
 def _replay_from_run(path: Path, args):
-    from shared.runs.agents import controller_for_agent, load_agent
-    from shared.runs.training import validation_suite
-    from shared.task.scenario import load_suite_for_stage
+    from arl.shared.runs.agents import controller_for_agent, load_agent
+    from arl.shared.runs.training import validation_suite
+    from arl.shared.task.scenario import load_suite_for_stage
 
     agent, config = load_agent(path)
     if config.env_id is not None:
@@ -354,10 +354,10 @@ def _replay_from_run(path: Path, args):
 
 
 def _replay_from_results(path: Path, args):
-    from shared.runs.agents import make_policy_controller
-    from shared.runs.registry import make_controller
-    from shared.task.env import EnvConfig
-    from shared.task.scenario import parse_suite
+    from arl.shared.runs.agents import make_policy_controller
+    from arl.shared.runs.registry import make_controller
+    from arl.shared.task.env import EnvConfig
+    from arl.shared.task.scenario import parse_suite
 
     try:
         results = json.loads(path.read_text())
@@ -381,9 +381,9 @@ def _replay_from_results(path: Path, args):
 
 
 def cmd_replay(args) -> int:
-    from shared.runs.evaluation import run_episode
-    from shared.task.env import ArmReachEnv
-    from shared.viz.replay import replay_suffix, save_replay
+    from arl.shared.runs.evaluation import run_episode
+    from arl.shared.task.env import ArmReachEnv
+    from arl.shared.viz.replay import replay_suffix, save_replay
 
     options = _replay_options(args)
     if args.out:
@@ -432,11 +432,11 @@ def _add_replay_parser(sub) -> None:
 def cmd_bench(args, rest: list[str]) -> int:
     import importlib
 
-    names = {"env": "benchmarks.bench_env", "mpc": "benchmarks.bench_mpc",
-             "pendulum": "benchmarks.bench_pendulum", "throughput": "benchmarks.bench_throughput",
-             "hybrid": "benchmarks.bench_hybrid", "promote": "benchmarks.bench_promote",
-             "options": "benchmarks.bench_options", "sb3": "benchmarks.bench_sb3_defaults",
-             "cores": "benchmarks.bench_cores"}
+    names = {"env": "arl.bench.bench_env", "mpc": "arl.bench.bench_mpc",
+             "pendulum": "arl.bench.bench_pendulum", "throughput": "arl.bench.bench_throughput",
+             "hybrid": "arl.bench.bench_hybrid", "promote": "arl.bench.bench_promote",
+             "options": "arl.bench.bench_options", "sb3": "arl.bench.bench_sb3_defaults",
+             "cores": "arl.bench.bench_cores"}
     # "all" is what `make bench` runs: the speed figures (sb3 and options measure learning and reach, minutes
     # each; cores trains every algorithm in both stages twice over, minutes too)
     targets = [n for n in names if n not in ("options", "sb3", "cores")] if args.what == "all" else [args.what]
@@ -446,8 +446,8 @@ def cmd_bench(args, rest: list[str]) -> int:
         try:
             module = importlib.import_module(names[what])
         except ModuleNotFoundError as err:
-            raise ToolkitError(f"benchmark {what!r} needs {err.name!r}; run it from the repository root "
-                               "(benchmarks/ lives there) or `make bench`") from None
+            raise ToolkitError(f"benchmark {what!r} needs the {err.name!r} package: "
+                               "pip install -e '.[bench]' (or `make bench`)") from None
         module.main(rest)
     return 0
 
@@ -459,15 +459,15 @@ def cmd_demo(args) -> int:
     high level trains on the options' P-control; ``--vector`` the faster mode), then evaluates it beside the ``greedy`` and
     ``mpc`` baselines on the default seeded 2D suite, with pictures.
     """
-    from shared.runs.agents import make_policy_controller
-    from shared.runs.config import default_vector, make_preset
-    from shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
-    from shared.runs.registry import make_controller
-    from shared.runs.training import train
-    from shared.task.env import ArmReachEnv
-    from shared.task.suites import default_suite
-    from shared.viz.curves import plot_learning_curves
-    from shared.viz.scenes import plot_trajectory
+    from arl.shared.runs.agents import make_policy_controller
+    from arl.shared.runs.config import default_vector, make_preset
+    from arl.shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
+    from arl.shared.runs.registry import make_controller
+    from arl.shared.runs.training import train
+    from arl.shared.task.env import ArmReachEnv
+    from arl.shared.task.suites import default_suite
+    from arl.shared.viz.curves import plot_learning_curves
+    from arl.shared.viz.scenes import plot_trajectory
 
     out = Path(args.out)
     run = out / "run_ppo-smdp-mpc"
@@ -561,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     su = sub.add_parser("suite", help="write a seeded scenario suite to JSON")
     su.add_argument("--stage", default="2d")
-    su.add_argument("--level", type=int, help="difficulty level 0-6 (see shared.task.suites.LEVELS; "
+    su.add_argument("--level", type=int, help="difficulty level 0-6 (see arl.shared.task.suites.LEVELS; "
                                               "default: levels 0-3)")
     su.add_argument("--kind", action="append", metavar="KIND",
                     help="scene kind (open, blocker, wall, crossing, three-moving, collision-course, or all); "

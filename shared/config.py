@@ -14,7 +14,7 @@ and applies overrides written the same way on every command
 
     config = apply_overrides(config, ["ppo.learning_rate=1e-3", "env.difficulty=2"])
 
-Errors are :class:`~shared.errors.ToolkitError` with one line naming the
+Errors are :class:`~arl.shared.errors.ToolkitError` with one line naming the
 source, the dotted key and what is wrong.
 """
 
@@ -27,7 +27,7 @@ import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
-from shared.errors import ToolkitError
+from arl.shared.errors import ToolkitError
 
 T = TypeVar("T")
 

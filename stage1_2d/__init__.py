@@ -1,15 +1,15 @@
 """Stage 1: a top-down planar 3-link arm simulated with pymunk.
 
 Only what is specific to pymunk lives here; the env, reward, options,
-controllers and agents are in :mod:`shared`. The arm's constants (link lengths
+controllers and agents are in :mod:`arl.shared`. The arm's constants (link lengths
 and radius, joint limits, workspace) are defined once, in
-:mod:`stage1_2d.kinematics`.
+:mod:`arl.stage1_2d.kinematics`.
 """
 
 from __future__ import annotations
 
-from shared.world.stages import StageSpec
-from stage1_2d.kinematics import (
+from arl.shared.world.stages import StageSpec
+from arl.stage1_2d.kinematics import (
     HOME,
     JOINT_HIGH,
     JOINT_LOW,
@@ -22,7 +22,7 @@ from stage1_2d.kinematics import (
 
 
 def _make_world(**kwargs):
-    from stage1_2d.world import PlanarArmConfig, PlanarArmWorld
+    from arl.stage1_2d.world import PlanarArmConfig, PlanarArmWorld
 
     render_mode = kwargs.pop("render_mode", None)
     return PlanarArmWorld(PlanarArmConfig(**kwargs), render_mode=render_mode)

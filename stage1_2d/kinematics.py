@@ -8,8 +8,8 @@ link i-1, counter-clockwise positive. With cumulative angles
 
 and the end effector is ``p_3``.
 
-The arm's constants live here, once: the world (:mod:`stage1_2d.world`), the
-stage spec (:data:`stage1_2d.STAGE`, through which the scenario generator and
+The arm's constants live here, once: the world (:mod:`arl.stage1_2d.world`), the
+stage spec (:data:`arl.stage1_2d.STAGE`, through which the scenario generator and
 the controllers see them) all read them.
 """
 

@@ -3,20 +3,20 @@
 * Links are pymunk bodies with segment shapes, joined by pivot joints and
   driven by ``SimpleMotor`` s (one per joint); joints 2 and 3 are limited to
   +-2.8 rad by ``RotaryLimitJoint`` s. No gravity by default (top-down view).
-  The arm's constants come from :mod:`stage1_2d.kinematics`.
+  The arm's constants come from :mod:`arl.stage1_2d.kinematics`.
 * An end-effector velocity command becomes joint rates by damped least squares
   on the analytic 2x3 Jacobian, in closed form on plain floats
-  (:func:`shared.world.kinematics.damped_least_squares_2xn`),
+  (:func:`arl.shared.world.kinematics.damped_least_squares_2xn`),
   scaled to the joint-rate limit, and is held for one control period of
   ``substeps`` physics steps. A joint-rate command (``step(..., joint_rates=)``)
   goes to the motors directly, each rate clipped to its limit and to what keeps
-  the joint inside its limits (:func:`shared.world.contract.limit_joint_rates`);
+  the joint inside its limits (:func:`arl.shared.world.contract.limit_joint_rates`);
   the limit joints stay as the physical backstop of both paths. pymunk moves
   the bodies before it solves the motors, so a new rate takes effect one
   substep late: the first control step after a change covers
   ``(substeps - 1) / substeps`` of the commanded motion, the following ones all of it.
 * Obstacles are kinematic circles: pymunk moves them at the velocity the shared
-  motion model (:mod:`shared.world.obstacles`) gives and contact never pushes them.
+  motion model (:mod:`arl.shared.world.obstacles`) gives and contact never pushes them.
   Contact between a link and an obstacle is seen by a ``space.on_collision``
   callback (pymunk 7 API); clearance is exact segment-to-circle distance.
 * After every step the world reads pymunk once (joint angles, link points, the
@@ -24,7 +24,7 @@
   property and :meth:`PlanarArmWorld.link_points` answer from that until the next step.
 * :meth:`PlanarArmWorld.link_distances` gives, per link x obstacle, the same
   segment-to-circle geometry with the normal and the closest point's planar
-  Jacobian (:mod:`shared.world.geometry`), from the link points measured after
+  Jacobian (:mod:`arl.shared.world.geometry`), from the link points measured after
   the last step, so it never touches pymunk and its minimum is ``clearance()``.
 """
 
@@ -36,12 +36,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pymunk
-
-from shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
-from shared.world.geometry import PosedCapsules, revolute_point_jacobians
-from shared.world.kinematics import damped_least_squares_2xn
-from shared.world.obstacles import ObstacleField
-from stage1_2d.kinematics import (
+from arl.shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
+from arl.shared.world.geometry import PosedCapsules, revolute_point_jacobians
+from arl.shared.world.kinematics import damped_least_squares_2xn
+from arl.shared.world.obstacles import ObstacleField
+from arl.stage1_2d.kinematics import (
     JOINT_LIMIT,
     LINK_LENGTHS,
     LINK_RADIUS,
@@ -89,7 +88,7 @@ class PlanarArmConfig:
 
 
 class PlanarArmWorld:
-    """A :class:`shared.world.contract.World` backed by pymunk."""
+    """A :class:`arl.shared.world.contract.World` backed by pymunk."""
 
     dim = 2
     n_joints = 3
@@ -258,7 +257,7 @@ class PlanarArmWorld:
         """Every link (a segment of half-thickness ``link_radius``) against every obstacle disc.
 
         With ``p`` the closest point of link ``k``'s axis ``a_k b_k`` to the
-        centre ``c`` (:func:`shared.world.geometry.spheres_to_capsules`):
+        centre ``c`` (:func:`arl.shared.world.geometry.spheres_to_capsules`):
         ``distance = |c - p| - r - link_radius``, ``normal = (p - c) / |p - c|``
         and ``jacobian[:, j] = z x (p - o_j)`` for the joints ``j <= k`` that
         move the link (``o_j`` the joint points), shape ``(2, 3)`` per row.
@@ -296,7 +295,7 @@ class PlanarArmWorld:
 
     def _compute_clearance(self, points) -> float:
         """Minimum over links x discs of ``|c - p| - r - link_radius``, the closest axis point ``p`` as in
-        :func:`shared.world.geometry.spheres_to_capsules`, with the same operations in the same order on
+        :func:`arl.shared.world.geometry.spheres_to_capsules`, with the same operations in the same order on
         plain floats (nine pairs: numpy's per-call cost would be most of the time), so it equals the
         minimum of :meth:`link_distances` to the bit."""
         field = self.field
@@ -326,7 +325,7 @@ class PlanarArmWorld:
         return self._touched or self._clearance <= 0.0
 
     def render(self) -> np.ndarray:
-        from shared.viz.scenes import render_scene
+        from arl.shared.viz.scenes import render_scene
 
         return render_scene(self.link_points(), self.obstacles, self.goal,
                             self.field.low, self.field.high)

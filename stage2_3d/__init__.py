@@ -1,9 +1,9 @@
 """Stage 2: the KUKA LBR iiwa in PyBullet, reaching among moving spheres in 3D.
 
 Only what is specific to PyBullet lives here; the env, reward, options,
-controllers and agents are in :mod:`shared`. Every figure of :data:`STAGE`
+controllers and agents are in :mod:`arl.shared`. Every figure of :data:`STAGE`
 except the workspace and the start pose is measured on the URDF when this
-package is imported (:mod:`stage2_3d.kinematics`): the joint limits
+package is imported (:mod:`arl.stage2_3d.kinematics`): the joint limits
 (``getJointInfo``), the shoulder that reach is measured from, the reach
 (0.901 m), the smallest reach (0.329 m) and the link thickness used to keep
 generated obstacles off the arm.
@@ -36,17 +36,17 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from shared.world.stages import StageSpec  # noqa: E402
-from stage2_3d import kinematics  # noqa: E402
-from stage2_3d.kinematics import FLOOR  # noqa: E402
-from stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available  # noqa: E402
+from arl.shared.world.stages import StageSpec  # noqa: E402
+from arl.stage2_3d import kinematics  # noqa: E402
+from arl.stage2_3d.kinematics import FLOOR  # noqa: E402
+from arl.stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available  # noqa: E402
 
 _shoulder, _reach = kinematics.shoulder_and_reach()
 _min_reach = kinematics.min_reach()
 
 
 def _make_world(**kwargs):
-    from stage2_3d.world import KukaPhysicsConfig, KukaWorld
+    from arl.stage2_3d.world import KukaPhysicsConfig, KukaWorld
 
     render_mode = kwargs.pop("render_mode", None)
     return KukaWorld(KukaPhysicsConfig(**kwargs), render_mode=render_mode)

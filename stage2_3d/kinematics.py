@@ -47,8 +47,7 @@ import os
 import numpy as np
 import pybullet as pb
 import pybullet_data
-
-from shared.world.kinematics import damped_least_squares, scale_to_limits
+from arl.shared.world.kinematics import damped_least_squares, scale_to_limits
 
 URDF = "kuka_iiwa/model.urdf"
 #: PyBullet link index whose frame origin is the end-effector point

@@ -7,16 +7,16 @@
 * An end-effector velocity command becomes joint rates by damped least squares
   on the 3x7 linear Jacobian of the link-6 frame origin (``calculateJacobian``),
   scaled to the joint-rate limits and clamped at the joint limits
-  (:func:`stage2_3d.kinematics.rates_within_limits`), and is sent as
+  (:func:`arl.stage2_3d.kinematics.rates_within_limits`), and is sent as
   VELOCITY_CONTROL motor targets held for one control period of
   ``control_period / time_step`` physics substeps (12 by default). With gravity
   on, the velocity motors (300 N m each) hold the arm up. A joint-rate command
   (``step(..., joint_rates=)``) becomes the motor targets directly, each rate
   clipped to its limit and to what keeps the joint inside the same inset
-  limits (:func:`shared.world.contract.limit_joint_rates`).
+  limits (:func:`arl.shared.world.contract.limit_joint_rates`).
 * Obstacles are static (mass-0) sphere bodies moved by
   ``resetBasePositionAndOrientation`` along the shared motion model
-  (:class:`shared.world.obstacles.ObstacleField`), so contact never moves them. By
+  (:class:`arl.shared.world.obstacles.ObstacleField`), so contact never moves them. By
   default they do not push the arm either (``physical_contact``): contact is
   detected, not simulated, and the sphere bodies (one per obstacle slot, kept
   between episodes) can all have one reference radius, the distances being
@@ -32,7 +32,7 @@
   the exact clearance (``getClosestPoints``, one query per sphere over all
   links, see :meth:`KukaWorld._measure_clearance`) and the floor contacts.
 * Whole-arm distances (:meth:`KukaWorld.link_distances`) come from a capsule
-  per link (:func:`stage2_3d.kinematics.link_capsules`), posed once per step
+  per link (:func:`arl.stage2_3d.kinematics.link_capsules`), posed once per step
   from ``getLinkStates``, with the closest points' Jacobians from the joint
   axes; measuring obstacles against it never touches PyBullet. The link states
   are fetched once per step, when first asked for, and shared with
@@ -49,12 +49,11 @@ from dataclasses import dataclass
 
 import numpy as np
 import pybullet as pb
-
-from shared.errors import ToolkitError
-from shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
-from shared.world.geometry import PosedCapsules, revolute_point_jacobians
-from shared.world.obstacles import ObstacleField
-from stage2_3d.kinematics import (
+from arl.shared.errors import ToolkitError
+from arl.shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
+from arl.shared.world.geometry import PosedCapsules, revolute_point_jacobians
+from arl.shared.world.obstacles import ObstacleField
+from arl.stage2_3d.kinematics import (
     EE_LINK,
     FLOOR,
     HOME,
@@ -129,7 +128,7 @@ class KukaPhysicsConfig:
 
 
 class KukaWorld:
-    """A :class:`shared.world.contract.World` backed by PyBullet."""
+    """A :class:`arl.shared.world.contract.World` backed by PyBullet."""
 
     dim = 3
     n_joints = N_JOINTS
@@ -345,7 +344,7 @@ class KukaWorld:
         """Every link's capsule against every obstacle sphere, then every moving link against the floor.
 
         Link ``k`` (PyBullet's index: -1 the base, 0..6 the moving links) is
-        the capsule of :func:`stage2_3d.kinematics.link_capsules`, segment
+        the capsule of :func:`arl.stage2_3d.kinematics.link_capsules`, segment
         ``a_k b_k`` of radius ``rho_k`` fixed in the link's frame. Against a
         sphere ``(c, r)``, with ``p`` the point of the segment closest to ``c``:
         ``distance = |c - p| - r - rho_k``, ``normal = (p - c) / |p - c|``;

@@ -3,4 +3,4 @@ import os
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-import shared  # noqa: E402,F401  (registers the gymnasium ids)
+import arl.shared  # noqa: E402,F401  (registers the gymnasium ids)

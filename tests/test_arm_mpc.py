@@ -3,15 +3,14 @@
 import cvxpy as cp
 import numpy as np
 import pytest
-
-from shared.control.arm_mpc import ArmMPC, ParametricOSQP, braking_joint_rates
-from shared.control.config import MPCConfig
-from shared.control.hybrid import EnvMPC, _pair_count
-from shared.errors import ToolkitError
-from shared.task.env import ArmReachEnv
-from shared.task.scenario import ObstacleSpec, Scenario
-from shared.world.contract import LinkDistances, ObstacleState
-from shared.world.stages import get_stage
+from arl.shared.control.arm_mpc import ArmMPC, ParametricOSQP, braking_joint_rates
+from arl.shared.control.config import MPCConfig
+from arl.shared.control.hybrid import EnvMPC, _pair_count
+from arl.shared.errors import ToolkitError
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.world.contract import LinkDistances, ObstacleState
+from arl.shared.world.stages import get_stage
 
 
 def collision_course(stage: str, speed: float = 0.2, distance: float = 0.45, max_steps: int = 80) -> Scenario:
@@ -203,7 +202,7 @@ def _solve_at(mpc, env, **kwargs):
 
 @pytest.mark.parametrize("stage", ["2d", "3d"])
 def test_a_controller_built_like_an_earlier_one_shares_its_canonicalisation_and_solves_the_same(stage, monkeypatch):
-    from shared.control import arm_mpc
+    from arl.shared.control import arm_mpc
 
     env = ArmReachEnv(stage)
     env.reset(options={"scenario": collision_course(stage, distance=0.2)})
@@ -264,10 +263,10 @@ def test_free_space_plan_is_followed_between_solves_and_every_step_is_solved_nea
 def test_free_replan_settings_are_checked_and_training_alone_uses_the_hybrids_setting():
     from dataclasses import replace
 
-    from shared.control.config import HybridConfig
-    from shared.errors import ToolkitError
-    from shared.runs.config import make_preset
-    from shared.runs.vector_env import options_for
+    from arl.shared.control.config import HybridConfig
+    from arl.shared.errors import ToolkitError
+    from arl.shared.runs.config import make_preset
+    from arl.shared.runs.vector_env import options_for
 
     with pytest.raises(ToolkitError, match="free_replan_every"):
         MPCConfig(free_replan_every=0)

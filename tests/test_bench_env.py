@@ -1,6 +1,6 @@
 """Tests of benchmarks/bench_env.py: one run prints both stages' figures against the bars, and a profile."""
 
-from benchmarks import bench_env
+from arl.bench import bench_env
 
 
 def test_one_run_gives_both_stages_figures_and_bar_verdicts(capsys):

@@ -1,12 +1,11 @@
 """Tests of benchmarks/bench_throughput.py and bench_hybrid.py: they measure what they say."""
 
+import arl.shared  # noqa: F401 - registers the env ids
 import gymnasium as gym
 import pytest
-
-import shared  # noqa: F401 - registers the env ids
-from benchmarks import bench_hybrid, bench_throughput
-from shared.config import config_to_dict
-from shared.task.env import EnvConfig
+from arl.bench import bench_hybrid, bench_throughput
+from arl.shared.config import config_to_dict
+from arl.shared.task.env import EnvConfig
 
 
 def test_throughput_benchmark_trains_both_sides_on_the_same_task_and_settings():
@@ -53,7 +52,7 @@ def test_the_hybrid_benchmark_divides_trained_steps_not_requested_ones(monkeypat
 
 @pytest.mark.parametrize("argv", [["--rounds", "0"], ["--steps", "-1"], ["--rounds", "two"]])
 def test_a_benchmark_count_below_one_is_a_usage_error(argv, capsys):
-    from benchmarks import bench_throughput
+    from arl.bench import bench_throughput
 
     with pytest.raises(SystemExit) as exit_:
         bench_throughput.main(argv)

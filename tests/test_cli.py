@@ -6,7 +6,7 @@ import sys
 
 
 def _arl(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "shared.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "arl.shared.cli", *args], capture_output=True, text=True,
                           cwd=cwd, timeout=300)
 
 

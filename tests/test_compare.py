@@ -10,10 +10,9 @@ import sys
 
 import pytest
 import torch
-
-from shared.errors import ToolkitError
-from shared.experiments import compare as compare_module
-from shared.experiments.compare import (
+from arl.shared.errors import ToolkitError
+from arl.shared.experiments import compare as compare_module
+from arl.shared.experiments.compare import (
     LABELS,
     LEARNED,
     CompareConfig,
@@ -21,9 +20,9 @@ from shared.experiments.compare import (
     run_comparison,
     train_config,
 )
-from shared.experiments.scheduler import Job, run_local
-from shared.task.scenario import save_suite
-from shared.task.suites import default_suite
+from arl.shared.experiments.scheduler import Job, run_local
+from arl.shared.task.scenario import save_suite
+from arl.shared.task.suites import default_suite
 
 TIMESTEPS = 512
 #: the rows of the tiny compare: every row but the planner's (its ~5 s per episode would double the
@@ -48,7 +47,7 @@ def tiny_suite(path):
 
 
 def arl(*args, cwd, env=None):
-    return subprocess.run([sys.executable, "-m", "shared.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "arl.shared.cli", *args], capture_output=True, text=True,
                           timeout=300, cwd=cwd, env=env)
 
 
@@ -203,7 +202,7 @@ def test_a_worker_exception_in_a_spawned_process_is_one_toolkit_error_naming_the
 
 
 def test_a_worker_exception_in_a_ray_task_is_one_toolkit_error_naming_the_job(local_ray):
-    from shared.experiments.scheduler import RaySession, run_ray
+    from arl.shared.experiments.scheduler import RaySession, run_ray
 
     with pytest.raises(ToolkitError, match=SAYS) as err:
         run_ray([BROKEN], RaySession(None, 1), lambda e: None, lambda: None)
@@ -211,8 +210,8 @@ def test_a_worker_exception_in_a_ray_task_is_one_toolkit_error_naming_the_job(lo
 
 
 def test_a_worker_exception_ends_arl_compare_in_one_line_with_nothing_written(tmp_path, monkeypatch, capsys):
-    from shared.cli import main
-    from shared.control.baselines import GreedyController
+    from arl.shared.cli import main
+    from arl.shared.control.baselines import GreedyController
 
     def fail(self, obs, info):
         raise ValueError("greedy cannot act")
@@ -286,7 +285,7 @@ def test_set_reaches_every_learned_config_and_bad_keys_are_clear_errors():
 
 
 def test_the_deprecated_override_flag_still_sets_fields(tmp_path):
-    from shared.cli import build_parser
+    from arl.shared.cli import build_parser
 
     args = build_parser().parse_args(["compare", "--out", str(tmp_path), "--override", "n_steps=32",
                                       "--set", "ppo.n_epochs=2", "eval_episodes=0"])
@@ -295,11 +294,11 @@ def test_the_deprecated_override_flag_still_sets_fields(tmp_path):
 
 
 def test_a_registered_planner_gets_its_row_one_job_per_seed(tmp_path, monkeypatch):
-    from shared.runs import registry
+    from arl.shared.runs import registry
 
     monkeypatch.delitem(registry.CONTROLLERS, "planner", raising=False)
     assert "planner" not in CompareConfig().rows()  # not registered: no row, no error
-    monkeypatch.setitem(registry.CONTROLLERS, "planner", "shared.control.baselines:GreedyController")
+    monkeypatch.setitem(registry.CONTROLLERS, "planner", "arl.shared.control.baselines:GreedyController")
     config = CompareConfig(seeds=(0, 1), methods=("planner", "greedy"))
     assert config.rows() == ("planner", "greedy")
     assert CompareConfig().rows().index("planner") == len(LEARNED)  # the first baseline row

@@ -3,16 +3,15 @@
 import json
 
 import pytest
-
-from shared.config import apply_overrides, config_from_dict, config_to_dict, load_config_file
-from shared.control.config import HybridConfig, MPCConfig
-from shared.control.options import OptionsConfig
-from shared.errors import ToolkitError
-from shared.rl.ppo import PPOConfig
-from shared.runs.config import TrainConfig, make_preset
-from shared.task.curriculum import CurriculumConfig
-from shared.task.env import EnvConfig
-from shared.task.reward import PAPER, RewardConfig
+from arl.shared.config import apply_overrides, config_from_dict, config_to_dict, load_config_file
+from arl.shared.control.config import HybridConfig, MPCConfig
+from arl.shared.control.options import OptionsConfig
+from arl.shared.errors import ToolkitError
+from arl.shared.rl.ppo import PPOConfig
+from arl.shared.runs.config import TrainConfig, make_preset
+from arl.shared.task.curriculum import CurriculumConfig
+from arl.shared.task.env import EnvConfig
+from arl.shared.task.reward import PAPER, RewardConfig
 
 SECTIONS = [TrainConfig, EnvConfig, RewardConfig, PPOConfig, OptionsConfig, HybridConfig, MPCConfig,
             CurriculumConfig]

@@ -1,4 +1,4 @@
-from shared.task.curriculum import Curriculum, CurriculumConfig
+from arl.shared.task.curriculum import Curriculum, CurriculumConfig
 
 
 def _successes_until_promotion(cur, limit=100):
@@ -34,8 +34,8 @@ def test_mixed_stream_below_threshold_does_not_promote():
 def test_disabled_curriculum_trains_at_the_env_difficulty():
     from dataclasses import replace
 
-    from shared.runs.config import make_preset, training_levels
-    from shared.runs.training import validation_suite
+    from arl.shared.runs.config import make_preset, training_levels
+    from arl.shared.runs.training import validation_suite
 
     cfg = make_preset("quick", "ppo")
     assert training_levels(cfg) == (0, 1)

@@ -1,12 +1,11 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.observation import observation_labels, observation_size, unpack_observation
+from arl.shared.task.reward import PAPER
+from arl.shared.task.scenario import ObstacleSpec, Scenario
 from gymnasium.utils.env_checker import check_env
-
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.observation import observation_labels, observation_size, unpack_observation
-from shared.task.reward import PAPER
-from shared.task.scenario import ObstacleSpec, Scenario
 
 
 def test_check_env_is_clean():

@@ -34,11 +34,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig
-from shared.task.reward import RewardConfig
-from shared.task.scenario import ObstacleSpec, Scenario
-from shared.task.suites import sample_scenario
+from arl.shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig
+from arl.shared.task.reward import RewardConfig
+from arl.shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.task.suites import sample_scenario
 
 DATA = Path(__file__).parent / "data"
 STEPS = 100
@@ -109,7 +108,7 @@ def run_episode(stage: str, scenario: Scenario, config: EnvConfig, driver: str,
     rng = np.random.default_rng(1)
     controller = None
     if driver.startswith("greedy") and replay is None:
-        from shared.control.baselines import GreedyController
+        from arl.shared.control.baselines import GreedyController
 
         controller = GreedyController(env.dim)
         controller.reset(env)

@@ -2,10 +2,10 @@ import json
 import subprocess
 import sys
 
-from shared.runs.evaluation import evaluate
-from shared.runs.registry import make_controller
-from shared.task.scenario import save_suite
-from shared.task.suites import default_suite, generate_suite
+from arl.shared.runs.evaluation import evaluate
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.scenario import save_suite
+from arl.shared.task.suites import default_suite, generate_suite
 
 EPISODE_KEYS = {"scenario", "success", "collided", "return", "steps", "final_goal_distance", "min_clearance"}
 SUMMARY_KEYS = {"success_rate", "average_reward", "episode_length", "goal_distance_unsuccessful",
@@ -28,7 +28,7 @@ def test_greedy_beats_hold_and_same_seed_gives_same_numbers():
 
 
 def _arl(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "shared.cli", *args], capture_output=True, text=True, cwd=cwd)
+    return subprocess.run([sys.executable, "-m", "arl.shared.cli", *args], capture_output=True, text=True, cwd=cwd)
 
 
 def test_arl_evaluate_end_to_end_on_a_small_suite(tmp_path):

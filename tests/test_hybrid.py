@@ -1,8 +1,7 @@
 import numpy as np
 import pytest
-
-from shared.control.config import MPCConfig, point_mpc_config
-from shared.control.hybrid import (
+from arl.shared.control.config import MPCConfig, point_mpc_config
+from arl.shared.control.hybrid import (
     MPC_AVOID,
     MPC_FILTER,
     MPC_GOAL,
@@ -12,11 +11,11 @@ from shared.control.hybrid import (
     MPCBaselineController,
     select_layer,
 )
-from shared.control.options import OptionsConfig, OptionsWrapper
-from shared.runs.evaluation import evaluate, run_episode
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv
-from shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.control.options import OptionsConfig, OptionsWrapper
+from arl.shared.runs.evaluation import evaluate, run_episode
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.scenario import ObstacleSpec, Scenario
 
 
 def test_switching_rule_on_hand_made_states():
@@ -142,7 +141,7 @@ def test_hand_back_reseeds_the_plan_from_the_current_state_and_keeps_the_arm_cle
 
 
 def test_point_model_is_still_available_as_a_named_choice():
-    from shared.control.mpc import MPCController
+    from arl.shared.control.mpc import MPCController
 
     controller = make_controller("mpc", 2, config=point_mpc_config())
     episode, _ = run_episode(ArmReachEnv("2d"), controller, _obstacle_on_the_line())
@@ -152,7 +151,7 @@ def test_point_model_is_still_available_as_a_named_choice():
 
 @pytest.mark.parametrize("name", ["mpc"])
 def test_mpc_controller_is_registered_and_reports_diagnostics(name):
-    from shared.task.suites import generate_suite
+    from arl.shared.task.suites import generate_suite
 
     results = evaluate(make_controller(name, 2), generate_suite("2d", 0, 2, seed=0))
     assert results["summary"]["success_rate"] == 1.0
@@ -162,9 +161,9 @@ def test_mpc_controller_is_registered_and_reports_diagnostics(name):
 def test_a_wall_stops_the_mpc_alone_and_one_change_of_configuration_gets_the_hybrid_round_it():
     """A generated 2D wall (``kind_suite`` seed 0): a local minimum for the whole-arm MPC; Move to Configuration
     (base the other way, elbow flipped), then Move to Waypoint to the goal, reaches it with no contact."""
-    from benchmarks.bench_options import episode
-    from shared.control.hybrid import MPC_CONFIGURATION
-    from shared.task.suites import kind_suite
+    from arl.bench.bench_options import episode
+    from arl.shared.control.hybrid import MPC_CONFIGURATION
+    from arl.shared.task.suites import kind_suite
 
     scenario = kind_suite("2d", ["wall"], 1, seed=0)[0]
     alone, _ = run_episode(ArmReachEnv("2d"), MPCBaselineController(2), scenario)

@@ -7,15 +7,14 @@ import sys
 import numpy as np
 import pytest
 import torch
-
-from shared.control.options import OptionExecutor, OptionsConfig
-from shared.errors import ToolkitError
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import make_preset
-from shared.runs.registry import CONTROLLERS, LEARNED, make_controller, resolve
-from shared.runs.vector_env import options_for
-from shared.task.env import ArmReachEnv
-from shared.task.suites import generate_suite
+from arl.shared.control.options import OptionExecutor, OptionsConfig
+from arl.shared.errors import ToolkitError
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import make_preset
+from arl.shared.runs.registry import CONTROLLERS, LEARNED, make_controller, resolve
+from arl.shared.runs.vector_env import options_for
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.suites import generate_suite
 
 
 def _modules_after(code: str) -> set[str]:
@@ -26,9 +25,9 @@ def _modules_after(code: str) -> set[str]:
 
 
 def test_flat_ppo_training_path_does_not_import_cvxpy():
-    mods = _modules_after("import shared.runs.training, shared.runs.evaluation, shared.runs.registry\n"
-                          "from shared.runs.config import make_preset\n"
-                          "from shared.runs.vector_env import make_env\n"
+    mods = _modules_after("import arl.shared.runs.training, arl.shared.runs.evaluation, arl.shared.runs.registry\n"
+                          "from arl.shared.runs.config import make_preset\n"
+                          "from arl.shared.runs.vector_env import make_env\n"
                           "make_env(make_preset('quick', 'ppo', '2d')).reset(seed=0)\n"
                           "make_env(make_preset('quick', 'ppo-smdp', '2d')).reset(seed=0)")
     assert "torch" in mods and "cvxpy" not in mods and "osqp" not in mods
@@ -36,8 +35,8 @@ def test_flat_ppo_training_path_does_not_import_cvxpy():
 
 def test_env_and_option_modules_do_not_import_torch():
     mods = _modules_after("import gymnasium as gym, shared\n"
-                          "from shared.control.options import OptionsWrapper\n"
-                          "import shared.control.baselines, shared.task.suites\n"
+                          "from arl.shared.control.options import OptionsWrapper\n"
+                          "import arl.shared.control.baselines, arl.shared.task.suites\n"
                           "env = OptionsWrapper(gym.make('ARL/PlanarArmReach-v0'))\n"
                           "env.reset(seed=0); env.step(env.action_space.sample())")
     assert "torch" not in mods and "cvxpy" not in mods
@@ -46,7 +45,7 @@ def test_env_and_option_modules_do_not_import_torch():
 def test_registry_resolves_every_name_and_non_mpc_names_skip_cvxpy():
     for name, entry in CONTROLLERS.items():
         assert callable(resolve(entry)), name
-    mods = _modules_after("from shared.runs.registry import make_controller\n"
+    mods = _modules_after("from arl.shared.runs.registry import make_controller\n"
                           "[make_controller(n, 2) for n in ('hold', 'random', 'greedy')]")
     assert "cvxpy" not in mods and "torch" not in mods
     with pytest.raises(ToolkitError, match="needs --checkpoint"):

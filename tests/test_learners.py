@@ -1,14 +1,13 @@
 """What the three learners share: the same observation, and a hybrid that starts no worse than its MPC."""
 
 import pytest
-
-from shared.experiments.promotion import promoted_config
-from shared.runs.agents import build_agent, controller_for_agent
-from shared.runs.config import ALGOS, make_preset
-from shared.runs.evaluation import evaluate
-from shared.runs.registry import make_controller
-from shared.runs.vector_env import make_env
-from shared.task.suites import kind_suite
+from arl.shared.experiments.promotion import promoted_config
+from arl.shared.runs.agents import build_agent, controller_for_agent
+from arl.shared.runs.config import ALGOS, make_preset
+from arl.shared.runs.evaluation import evaluate
+from arl.shared.runs.registry import make_controller
+from arl.shared.runs.vector_env import make_env
+from arl.shared.task.suites import kind_suite
 
 
 @pytest.mark.parametrize("stage", ["2d", "3d"])
@@ -49,10 +48,10 @@ def test_a_hybrid_trained_on_the_options_p_control_trains_as_ppo_smdp_and_is_exe
     controller that evaluates it runs the whole-arm MPC under it."""
     from dataclasses import replace
 
-    from shared.control.hybrid import HybridLowLevel
-    from shared.runs.agents import load_agent
-    from shared.runs.training import train
-    from shared.viz.curves import read_progress
+    from arl.shared.control.hybrid import HybridLowLevel
+    from arl.shared.runs.agents import load_agent
+    from arl.shared.runs.training import train
+    from arl.shared.viz.curves import read_progress
 
     curves = {}
     for algo in ("ppo-smdp", "ppo-smdp-mpc"):

@@ -2,13 +2,12 @@
 
 import numpy as np
 import pytest
-
-from shared.task.env import ArmReachEnv
-from shared.task.scenario import ObstacleSpec, Scenario
-from shared.world.contract import LinkDistances, ObstacleState
-from shared.world.geometry import spheres_to_capsules
-from stage1_2d.kinematics import link_points as planar_link_points
-from stage1_2d.world import PlanarArmWorld
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.world.contract import LinkDistances, ObstacleState
+from arl.shared.world.geometry import spheres_to_capsules
+from arl.stage1_2d.kinematics import link_points as planar_link_points
+from arl.stage1_2d.world import PlanarArmWorld
 
 RNG = np.random.default_rng(3)
 
@@ -196,7 +195,7 @@ CAPSULE_EXCESS = 0.08
 
 @pytest.fixture(scope="module")
 def kuka():
-    from stage2_3d.world import KukaWorld
+    from arl.stage2_3d.world import KukaWorld
 
     world = KukaWorld()
     yield world
@@ -207,8 +206,7 @@ def kuka():
 def probe():
     """A private PyBullet client with the arm, the floor and one sphere per radius, for per-link queries."""
     import pybullet as pb
-
-    from stage2_3d.kinematics import connect, load_arm
+    from arl.stage2_3d.kinematics import connect, load_arm
 
     client = connect()
     arm, plane = load_arm(client), pb.loadURDF("plane.urdf", physicsClientId=client)
@@ -237,7 +235,7 @@ def _kuka_scenario(q, obstacles=()):
 
 def _kuka_cases(n):
     """Random poses inside 90 % of the joint ranges, each with spheres placed around its links."""
-    from stage2_3d.kinematics import link_points, model
+    from arl.stage2_3d.kinematics import link_points, model
 
     rng = np.random.default_rng(11)
     cases = []
@@ -288,8 +286,7 @@ def test_kuka_min_obstacle_distance_is_the_clearance_within_the_capsule_toleranc
 
 def test_kuka_point_jacobians_are_pybullets_and_match_finite_differences(kuka):
     import pybullet as pb
-
-    from stage2_3d.world import KukaWorld
+    from arl.stage2_3d.world import KukaWorld
 
     q, obstacles = KUKA_CASES[0]
     kuka.reset(_kuka_scenario(q, obstacles))
@@ -328,7 +325,7 @@ def test_kuka_point_jacobians_are_pybullets_and_match_finite_differences(kuka):
 
 
 def test_kuka_floor_rows_point_up_from_the_lowest_capsule_point(kuka):
-    from stage2_3d.kinematics import FLOOR, link_capsules
+    from arl.stage2_3d.kinematics import FLOOR, link_capsules
 
     kuka.reset(_kuka_scenario((0.0, 1.6, 0.0, -0.4, 0.0, 0.4, 0.0)))  # the hand leaning toward the floor
     ld = kuka.link_distances()
@@ -366,7 +363,7 @@ def test_kuka_given_obstacles_are_measured_without_touching_pybullet(kuka):
 
 
 def test_kuka_joint_rate_path_moves_the_joints_at_the_commanded_rates(kuka):
-    from stage2_3d.kinematics import HOME
+    from arl.stage2_3d.kinematics import HOME
 
     kuka.reset(_kuka_scenario(HOME))
     qdot = np.array([0.3, -0.2, 0.4, 0.3, -0.5, 0.6, -0.8])
@@ -397,7 +394,7 @@ def test_kuka_joint_rate_path_clips_to_rate_and_position_limits(kuka):
 
 
 def test_kuka_env_joint_rates_drive_only_the_next_step():
-    from stage2_3d.kinematics import HOME
+    from arl.stage2_3d.kinematics import HOME
 
     env = ArmReachEnv("3d")
     env.reset(seed=0, options={"scenario": _kuka_scenario(HOME)})

@@ -7,8 +7,7 @@ p <- p + v_cmd * dt, and the next measured velocity is v_cmd.
 import cvxpy as cp
 import numpy as np
 import pytest
-
-from shared.control.mpc import (
+from arl.shared.control.mpc import (
     MPCConfig,
     MPCController,
     mpc_step_diagnostics,
@@ -263,7 +262,7 @@ def test_speed_polytope_is_inscribed_in_the_speed_ball(dim):
     ("speed_limit", 0.0), ("joint_rate_limit", 0.0), ("slack_penalty", 0.0), ("dt", 0.0), ("model", "pointy"),
 ])
 def test_a_setting_that_cannot_work_is_refused_naming_its_field(field, value):
-    from shared.errors import ToolkitError
+    from arl.shared.errors import ToolkitError
 
     with pytest.raises(ToolkitError, match=rf"^{field} ") as error:
         MPCConfig(**{field: value})
@@ -271,9 +270,9 @@ def test_a_setting_that_cannot_work_is_refused_naming_its_field(field, value):
 
 
 def test_a_bad_setting_in_a_config_file_names_its_dotted_key():
-    from shared.config import config_from_dict
-    from shared.control.config import HybridConfig
-    from shared.errors import ToolkitError
+    from arl.shared.config import config_from_dict
+    from arl.shared.control.config import HybridConfig
+    from arl.shared.errors import ToolkitError
 
     with pytest.raises(ToolkitError, match=r"mpc\.horizon must be at least 1"):
         config_from_dict(HybridConfig, {"mpc": {"horizon": 0}}, "run.json")
@@ -282,7 +281,7 @@ def test_a_bad_setting_in_a_config_file_names_its_dotted_key():
 
 
 def test_the_whole_arm_model_is_the_default_and_the_point_model_a_named_choice():
-    from shared.control.config import HybridConfig, point_mpc_config
+    from arl.shared.control.config import HybridConfig, point_mpc_config
 
     assert MPCConfig().model == "arm" and HybridConfig().mpc.model == "arm"
     assert point_mpc_config().model == "point"

@@ -1,6 +1,5 @@
 import numpy as np
-
-from shared.world.obstacles import ObstacleField, reflect_in_box
+from arl.shared.world.obstacles import ObstacleField, reflect_in_box
 
 
 def test_obstacle_reflects_at_the_wall_and_keeps_its_surface_inside():

@@ -3,8 +3,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-
-from shared.control.options import (
+from arl.shared.control.options import (
     AVOID_OBSTACLE,
     MOVE_TO_WAYPOINT,
     OptionExecutor,
@@ -12,9 +11,9 @@ from shared.control.options import (
     OptionsWrapper,
     avoid_obstacle_target,
 )
-from shared.runs.agents import SMDPController
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.runs.agents import SMDPController
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import ObstacleSpec, Scenario
 
 EE_START = np.array([0.4332, 0.7921])  # end effector at the 2D stage's default start joints
 OPEN = Scenario(name="open-test", stage="2d", goal=(0.0, 0.6))
@@ -165,9 +164,9 @@ def test_executor_decodes_and_clips_decisions():
 
 
 def test_move_to_waypoint_ends_at_its_waypoint_and_the_waypoint_contracts_toward_the_goal():
-    from shared.control.options import OptionExecutor, move_to_waypoint_target
-    from shared.task.env import ArmReachEnv
-    from shared.task.suites import generate_suite
+    from arl.shared.control.options import OptionExecutor, move_to_waypoint_target
+    from arl.shared.task.env import ArmReachEnv
+    from arl.shared.task.suites import generate_suite
 
     config = OptionsConfig(waypoint_contraction=0.5, waypoint_reached=0.02, max_duration=60)
     ee, goal = np.array([0.0, 0.6]), np.array([0.4, 0.3])
@@ -200,8 +199,8 @@ def test_move_to_waypoint_ends_at_its_waypoint_and_the_waypoint_contracts_toward
 
 # -- Move to Configuration (ours) --------------------------------------------------------------
 def _configuration_env(param, start=(0.3, 1.0, 0.8), goal=(-0.3, 0.7)):
-    from shared.control.options import configuration_target
-    from shared.task.scenario import Scenario
+    from arl.shared.control.options import configuration_target
+    from arl.shared.task.scenario import Scenario
 
     env = ArmReachEnv("2d")
     env.reset(options={"scenario": Scenario("open-01", "2d", goal, start_joints=start)})
@@ -226,8 +225,8 @@ def test_configuration_target_with_parameter_zero_keeps_the_side_and_takes_the_s
 
 
 def test_move_to_configuration_ends_at_its_target_and_runs_longer_than_other_options():
-    from shared.control.options import MOVE_TO_CONFIGURATION
-    from shared.task.scenario import Scenario
+    from arl.shared.control.options import MOVE_TO_CONFIGURATION
+    from arl.shared.task.scenario import Scenario
 
     cfg = OptionsConfig()
     env = OptionsWrapper(ArmReachEnv("2d"), cfg)
@@ -243,14 +242,14 @@ def test_move_to_configuration_ends_at_its_target_and_runs_longer_than_other_opt
 
 
 def test_the_paper_preset_keeps_the_papers_two_options():
-    from shared.runs.config import make_preset
+    from arl.shared.runs.config import make_preset
 
     assert make_preset("paper", "ppo-smdp").options.num_options == 2
     assert make_preset("standard", "ppo-smdp-mpc").options.num_options == 3
 
 
 def test_a_bad_options_config_is_refused_naming_the_field():
-    from shared.errors import ToolkitError
+    from arl.shared.errors import ToolkitError
 
     with pytest.raises(ToolkitError, match="configuration_steps"):
         OptionsConfig(configuration_steps=0)

@@ -6,15 +6,14 @@ import sys
 
 import numpy as np
 import pytest
-
-from shared.errors import ToolkitError
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv
-from shared.task.suites import kind_suite
+from arl.shared.errors import ToolkitError
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.suites import kind_suite
 
 pytest.importorskip("ompl")
 
-from shared.control.planner import PlannerConfig, PlannerController, arm_geometry  # noqa: E402
+from arl.shared.control.planner import PlannerConfig, PlannerController, arm_geometry  # noqa: E402
 
 
 def _run(env, controller, scenario, max_steps=None):
@@ -81,7 +80,7 @@ def test_no_path_in_time_is_a_counted_failure_and_the_mpc_holds_the_arm_clear():
 
 
 def test_planning_time_per_call_is_reported_in_the_evaluation_summary():
-    from shared.runs.evaluation import evaluate
+    from arl.shared.runs.evaluation import evaluate
 
     scenario = kind_suite("2d", ["blocker"], 1, seed=1)[0]
     planner = PlannerController(2, seed=0, config=PlannerConfig(replan_every=20))
@@ -93,7 +92,7 @@ def test_planning_time_per_call_is_reported_in_the_evaluation_summary():
 
 
 def test_without_ompl_the_planner_is_a_one_line_error_naming_the_fix(monkeypatch, capsys):
-    from shared.cli import main
+    from arl.shared.cli import main
 
     monkeypatch.setitem(sys.modules, "ompl", None)  # import ompl now raises ImportError
     with pytest.raises(ToolkitError, match=r"pip install 'arl-toolkit\[planner\]'"):
@@ -105,8 +104,8 @@ def test_without_ompl_the_planner_is_a_one_line_error_naming_the_fix(monkeypatch
 
 def test_the_planners_arm_comes_from_the_stage_spec_alone():
     """Per-segment radii and the floor are StageSpec fields: shared/ reads no stage module for them."""
-    from shared.world.stages import get_stage
-    from stage2_3d.kinematics import FLOOR, link_radii
+    from arl.shared.world.stages import get_stage
+    from arl.stage2_3d.kinematics import FLOOR, link_radii
 
     flat, kuka = arm_geometry(get_stage("2d")), arm_geometry(get_stage("3d"))
     assert flat.floor is None and np.all(flat.radii == get_stage("2d").link_radius)

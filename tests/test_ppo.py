@@ -5,8 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
-from shared.rl.networks import (
+from arl.shared.rl.networks import (
     ActorCritic,
     RunningMeanStd,
     gaussian_entropy,
@@ -14,7 +13,7 @@ from shared.rl.networks import (
     layer_init,
     mlp,
 )
-from shared.rl.ppo import (
+from arl.shared.rl.ppo import (
     PPOAgent,
     PPOConfig,
     clipped_surrogate_loss,

@@ -9,24 +9,23 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-
-from shared.errors import ToolkitError
-from shared.experiments.promotion import (
+from arl.shared.errors import ToolkitError
+from arl.shared.experiments.promotion import (
     embed_observation,
     new_observation_indices,
     observation_index_map,
     read_provenance,
     start_promoted_run,
 )
-from shared.runs.agents import load_agent
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import TrainConfig, make_preset
-from shared.runs.training import train
-from shared.task.env import ArmReachEnv
-from shared.task.observation import observation_labels
-from shared.task.suites import default_suite
+from arl.shared.runs.agents import load_agent
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import TrainConfig, make_preset
+from arl.shared.runs.training import train
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.observation import observation_labels
+from arl.shared.task.suites import default_suite
 
-ARL = [sys.executable, "-m", "shared.cli"]
+ARL = [sys.executable, "-m", "arl.shared.cli"]
 
 
 def tiny_2d(algo):
@@ -135,8 +134,8 @@ def test_from_scratch_has_the_same_config_and_seed_but_fresh_weights(runs_2d, tm
     assert not torch.equal(w_lifted["bodies.0.weight"], w_scratch["bodies.0.weight"])
     # fresh means exactly what `arl train` with this config would start from
     config = TrainConfig.from_dict(json.loads((scratch / "config.json").read_text()))
-    from shared.runs.agents import build_agent
-    from shared.runs.vector_env import make_env
+    from arl.shared.runs.agents import build_agent
+    from arl.shared.runs.vector_env import make_env
 
     env = make_env(config)
     fresh = build_agent(config, env.observation_space, env.action_space)
@@ -174,7 +173,7 @@ def test_arl_promote_end_to_end_then_resume_and_evaluate(runs_2d, tmp_path):
 
 
 def _one_line_error(args, capsys):
-    from shared.cli import main
+    from arl.shared.cli import main
 
     assert main(args) == 2
     lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
@@ -214,8 +213,8 @@ def _unstacked(state: dict) -> dict:
 
 
 def test_a_2d_checkpoint_of_the_earlier_flat_layout_lifts_as_the_stacked_one(runs_2d):
-    from shared.experiments.promotion import action_index_map, lift_policy_state
-    from shared.rl.networks import ActorCritic
+    from arl.shared.experiments.promotion import action_index_map, lift_policy_state
+    from arl.shared.rl.networks import ActorCritic
 
     a2, _ = load_agent(runs_2d["ppo"])
     stacked = a2.policy.state_dict()

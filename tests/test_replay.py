@@ -1,4 +1,4 @@
-"""Episode replays (shared.viz.replay) and what the evaluation records for them."""
+"""Episode replays (arl.shared.viz.replay) and what the evaluation records for them."""
 
 import json
 import os
@@ -7,19 +7,18 @@ import sys
 
 import numpy as np
 import pytest
+from arl.shared.control.options import OPTION_NAMES, OptionsConfig
+from arl.shared.runs.evaluation import run_episode
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import save_suite
+from arl.shared.task.suites import generate_suite
+from arl.shared.viz.replay import ReplayOptions, frame_indices, save_replay
 from PIL import Image
-
-from shared.control.options import OPTION_NAMES, OptionsConfig
-from shared.runs.evaluation import run_episode
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.scenario import save_suite
-from shared.task.suites import generate_suite
-from shared.viz.replay import ReplayOptions, frame_indices, save_replay
 
 
 def _arl(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "shared.cli", *args], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "arl.shared.cli", *args], capture_output=True, text=True,
                           env=env, timeout=300)
 
 
@@ -56,8 +55,8 @@ class _FixedDecisionAgent:
 
 
 def test_2d_replay_has_one_frame_per_step_the_size_and_the_options_recorded(tmp_path):
-    from shared.control.hybrid import HybridLowLevel
-    from shared.runs.agents import SMDPController
+    from arl.shared.control.hybrid import HybridLowLevel
+    from arl.shared.runs.agents import SMDPController
 
     scenario = generate_suite("2d", 2, 1, seed=3)[0]
     env = ArmReachEnv("2d", EnvConfig(max_steps=24))
@@ -103,7 +102,7 @@ def test_frame_indices_keep_the_last_state_and_length_raises_the_stride():
 
 def _main_error(capsys, *args):
     """``arl ARGS`` in this process: exit 2 and one ``arl: error:`` line; returns that line."""
-    from shared.cli import main
+    from arl.shared.cli import main
 
     capsys.readouterr()
     assert main(list(args)) == 2
@@ -113,7 +112,7 @@ def _main_error(capsys, *args):
 
 
 def test_arl_evaluate_records_replays_and_arl_replay_remakes_one_from_the_results(tmp_path, capsys):
-    from shared.cli import main
+    from arl.shared.cli import main
 
     suite_file = tmp_path / "suite.json"
     save_suite(generate_suite("2d", 1, 2, seed=4), suite_file)

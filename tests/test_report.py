@@ -2,9 +2,7 @@
 
 import numpy as np
 import pytest
-from scipy.stats import trim_mean
-
-from shared.experiments.report import (
+from arl.shared.experiments.report import (
     BETTER,
     TIED,
     WORSE,
@@ -16,6 +14,7 @@ from shared.experiments.report import (
     training_wall_clock,
     verdict,
 )
+from scipy.stats import trim_mean
 
 
 def test_bootstrap_interval_over_scenarios_matches_a_hand_computation():

@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
-
-from shared.task import reward as R
+from arl.shared.task import reward as R
 
 
 def test_each_term_on_a_hand_made_case():

@@ -1,10 +1,9 @@
 import json
 
 import pytest
-
-from shared.errors import ScenarioError
-from shared.task.scenario import load_suite, parse_suite
-from shared.task.suites import default_suite, generate_suite
+from arl.shared.errors import ScenarioError
+from arl.shared.task.scenario import load_suite, parse_suite
+from arl.shared.task.suites import default_suite, generate_suite
 
 GOOD = {"name": "open-01", "stage": "2d", "seed": 7, "goal": [0.6, 0.4], "start_joints": [0.1, 1.2, -0.6],
         "workspace": {"low": [-1.3, -1.3], "high": [1.3, 1.3]},

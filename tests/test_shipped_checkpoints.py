@@ -3,8 +3,7 @@
 import json
 
 import pytest
-
-from shared.experiments.shipped import CHECKPOINT_DIR, reproduce, shipped
+from arl.shared.experiments.shipped import CHECKPOINT_DIR, reproduce, shipped
 
 
 def test_there_are_shipped_checkpoints_each_small_with_its_record():

@@ -3,10 +3,9 @@
 import numpy as np
 import pytest
 import torch
-
-from shared.rl.networks import ActorCritic, OptionsActorCritic
-from shared.rl.ppo import PPOAgent, PPOConfig, RolloutBuffer, gae, ppo_losses, ppo_update
-from shared.rl.smdp import SMDPAgent, smdp_gae, smdp_return
+from arl.shared.rl.networks import ActorCritic, OptionsActorCritic
+from arl.shared.rl.ppo import PPOAgent, PPOConfig, RolloutBuffer, gae, ppo_losses, ppo_update
+from arl.shared.rl.smdp import SMDPAgent, smdp_gae, smdp_return
 
 
 def test_smdp_return_is_eq6():

@@ -1,10 +1,9 @@
 import numpy as np
 import pytest
-
-from shared.task.env import ArmReachEnv
-from shared.task.scenario import Scenario
-from stage1_2d.kinematics import forward_kinematics, jacobian, link_points
-from stage1_2d.world import PlanarArmWorld
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.scenario import Scenario
+from arl.stage1_2d.kinematics import forward_kinematics, jacobian, link_points
+from arl.stage1_2d.world import PlanarArmWorld
 
 
 @pytest.mark.parametrize("q", [(0.0, 0.0, 0.0), (0.3, 1.0, 0.8), (-1.2, 2.5, -2.0)])

@@ -3,16 +3,15 @@ import json
 import gymnasium as gym
 import numpy as np
 import pytest
+from arl.shared.errors import ScenarioError
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.observation import observation_labels, observation_size, unpack_observation
+from arl.shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
+from arl.shared.task.suites import START_CLEARANCE, default_suite, generate_suite
+from arl.shared.world.stages import get_stage
+from arl.stage2_3d import kinematics
 from gymnasium.utils.env_checker import check_env
-
-from shared.errors import ScenarioError
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.observation import observation_labels, observation_size, unpack_observation
-from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from shared.task.suites import START_CLEARANCE, default_suite, generate_suite
-from shared.world.stages import get_stage
-from stage2_3d import kinematics
 
 SPEC = get_stage("3d")
 

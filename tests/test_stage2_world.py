@@ -1,16 +1,15 @@
 import numpy as np
 import pybullet as pb
 import pytest
-
-from shared.errors import ToolkitError
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.scenario import ObstacleSpec, Scenario
-from shared.world.contract import World
-from shared.world.obstacles import ObstacleField
-from stage2_3d import STAGE
-from stage2_3d.kinematics import EE_LINK, HOME, forward_kinematics, jacobian, link_points, model
-from stage2_3d.world import KukaPhysicsConfig, KukaWorld
+from arl.shared.errors import ToolkitError
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.world.contract import World
+from arl.shared.world.obstacles import ObstacleField
+from arl.stage2_3d import STAGE
+from arl.stage2_3d.kinematics import EE_LINK, HOME, forward_kinematics, jacobian, link_points, model
+from arl.stage2_3d.world import KukaPhysicsConfig, KukaWorld
 
 RNG = np.random.default_rng(0)
 POSES = [np.array(HOME)] + [RNG.uniform(0.8 * model().joint_low, 0.8 * model().joint_high) for _ in range(4)]

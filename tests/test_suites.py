@@ -1,4 +1,4 @@
-"""The scene kinds of shared.task.suites, the ladder that reaches them, and the committed suites."""
+"""The scene kinds of arl.shared.task.suites, the ladder that reaches them, and the committed suites."""
 
 import json
 from dataclasses import replace
@@ -6,15 +6,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from shared.runs.config import TrainConfig, make_preset
-from shared.runs.evaluation import evaluate
-from shared.runs.registry import make_controller
-from shared.runs.training import validation_suite
-from shared.task.curriculum import CurriculumConfig
-from shared.task.env import EnvConfig
-from shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from shared.task.suites import (
+from arl.shared.runs.config import TrainConfig, make_preset
+from arl.shared.runs.evaluation import evaluate
+from arl.shared.runs.registry import make_controller
+from arl.shared.runs.training import validation_suite
+from arl.shared.task.curriculum import CurriculumConfig
+from arl.shared.task.env import EnvConfig
+from arl.shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
+from arl.shared.task.suites import (
     KINDS,
     LEVELS,
     REACTION_TIME,
@@ -26,8 +25,8 @@ from shared.task.suites import (
     rejection_reason,
     resting_hit_time,
 )
-from shared.world.geometry import points_to_segments_distance
-from shared.world.stages import get_stage
+from arl.shared.world.geometry import points_to_segments_distance
+from arl.shared.world.stages import get_stage
 
 SUITES = Path(__file__).resolve().parent.parent / "suites"
 STAGES = ("2d", "3d")
@@ -87,7 +86,7 @@ def test_obstacles_start_clear_of_the_arm_and_never_sweep_its_base(drawn):
     stage, suite = drawn
     spec = get_stage(stage)
     a, b, base_radius = base_segment(spec)
-    from shared.task.env import ArmReachEnv
+    from arl.shared.task.env import ArmReachEnv
 
     env = ArmReachEnv(stage)
     for s in suite:
@@ -194,7 +193,7 @@ def test_the_committed_suites_are_valid(stage):
 
 
 def test_arl_suite_writes_the_kinds_asked_for(tmp_path, capsys):
-    from shared.cli import main
+    from arl.shared.cli import main
 
     out = tmp_path / "walls.json"
     assert main(["suite", "--stage", "2d", "--kind", "wall", "--kind", "blocker", "-n", "2", "--seed", "4",

@@ -8,17 +8,16 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-
-from shared.control.options import OptionsConfig
-from shared.errors import ToolkitError
-from shared.runs.agents import load_agent, make_policy_controller
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import TrainConfig, make_preset
-from shared.runs.registry import make_controller
-from shared.runs.training import OPTION_COLUMNS, PROGRESS_COLUMNS, train, validation_suite
-from shared.task.curriculum import CurriculumConfig
-from shared.task.env import ArmReachEnv
-from shared.viz.curves import plot_learning_curves
+from arl.shared.control.options import OptionsConfig
+from arl.shared.errors import ToolkitError
+from arl.shared.runs.agents import load_agent, make_policy_controller
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import TrainConfig, make_preset
+from arl.shared.runs.registry import make_controller
+from arl.shared.runs.training import OPTION_COLUMNS, PROGRESS_COLUMNS, train, validation_suite
+from arl.shared.task.curriculum import CurriculumConfig
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.viz.curves import plot_learning_curves
 
 
 def tiny(algo="ppo", **over):
@@ -199,10 +198,10 @@ def test_arl_plot_options_draws_an_smdp_run_and_refuses_flat_ppo(tmp_path, tiny_
 
     run = train(tiny("ppo-smdp", eval_episodes=2), tmp_path / "smdp", progress=False)
     out = tmp_path / "options.png"
-    proc = subprocess.run([sys.executable, "-m", "shared.cli", "plot", str(run), "--options", "--episodes", "2",
+    proc = subprocess.run([sys.executable, "-m", "arl.shared.cli", "plot", str(run), "--options", "--episodes", "2",
                            "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert out.stat().st_size > 10_000
-    proc = subprocess.run([sys.executable, "-m", "shared.cli", "plot", str(tiny_run), "--options",
+    proc = subprocess.run([sys.executable, "-m", "arl.shared.cli", "plot", str(tiny_run), "--options",
                            "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "needs ppo-smdp or ppo-smdp-mpc" in proc.stderr

@@ -6,21 +6,20 @@ import sys
 from dataclasses import replace
 
 import pytest
-
-from shared.runs.agents import make_policy_controller
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import (
+from arl.shared.runs.agents import make_policy_controller
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import (
     QUICK_3D_FOLLOW_CLEARANCE,
     QUICK_3D_FREE_REPLAN_EVERY,
     QUICK_3D_TIMESTEPS,
     make_preset,
 )
-from shared.runs.evaluation import evaluate
-from shared.runs.registry import make_controller
-from shared.runs.training import train, validation_suite
-from shared.task.curriculum import CurriculumConfig
+from arl.shared.runs.evaluation import evaluate
+from arl.shared.runs.registry import make_controller
+from arl.shared.runs.training import train, validation_suite
+from arl.shared.task.curriculum import CurriculumConfig
 
-ARL = [sys.executable, "-m", "shared.cli"]
+ARL = [sys.executable, "-m", "arl.shared.cli"]
 
 
 def test_3d_presets_keep_the_2d_settings_but_the_learning_rate_and_the_paper_budget():

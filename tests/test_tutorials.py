@@ -38,14 +38,14 @@ def check_command(command: str) -> None:
     assert "&&" not in command and ";" not in command, f"one command per exercise: {command}"
     words = shlex.split(command)
     if words[0] == "arl":
-        from shared.cli import _train_config, build_parser
+        from arl.shared.cli import _train_config, build_parser
 
         args = build_parser().parse_args(words[1:])  # SystemExit (a failed test) on an unknown flag
         if args.command == "train":
             args.stage = args.stage or "2d"  # as cmd_train does
             _train_config(args)  # applies --set: an unknown key is a ToolkitError
         elif args.command == "compare":
-            from shared.experiments.compare import LEARNED, config_from_args, train_config
+            from arl.shared.experiments.compare import LEARNED, config_from_args, train_config
 
             config = config_from_args(args)
             for algo in (m for m in config.rows() if m in LEARNED):
@@ -110,7 +110,7 @@ CITED_MODULE = re.compile(r"(?<![\w./])(shared(?:\.[A-Za-z_]\w*)+)")
 
 
 def _resolves(dotted: str) -> bool:
-    """``shared.a.b.name``: the longest importable module prefix, then attributes."""
+    """``arl.shared.a.b.name``: the longest importable module prefix, then attributes."""
     parts = dotted.split(".")
     for cut in range(len(parts), 0, -1):
         try:

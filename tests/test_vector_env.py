@@ -5,10 +5,9 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from shared.rl.ppo import RewardScaler
-from shared.runs.config import make_preset
-from shared.runs.training import train
+from arl.shared.rl.ppo import RewardScaler
+from arl.shared.runs.config import make_preset
+from arl.shared.runs.training import train
 
 
 def _rows(config, out):
@@ -50,7 +49,7 @@ def test_arl_train_takes_the_faster_vector_mode_per_algorithm_unless_told(tmp_pa
     import subprocess
     import sys
 
-    from shared.runs import config as run_config
+    from arl.shared.runs import config as run_config
 
     monkeypatch.setattr(run_config.os, "cpu_count", lambda: 2)
     assert run_config.default_vector(make_preset("quick", "ppo-smdp-mpc", "3d")) == "async"
@@ -61,7 +60,7 @@ def test_arl_train_takes_the_faster_vector_mode_per_algorithm_unless_told(tmp_pa
     assert run_config.default_vector(make_preset("quick", "ppo-smdp", "2d")) == "serial"
     monkeypatch.undo()   # the subprocess below sees this machine's cores
 
-    arl = [sys.executable, "-m", "shared.cli", "train", "--algo", "ppo-smdp", "--timesteps", "300",
+    arl = [sys.executable, "-m", "arl.shared.cli", "train", "--algo", "ppo-smdp", "--timesteps", "300",
            "--set", "eval_episodes=0", "n_steps=8"]
     for extra, expected in (([], run_config.default_vector(make_preset("quick", "ppo-smdp", "2d"))),
                             (["--vector", "serial"], "serial")):

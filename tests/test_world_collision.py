@@ -1,10 +1,9 @@
 import numpy as np
-
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv
-from shared.task.scenario import ObstacleSpec, Scenario
-from shared.world.contract import World
-from stage1_2d.world import PlanarArmWorld
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.scenario import ObstacleSpec, Scenario
+from arl.shared.world.contract import World
+from arl.stage1_2d.world import PlanarArmWorld
 
 
 def _collision_course():

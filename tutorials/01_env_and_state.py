@@ -18,17 +18,16 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+import arl.shared  # noqa: F401  (registers ARL/PlanarArmReach-v0)
 import gymnasium as gym
 import numpy as np
+from arl.shared.runs.evaluation import outcome_of, run_episode
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.observation import observation_labels, observation_size, unpack_observation
+from arl.shared.task.suites import generate_suite
+from arl.shared.viz.replay import save_replay
+from arl.shared.viz.scenes import plot_trajectory
 from expected_output import WhatYouShouldSee
-
-import shared  # noqa: F401  (registers ARL/PlanarArmReach-v0)
-from shared.runs.evaluation import outcome_of, run_episode
-from shared.runs.registry import make_controller
-from shared.task.observation import observation_labels, observation_size, unpack_observation
-from shared.task.suites import generate_suite
-from shared.viz.replay import save_replay
-from shared.viz.scenes import plot_trajectory
 
 
 def main(argv=None):

@@ -26,15 +26,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from arl.shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
+from arl.shared.runs.registry import make_controller  # noqa: E402
+from arl.shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig  # noqa: E402
+from arl.shared.task.observation import unpack_observation  # noqa: E402
+from arl.shared.task.reward import PAPER, TOOLKIT  # noqa: E402
+from arl.shared.task.suites import generate_suite  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
 from expected_output import WhatYouShouldSee, mean_spread  # noqa: E402
-
-from shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
-from shared.runs.registry import make_controller  # noqa: E402
-from shared.task.env import REWARD_TERMS, ArmReachEnv, EnvConfig  # noqa: E402
-from shared.task.observation import unpack_observation  # noqa: E402
-from shared.task.reward import PAPER, TOOLKIT  # noqa: E402
-from shared.task.suites import generate_suite  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
 
 
 class CrashController:

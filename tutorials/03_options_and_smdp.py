@@ -11,7 +11,7 @@ and the agent sees ONE transition whose reward is
 
 Here you play the agent yourself:
 1. the wrapper's action vector [o, param_x, param_y, d] and where each option
-   steers (``shared.control.options``):
+   steers (``arl.shared.control.options``):
    * Move to Waypoint: the waypoint ``goal + c |goal - ee| clip1(param)`` with
      c = ``waypoint_contraction`` = 0.8 -- always within 0.8 x the goal
      distance of the goal -- fixed when the option starts; the option ends
@@ -41,9 +41,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from expected_output import WhatYouShouldSee  # noqa: E402
-
-from shared.control.options import (  # noqa: E402
+from arl.shared.control.options import (  # noqa: E402
     OPTION_NAMES,
     OptionExecutor,
     OptionsConfig,
@@ -51,15 +49,16 @@ from shared.control.options import (  # noqa: E402
     avoid_obstacle_target,
     move_to_waypoint_target,
 )
-from shared.rl.smdp import smdp_return  # noqa: E402
-from shared.runs.evaluation import TrajectoryRecorder  # noqa: E402
-from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.scenario import ObstacleSpec  # noqa: E402
-from shared.task.suites import generate_suite  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
-from shared.world.stages import get_stage  # noqa: E402
+from arl.shared.rl.smdp import smdp_return  # noqa: E402
+from arl.shared.runs.evaluation import TrajectoryRecorder  # noqa: E402
+from arl.shared.task.env import ArmReachEnv  # noqa: E402
+from arl.shared.task.scenario import ObstacleSpec  # noqa: E402
+from arl.shared.task.suites import generate_suite  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
+from arl.shared.world.stages import get_stage  # noqa: E402
+from expected_output import WhatYouShouldSee  # noqa: E402
 
-GAMMA = 0.99  # PPO's gamma; training ties eq. (6)'s gamma to it (shared.runs.vector_env.options_for)
+GAMMA = 0.99  # PPO's gamma; training ties eq. (6)'s gamma to it (arl.shared.runs.vector_env.options_for)
 
 
 class HandPlayer:

@@ -40,15 +40,14 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from arl.shared.control.config import MPCConfig, point_mpc_config  # noqa: E402
+from arl.shared.runs.evaluation import evaluate, run_episode  # noqa: E402
+from arl.shared.runs.registry import make_controller  # noqa: E402
+from arl.shared.task.env import ArmReachEnv  # noqa: E402
+from arl.shared.task.suites import kind_suite  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
+from arl.shared.world.stages import get_stage  # noqa: E402
 from expected_output import WhatYouShouldSee, sample  # noqa: E402
-
-from shared.control.config import MPCConfig, point_mpc_config  # noqa: E402
-from shared.runs.evaluation import evaluate, run_episode  # noqa: E402
-from shared.runs.registry import make_controller  # noqa: E402
-from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.suites import kind_suite  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
-from shared.world.stages import get_stage  # noqa: E402
 
 KINDS = ("blocker", "crossing", "three-moving", "collision-course")
 
@@ -183,7 +182,7 @@ def main(argv=None):
         print(f"  {name:5s}: {np.median(ms):.2f} / {np.percentile(ms, 95):.2f} ms over {ms.size} steps")
     print("  The arm model's QP is bigger (joint rates x horizon, one row per link x obstacle x step) yet not slower:")
     print("  CVXPY canonicalises it once and each step only rewrites OSQP's data in place; the point model goes")
-    print("  through problem.solve every step (python -m benchmarks.bench_mpc compares both with raw OSQP).")
+    print("  through problem.solve every step (python -m arl.bench.bench_mpc compares both with raw OSQP).")
 
     fig, axes = plt.subplots(1, 3, figsize=(17, 5.8))
     for ax, name in zip(axes[:2], ("point", "arm")):

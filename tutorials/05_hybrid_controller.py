@@ -27,21 +27,21 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
+from arl.bench.bench_options import episode as fixed_sequence  # noqa: E402
+from arl.shared.control.hybrid import HybridLowLevel, MPCBaselineController  # noqa: E402
+from arl.shared.control.options import OPTION_NAMES, OptionsConfig, OptionsWrapper  # noqa: E402
+from arl.shared.experiments.shipped import CHECKPOINT_DIR  # noqa: E402
+from arl.shared.resources import suites_dir  # noqa: E402
+from arl.shared.runs.agents import controller_for_agent, load_agent  # noqa: E402
+from arl.shared.runs.evaluation import run_episode  # noqa: E402
+from arl.shared.task.env import ArmReachEnv  # noqa: E402
+from arl.shared.task.scenario import load_suite_for_stage  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
+from arl.shared.viz.scenes import plot_trajectory  # noqa: E402
 from expected_output import WhatYouShouldSee, compare_counts, sample  # noqa: E402
 
-from benchmarks.bench_options import episode as fixed_sequence  # noqa: E402
-from shared.control.hybrid import HybridLowLevel, MPCBaselineController  # noqa: E402
-from shared.control.options import OPTION_NAMES, OptionsConfig, OptionsWrapper  # noqa: E402
-from shared.experiments.shipped import CHECKPOINT_DIR  # noqa: E402
-from shared.runs.agents import controller_for_agent, load_agent  # noqa: E402
-from shared.runs.evaluation import run_episode  # noqa: E402
-from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.scenario import load_suite_for_stage  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
-from shared.viz.scenes import plot_trajectory  # noqa: E402
-
 CHECKPOINT = CHECKPOINT_DIR / "standard_2d_ppo-smdp-mpc_s0.pt"
-SUITE = Path(__file__).resolve().parents[1] / "suites" / "heldout_2d.json"
+SUITE = suites_dir() / "heldout_2d.json"
 
 
 def outcome(ep) -> str:
@@ -165,7 +165,7 @@ def main(argv=None):
     see.exercise("the sample: all 10 held-out scenes of each kind in step 4 (no --quick).",
                  "the fixed sequence well above the MPC alone on blockers; on walls one fixed side is not enough.",
                  "python tutorials/05_hybrid_controller.py",
-                 "with `python -m benchmarks.bench_options --stage 2d` (every side, and the best per scene).")
+                 "with `python -m arl.bench.bench_options --stage 2d` (every side, and the best per scene).")
     see.exercise("what the high level trains on: the MPC in the training loop (hybrid.train_low_level=mpc).",
                  "walls fall to 1-2 of 10: nothing collides, so a waypoint against the wall only costs time.",
                  "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.train_low_level=mpc "

@@ -5,7 +5,7 @@ Run:  python tutorials/06_ppo_by_hand.py [--quick] [--gamma 0.9] [--lam 0.8] [--
 Spinning Up's order: background, key equations, then the numbers. Everything
 in Steps 1-4 is small enough to redo with a pencil; the script prints every
 intermediate number and checks its hand computation against the library's
-function (``shared.rl.ppo``, ``shared.rl.smdp``, ``shared.rl.networks``).
+function (``arl.shared.rl.ppo``, ``arl.shared.rl.smdp``, ``arl.shared.rl.networks``).
 
     delta_t = r_t + gamma V(s_{t+1}) - V(s_t)                                  (4)
     A_t     = sum_l (gamma lambda)^l delta_{t+l}                                (3)
@@ -39,27 +39,26 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from expected_output import PPO_HEALTHY, WhatYouShouldSee, diagnose, verdict_line  # noqa: E402
-from matplotlib.patches import FancyBboxPatch  # noqa: E402
-
-from shared.rl.networks import (  # noqa: E402
+from arl.shared.rl.networks import (  # noqa: E402
     ActorCritic,
     OptionsActorCritic,
     factorised_log_prob,
     gaussian_log_prob,
 )
-from shared.rl.ppo import PPOConfig, clipped_surrogate_loss, gae, ppo_losses  # noqa: E402
-from shared.rl.smdp import smdp_gae  # noqa: E402
-from shared.runs.agents import make_policy_controller  # noqa: E402
-from shared.runs.checkpoints import read_checkpoint  # noqa: E402
-from shared.runs.config import TrainConfig, make_preset  # noqa: E402
-from shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
-from shared.runs.training import train  # noqa: E402
-from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.reward import smdp_return  # noqa: E402
-from shared.task.suites import generate_suite  # noqa: E402
-from shared.viz.curves import read_progress  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
+from arl.shared.rl.ppo import PPOConfig, clipped_surrogate_loss, gae, ppo_losses  # noqa: E402
+from arl.shared.rl.smdp import smdp_gae  # noqa: E402
+from arl.shared.runs.agents import make_policy_controller  # noqa: E402
+from arl.shared.runs.checkpoints import read_checkpoint  # noqa: E402
+from arl.shared.runs.config import TrainConfig, make_preset  # noqa: E402
+from arl.shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
+from arl.shared.runs.training import train  # noqa: E402
+from arl.shared.task.env import ArmReachEnv  # noqa: E402
+from arl.shared.task.reward import smdp_return  # noqa: E402
+from arl.shared.task.suites import generate_suite  # noqa: E402
+from arl.shared.viz.curves import read_progress  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
+from expected_output import PPO_HEALTHY, WhatYouShouldSee, diagnose, verdict_line  # noqa: E402
+from matplotlib.patches import FancyBboxPatch  # noqa: E402
 
 
 class FixedPolicy:
@@ -100,7 +99,7 @@ def step1_gae(gamma: float, lam: float) -> dict:
     print(f"  eq. (3) as a sum for t = 0 (it stops at the episode end, t = 2): delta_0 + {gamma * lam:g} delta_1 + "
           f"{gamma * lam:g}^2 delta_2 = {sum_form:+.4f}")
     adv, returns = gae(rewards, values, dones, np.array(last_value), gamma, lam)
-    print(f"  shared.rl.ppo.gae:  A = {np.round(adv, 4)}")
+    print(f"  arl.shared.rl.ppo.gae:  A = {np.round(adv, 4)}")
     print(f"  value targets R_t = A_t + V(s_t) = {np.round(returns, 4)}")
     return {"hand": hand, "adv": adv, "sum_form": sum_form, "returns": returns, "values": values}
 
@@ -128,7 +127,7 @@ def step2_clip(eps: float) -> dict:
         print(f"    {i}  {r:4.2f}  {a:+5.1f}  {unclipped:+5.2f}     {clipped:+5.2f}   {m:+5.2f}   {term:<8}  "
               f"{grads[i]:+.4f}")
     hand_loss = -float(np.mean(hand_min))
-    print(f"  loss = -mean(min) = {hand_loss:+.4f};  shared.rl.ppo.clipped_surrogate_loss = {float(loss.detach()):+.4f}")
+    print(f"  loss = -mean(min) = {hand_loss:+.4f};  arl.shared.rl.ppo.clipped_surrogate_loss = {float(loss.detach()):+.4f}")
     print("  A clipped sample contributes a constant: its gradient is exactly 0, so the update cannot push")
     print("  that ratio further out. The clip only bites in the direction that would profit (A > 0 and r > 1+eps,")
     outside = np.abs(ratios - 1) > eps
@@ -145,7 +144,7 @@ def step2_clip(eps: float) -> dict:
           f"{eps:g} = {frac:.3f}")
     print(f"  (the clip fraction counts the {int(outside.sum())} samples outside the range; only "
           f"{int(np.sum(clipped_by_min))} of them lose their gradient)")
-    print(f"  shared.rl.ppo.ppo_losses reports approx_kl {float(stats['approx_kl']):.4f}, clip_fraction "
+    print(f"  arl.shared.rl.ppo.ppo_losses reports approx_kl {float(stats['approx_kl']):.4f}, clip_fraction "
           f"{float(stats['clip_fraction']):.3f}")
     expected_grads = np.where(clipped_by_min, 0.0, -ratios * advantages / n)
     return {"hand_loss": hand_loss, "loss": float(loss.detach()), "grads": grads, "expected_grads": expected_grads,
@@ -179,7 +178,7 @@ def step3_smdp(gamma: float, lam: float) -> dict:
     adv, _ = smdp_gae(R, values, dones, taus, np.array(last_value), gamma, lam)
     flat, _ = gae(R, values, dones, np.array(last_value), gamma, lam)
     ones, _ = smdp_gae(R, values, dones, np.ones(4), np.array(last_value), gamma, lam)
-    print(f"  shared.rl.smdp.smdp_gae: A = {np.round(adv, 4)}")
+    print(f"  arl.shared.rl.smdp.smdp_gae: A = {np.round(adv, 4)}")
     print(f"  ignoring tau (flat gae on the same transitions):   {np.round(flat, 4)}")
     print(f"  The 8-step macro-action (k=2) sees the next value discounted by {gamma ** 8:.3f}, not {gamma}: "
           "treating it as one step would")
@@ -384,7 +383,7 @@ def main(argv=None):
           f"replay: {replay}")
     env.close()
 
-    see.check(f"Step 1: the hand recursion equals shared.rl.ppo.gae (largest difference "
+    see.check(f"Step 1: the hand recursion equals arl.shared.rl.ppo.gae (largest difference "
               f"{np.abs(g['hand'] - g['adv']).max():.1e}), and eq. (3)'s sum form gives A_0 = {g['sum_form']:+.4f}",
               np.allclose(g["hand"], g["adv"], atol=1e-12) and abs(g["sum_form"] - g["adv"][0]) < 1e-12,
               "the episode end (done_2 = 1) cuts both the bootstrap and the trace: A_2 = delta_2")

@@ -27,6 +27,17 @@ import shutil
 from dataclasses import replace
 from pathlib import Path
 
+from arl.shared.runs.agents import make_policy_controller
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import make_preset, paper_preset
+from arl.shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode
+from arl.shared.runs.registry import make_controller
+from arl.shared.runs.training import train
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.suites import default_suite
+from arl.shared.viz.curves import plot_learning_curves, read_progress
+from arl.shared.viz.replay import save_replay
+from arl.shared.viz.scenes import plot_trajectory
 from expected_output import (
     WhatYouShouldSee,
     compare_counts,
@@ -35,18 +46,6 @@ from expected_output import (
     verdict_line,
     within_noise,
 )
-
-from shared.runs.agents import make_policy_controller
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import make_preset, paper_preset
-from shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode
-from shared.runs.registry import make_controller
-from shared.runs.training import train
-from shared.task.env import ArmReachEnv
-from shared.task.suites import default_suite
-from shared.viz.curves import plot_learning_curves, read_progress
-from shared.viz.replay import save_replay
-from shared.viz.scenes import plot_trajectory
 
 
 def prepare_run(run: Path, config) -> tuple[bool, str]:
@@ -87,7 +86,7 @@ def main(argv=None):
     cur = config.curriculum
     print(f"  curriculum (section VII-A): levels {list(cur.levels)} (0 open, 1 static obstacles); "
           f"promote when {cur.window} episodes at a level succeed >= {cur.promote_at:.0%}")
-    print("  The docstring of shared.runs.config.quick_preset gives the measurement behind every choice.")
+    print("  The docstring of arl.shared.runs.config.quick_preset gives the measurement behind every choice.")
 
     steps = 20_000 if args.quick else config.total_timesteps
     # evaluate every 5k steps so the short run still draws a validation curve

@@ -6,7 +6,7 @@ The paper's ablation trains PPO, PPO+SMDP and PPO+SMDP+MPC and reports
 success rate, average reward, episode length and the goal distance of failed
 episodes. A comparison only means something if the methods get the same
 budget, seeds, curriculum and test scenarios, and if something simpler is
-measured beside them. ``shared.experiments.compare`` (the engine of ``arl compare``) does
+measured beside them. ``arl.shared.experiments.compare`` (the engine of ``arl compare``) does
 exactly that, adding three baselines the paper does not report: the MPC
 alone, greedy (straight line) and random.
 1. the comparison's settings;
@@ -33,10 +33,8 @@ import time
 from pathlib import Path
 
 import numpy as np
-from expected_output import WhatYouShouldSee, sample
-
-from shared.control.config import HybridConfig
-from shared.experiments.compare import (
+from arl.shared.control.config import HybridConfig
+from arl.shared.experiments.compare import (
     LABELS,
     LEARNED,
     CompareConfig,
@@ -44,11 +42,12 @@ from shared.experiments.compare import (
     evaluation_env_config,
     run_comparison,
 )
-from shared.runs.agents import make_policy_controller
-from shared.runs.evaluation import outcome_of, run_episode
-from shared.runs.registry import make_controller
-from shared.task.env import ArmReachEnv
-from shared.viz.replay import ReplayOptions, save_replay
+from arl.shared.runs.agents import make_policy_controller
+from arl.shared.runs.evaluation import outcome_of, run_episode
+from arl.shared.runs.registry import make_controller
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.viz.replay import ReplayOptions, save_replay
+from expected_output import WhatYouShouldSee, sample
 
 
 def label(name: str) -> str:

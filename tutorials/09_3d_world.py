@@ -10,7 +10,7 @@ options, MPC (eq. 7) and agents are the shared ones of tutorials 01-08.
 2. the observation index by index: the paper's state with 3-vectors (18 values)
    plus the obstacle mask;
 3. pictures from PyBullet's TinyRenderer (headless) along a greedy episode,
-   and the same episode as a GIF replay (``shared.viz.replay``);
+   and the same episode as a GIF replay (``arl.shared.viz.replay``);
 4. the same greedy and MPC baselines as in 2D on a seeded 3D suite, plus one
    hand-made scene in which an obstacle comes at the elbow, not the hand: which
    link does each controller let it strike?
@@ -30,21 +30,20 @@ import gymnasium as gym
 import matplotlib
 
 matplotlib.use("Agg")
+import arl.shared  # noqa: F401,E402  (registers ARL/KukaReach-v0)
+import arl.shared.control.config as control_config  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from arl.shared.control.hybrid import MPCBaselineController  # noqa: E402
+from arl.shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
+from arl.shared.runs.registry import make_controller  # noqa: E402
+from arl.shared.task.env import ArmReachEnv  # noqa: E402
+from arl.shared.task.observation import observation_labels, observation_size  # noqa: E402
+from arl.shared.task.scenario import ObstacleSpec, Scenario  # noqa: E402
+from arl.shared.task.suites import default_suite  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
+from arl.shared.world.stages import get_stage  # noqa: E402
 from expected_output import WhatYouShouldSee  # noqa: E402
-
-import shared  # noqa: F401,E402  (registers ARL/KukaReach-v0)
-import shared.control.config as control_config  # noqa: E402
-from shared.control.hybrid import MPCBaselineController  # noqa: E402
-from shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
-from shared.runs.registry import make_controller  # noqa: E402
-from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.observation import observation_labels, observation_size  # noqa: E402
-from shared.task.scenario import ObstacleSpec, Scenario  # noqa: E402
-from shared.task.suites import default_suite  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
-from shared.world.stages import get_stage  # noqa: E402
 
 #: a hand-made scene, written out so that it does not change with the scene generator: a start pose, a goal
 #: behind a static sphere (so the hand has to detour), and a second sphere launched at the elbow

@@ -7,7 +7,7 @@ promoted unchanged". `arl promote RUN_2D --out DIR` does that for one run:
 1. take tutorial 07's 2D run (``OUT/run_07``; without it, train a small one here);
 2. lift its networks to 3D: every 2D vector of the state gets z = 0, and the new
    weights are set so the 3D network computes the 2D network's function on the
-   z = 0 plane (the table in ``shared.experiments.promotion``); check that, number by number;
+   z = 0 plane (the table in ``arl.shared.experiments.promotion``); check that, number by number;
 3. watch the lifted agent act in 3D before any 3D training (and replay one episode);
 4. train the promoted run on the 3D stage (the same ``train()``) and evaluate it.
 
@@ -25,24 +25,23 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from expected_output import WhatYouShouldSee, compare_counts, sample
-
-from shared.experiments.promotion import (
+from arl.shared.experiments.promotion import (
     embed_observation,
     new_observation_indices,
     observation_index_map,
     start_promoted_run,
 )
-from shared.runs.agents import load_agent, make_policy_controller
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import TrainConfig, make_preset
-from shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode
-from shared.runs.training import train
-from shared.task.env import ArmReachEnv
-from shared.task.observation import observation_labels
-from shared.task.suites import default_suite
-from shared.viz.curves import plot_learning_curves, read_progress
-from shared.viz.replay import save_replay
+from arl.shared.runs.agents import load_agent, make_policy_controller
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import TrainConfig, make_preset
+from arl.shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode
+from arl.shared.runs.training import train
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.observation import observation_labels
+from arl.shared.task.suites import default_suite
+from arl.shared.viz.curves import plot_learning_curves, read_progress
+from arl.shared.viz.replay import save_replay
+from expected_output import WhatYouShouldSee, compare_counts, sample
 
 
 def source_2d_run(out: Path, quick: bool) -> tuple[Path, str]:
@@ -91,7 +90,7 @@ def main(argv=None):
     config_2d = TrainConfig.from_dict(state_2d["config"])
     print(f"  {run_2d}: {what}; {config_2d.algo}, {state_2d['timesteps']:,} steps, seed {config_2d.seed}")
 
-    print("\nStep 2. Lift the networks from 2D to 3D (shared.experiments.promotion).")
+    print("\nStep 2. Lift the networks from 2D to 3D (arl.shared.experiments.promotion).")
     extended = bool(config_2d.env.extended_obs)  # the run's observation layout (tutorial 01)
     index_map = observation_index_map(extended)
     labels2, labels3 = observation_labels(2, extended), observation_labels(3, extended)
@@ -183,7 +182,7 @@ def main(argv=None):
         print("  The stochastic policy improved, the deterministic one got worse: "
               f"{timeouts} timeout(s), failed episodes ending {fail:.2f} m from the goal on average")
         print("  (the mean decision is not what the sampled ones were rewarded for; see the docstring of")
-        print("  shared.runs.config.quick_preset_3d).")
+        print("  arl.shared.runs.config.quick_preset_3d).")
 
     see.check(f"the lifted network computes the 2D network's outputs on z = 0 states (largest gap "
               f"{max(gaps.values()):.1e} over {', '.join(gaps)})", max(gaps.values()) < 1e-5,

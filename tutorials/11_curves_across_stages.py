@@ -31,18 +31,17 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from arl.shared.experiments.promotion import read_provenance, start_promoted_run  # noqa: E402
+from arl.shared.runs.agents import load_agent, make_policy_controller  # noqa: E402
+from arl.shared.runs.checkpoints import read_checkpoint  # noqa: E402
+from arl.shared.runs.config import TrainConfig, make_preset  # noqa: E402
+from arl.shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode  # noqa: E402
+from arl.shared.runs.training import evaluate_agent, train  # noqa: E402
+from arl.shared.task.env import ArmReachEnv  # noqa: E402
+from arl.shared.task.suites import default_suite  # noqa: E402
+from arl.shared.viz.curves import read_progress, smooth  # noqa: E402
+from arl.shared.viz.replay import save_replay  # noqa: E402
 from expected_output import WhatYouShouldSee, compare_counts, sample  # noqa: E402
-
-from shared.experiments.promotion import read_provenance, start_promoted_run  # noqa: E402
-from shared.runs.agents import load_agent, make_policy_controller  # noqa: E402
-from shared.runs.checkpoints import read_checkpoint  # noqa: E402
-from shared.runs.config import TrainConfig, make_preset  # noqa: E402
-from shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode  # noqa: E402
-from shared.runs.training import evaluate_agent, train  # noqa: E402
-from shared.task.env import ArmReachEnv  # noqa: E402
-from shared.task.suites import default_suite  # noqa: E402
-from shared.viz.curves import read_progress, smooth  # noqa: E402
-from shared.viz.replay import save_replay  # noqa: E402
 
 
 def finished(run: Path, steps: int) -> bool:

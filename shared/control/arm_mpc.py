@@ -2,14 +2,14 @@
 
 Background
 ----------
-The point model (:mod:`shared.control.mpc`) plans for the end-effector point
+The point model (:mod:`arl.shared.control.mpc`) plans for the end-effector point
 and lets damped least squares move the links, which then cut corners around
 obstacles. Eq. (7) is stated for the arm's state, s_{t+1} = f(s_t, a_t); here
 the state is the joint vector q and the input the joint rates qdot, so the
 plan moves the whole arm and uses its redundancy (the iiwa has four joints more
 than a 3D position needs). Every link x obstacle pair (and link x floor in 3D)
 becomes one linear constraint, written with the three things the world
-contract names (:class:`~shared.world.contract.LinkDistances`): the signed
+contract names (:class:`~arl.shared.world.contract.LinkDistances`): the signed
 distance d, the unit normal n and the Jacobian J_c of the link's closest point
 (as in NEO, Haviland & Corke 2021).
 
@@ -106,7 +106,7 @@ re-solve is one mat-vec, the in-place ``update`` of q, l, u and A, and
 mapping too, but also rebuilds and compares its data objects and inverts the
 solution through its reduction chain every call.
 
-Measured (``python -m benchmarks.bench_mpc``, 3 moving obstacles, H = 10,
+Measured (``python -m arl.bench.bench_mpc``, 3 moving obstacles, H = 10,
 one core of the shared 2-core machine): the whole control step (distance
 query, data, OSQP, unpacking) 0.60 ms in 2D and 1.22 ms in 3D, against 0.22
 and 0.65 ms for raw OSQP's update + solve on the same data (2.7x and 1.9x;
@@ -162,10 +162,9 @@ import cvxpy as cp
 import numpy as np
 import osqp
 import scipy.sparse as sp
-
-from shared.control.config import MPCConfig
-from shared.control.mpc import point_model, riccati_terminal_weight, speed_polytope
-from shared.world.contract import LinkDistances, ObstacleState
+from arl.shared.control.config import MPCConfig
+from arl.shared.control.mpc import point_model, riccati_terminal_weight, speed_polytope
+from arl.shared.world.contract import LinkDistances, ObstacleState
 
 #: what OSQP reads as infinite (OSQP_INFTY)
 _OSQP_INFINITY = 1.0e30

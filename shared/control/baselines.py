@@ -11,7 +11,7 @@ A controller drives the env one primitive (control) step at a time::
 Baselines: ``hold`` (zero command: the sanity check of collision detection),
 ``random`` (uniform actions) and ``greedy`` (straight-line proportional control
 toward the goal, no avoidance). Controllers are built by name through
-:mod:`shared.runs.registry`.
+:mod:`arl.shared.runs.registry`.
 """
 
 from __future__ import annotations
@@ -19,9 +19,8 @@ from __future__ import annotations
 from typing import Any, Protocol
 
 import numpy as np
-
-from shared.task.observation import unpack_observation
-from shared.world.kinematics import DEFAULT_GAIN, proportional_command
+from arl.shared.task.observation import unpack_observation
+from arl.shared.world.kinematics import DEFAULT_GAIN, proportional_command
 
 
 class Controller(Protocol):

@@ -1,10 +1,10 @@
 """Settings of the control layer: the MPC (eq. 7) and the hybrid switching rule (section III-C).
 
-Kept apart from :mod:`shared.control.mpc` and :mod:`shared.control.arm_mpc` so
+Kept apart from :mod:`arl.shared.control.mpc` and :mod:`arl.shared.control.arm_mpc` so
 that a training config can hold them without importing cvxpy. Both dataclasses
 check themselves on construction: a setting that cannot work (a horizon of 0,
 a negative weight, a speed limit of 0) is refused with a one-line
-:class:`~shared.errors.ToolkitError` naming the field.
+:class:`~arl.shared.errors.ToolkitError` naming the field.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from shared.config import require
+from arl.shared.config import require
 
 #: MPC models: "arm" plans the joint rates of the whole arm, "point" the end-effector point alone
 MODELS = ("arm", "point")

@@ -5,10 +5,10 @@
                  obstacle avoidance, where small corrective motions are required".
 
 The MPC (eq. 7) is the whole-arm joint-space model by default
-(``MPCConfig.model = "arm"``, :mod:`shared.control.arm_mpc`): it commands the
+(``MPCConfig.model = "arm"``, :mod:`arl.shared.control.arm_mpc`): it commands the
 joint rates (``env.command_joint_rates``) and keeps every link, not only the
 end effector, clear of the obstacles; ``"point"`` is the end-effector point
-model of :mod:`shared.control.mpc`, whose links follow damped least squares.
+model of :mod:`arl.shared.control.mpc`, whose links follow damped least squares.
 
 How the MPC sits under the options' low level, ``HybridConfig.mpc_role``:
 
@@ -35,14 +35,14 @@ obstacle, where the linearised constraints hold it at the margin (a local
 minimum); the filter plans around the obstacle from afar. Measured under one
 fixed option sequence (Move to Waypoint toward the goal, 5 steps a decision)
 on the committed held-out suites, 10 scenes per kind in 2D, 6 in 3D
-(``python -m benchmarks.bench_mpc --suites --roles``): 2D blockers 60 %
+(``python -m arl.bench.bench_mpc --suites --roles``): 2D blockers 60 %
 success with "filter" against 40 % with "switch"; every other kind, and every
 kind in 3D, the same success (crossing, three moving, collision course 100 %;
 3D walls 83 %; 2D walls 0 % either way); no collision in either role. The
 filter costs an MPC solve on every step (about 0.6 ms in 2D, 1.2 ms in 3D).
 
 Move to Configuration (option 2) hands the low level a joint target
-(:class:`~shared.control.options.JointTarget`): the arm model then tracks it
+(:class:`~arl.shared.control.options.JointTarget`): the arm model then tracks it
 in joint space (:meth:`EnvMPC.command_configuration`, layer
 ``mpc-configuration``), with the same link constraints; the point model
 cannot, and its option P-controls the joints.
@@ -54,7 +54,7 @@ as the previous input, a point-model plan forgotten. A plan made steps ago --
 possibly on the far side of an obstacle -- never seeds the new one.
 
 When the QP fails, the arm brakes in joint space and backs its nearest links
-away from the obstacles (:func:`~shared.control.arm_mpc.braking_joint_rates`);
+away from the obstacles (:func:`~arl.shared.control.arm_mpc.braking_joint_rates`);
 the event is counted in ``mpc_fallbacks``, which evaluation results report.
 """
 
@@ -64,10 +64,9 @@ from dataclasses import asdict
 from typing import Any
 
 import numpy as np
-
-from shared.control.config import HybridConfig, MPCConfig, point_mpc_config  # noqa: F401  (re-exported)
-from shared.control.options import JointTarget, proportional_low_level
-from shared.world.contract import ObstacleState
+from arl.shared.control.config import HybridConfig, MPCConfig, point_mpc_config  # noqa: F401  (re-exported)
+from arl.shared.control.options import JointTarget, proportional_low_level
+from arl.shared.world.contract import ObstacleState
 
 OPTION, MPC_GOAL, MPC_AVOID, MPC_FILTER, MPC = "option", "mpc-goal", "mpc-avoid", "mpc-filter", "mpc"
 #: the layer of a Move to Configuration step: the arm MPC tracking the option's joint target
@@ -139,14 +138,14 @@ class EnvMPC:
             cfg = MPCConfig(**{**asdict(self.base_config), "speed_limit": env.config.speed_limit,
                                "dt": env.world.control_period})
             if cfg.model == "arm":
-                from shared.control.arm_mpc import ArmMPC
+                from arl.shared.control.arm_mpc import ArmMPC
 
                 world = env.world
                 low, high = world.joint_limits
                 self.mpc = ArmMPC(cfg, world.n_joints, env.dim, low, high, world.joint_rate_limits,
                                   pairs=min(cfg.link_pairs, _pair_count(world, cfg.max_obstacles, env.dim)))
             else:
-                from shared.control.mpc import MPCController
+                from arl.shared.control.mpc import MPCController
 
                 self.mpc = MPCController(cfg, env.dim, env.scenario.workspace_low, env.scenario.workspace_high)
             self._key = key
@@ -162,7 +161,7 @@ class EnvMPC:
         """The arm MPC tracking a joint target (Move to Configuration), built once per arm and rate."""
         key = (self._cached_env_key(env), rate)
         if self.joint_mpc is None or key != self._joint_key:
-            from shared.control.arm_mpc import ArmMPC
+            from arl.shared.control.arm_mpc import ArmMPC
 
             world = env.world
             cfg = MPCConfig(**{**asdict(self.base_config), "model": "arm", "dt": world.control_period,

@@ -92,9 +92,8 @@ from dataclasses import dataclass
 import control
 import cvxpy as cp
 import numpy as np
-
-from shared.control.config import POINT_DYNAMICS, SOLVERS, MPCConfig  # noqa: F401  (re-exported)
-from shared.world.kinematics import clip_speed
+from arl.shared.control.config import POINT_DYNAMICS, SOLVERS, MPCConfig  # noqa: F401  (re-exported)
+from arl.shared.world.kinematics import clip_speed
 
 # With a zero normal an unused obstacle row reads sigma >= rhs; any rhs <= 0
 # satisfies it with sigma = 0, and a moderate value keeps the QP data well scaled.

@@ -43,7 +43,7 @@ waypoint does not choose how the links wrap around it. Measured on the 2D
 tuning suite (``suites/tune_2d.json``), the whole-arm MPC alone reaches the
 goal in 0 of 10 wall scenes and 4 of 10 blocker scenes; one Move to
 Configuration (one of its four sign choices) followed by the same MPC toward
-the goal reaches it in 10 of 10 of each (``python -m benchmarks.bench_options
+the goal reaches it in 10 of 10 of each (``python -m arl.bench.bench_options
 --configuration``). Choosing the side from what the arm observes is the
 learned high level's job.
 
@@ -72,11 +72,10 @@ from typing import Any, Callable
 
 import gymnasium as gym
 import numpy as np
+from arl.shared.config import Section, require
+from arl.shared.task.reward import smdp_return
+from arl.shared.world.kinematics import DEFAULT_GAIN, inverse_kinematics, proportional_command
 from gymnasium import spaces
-
-from shared.config import Section, require
-from shared.task.reward import smdp_return
-from shared.world.kinematics import DEFAULT_GAIN, inverse_kinematics, proportional_command
 
 OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle", "move_to_configuration")
 MOVE_TO_WAYPOINT, AVOID_OBSTACLE, MOVE_TO_CONFIGURATION = 0, 1, 2
@@ -218,7 +217,7 @@ SHORT_TURN = 0.3
 def configuration_target(env, param: np.ndarray) -> np.ndarray:
     """Move to Configuration's joint target: an IK solution of the goal on the side ``param`` picks.
 
-    Damped least squares (:func:`shared.world.kinematics.inverse_kinematics`)
+    Damped least squares (:func:`arl.shared.world.kinematics.inverse_kinematics`)
     from a seed that fixes the side: joint 1 pointing at the goal's bearing,
     the elbow joint (``StageSpec.elbow_joint``) bent by 1.5 rad with the sign
     of ``param[1]`` (0: the current side), the joints past it straight.

@@ -35,7 +35,7 @@ An edge ``q -> q'`` is valid if the states along it are, checked every
 ``max_k |p_k(q') - p_k(q)|`` (:class:`_EdgeChecker`, an OMPL MotionValidator).
 
 Goal configurations, by inverse kinematics (damped least squares, as the
-worlds move the arm, :func:`shared.world.kinematics.damped_least_squares`):
+worlds move the arm, :func:`arl.shared.world.kinematics.damped_least_squares`):
 
     q <- clip(q + J^T (J J^T + lambda^2 I)^-1 (g - p_ee(q)), q_low, q_high)
 
@@ -65,7 +65,7 @@ Pseudocode of one control step (``PlannerController.act``)
 
 The tracker (``PlannerConfig.tracker``)
 ---------------------------------------
-``"mpc"`` (default): the whole-arm MPC (:class:`~shared.control.hybrid.EnvMPC`,
+``"mpc"`` (default): the whole-arm MPC (:class:`~arl.shared.control.hybrid.EnvMPC`,
 eq. 7) tracks the end-effector position of the target waypoint,
 ``p_ee(q_target)``, under its per-link distance constraints: successive EE
 waypoints along the path's forward kinematics. Its objective weighs only the
@@ -112,12 +112,11 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-
-from shared.control.hybrid import MPC_GOAL, EnvMPC
-from shared.errors import ToolkitError
-from shared.world.contract import ObstacleState
-from shared.world.kinematics import ee_jacobian, inverse_kinematics  # noqa: F401  (re-exported)
-from shared.world.stages import StageSpec
+from arl.shared.control.hybrid import MPC_GOAL, EnvMPC
+from arl.shared.errors import ToolkitError
+from arl.shared.world.contract import ObstacleState
+from arl.shared.world.kinematics import ee_jacobian, inverse_kinematics  # noqa: F401  (re-exported)
+from arl.shared.world.stages import StageSpec
 
 #: layers this controller reports (``controller.layer``): following the path, holding without one
 PLANNER, MPC_HOLD = "planner", "mpc-hold"
@@ -215,7 +214,7 @@ class ArmGeometry:
 
         ``centres`` and ``radii`` are plain lists of floats: a planning call asks this thousands of times
         for a handful of capsule x ball pairs, where numpy's per-call cost would be most of the time. The
-        arithmetic is :func:`shared.world.geometry.spheres_to_capsules`'s.
+        arithmetic is :func:`arl.shared.world.geometry.spheres_to_capsules`'s.
         """
         points = self.link_points(q).tolist()
         if len(points[0]) == 2:  # the same arithmetic with z = 0

@@ -13,15 +13,15 @@ seeded suite, so a reader can see whether learning helped at all.
 
 What the pieces are::
 
-    shared.experiments.compare    this file: CompareConfig, what is trained and evaluated (the jobs)
-    shared.experiments.scheduler  running the jobs: local process pool or Ray tasks
-    shared.experiments.report     interval estimates, verdict, table.md / table.csv
-    shared.viz.comparison         comparison.png (Fig. 5) and learning_curves.png (Figs. 6-9)
+    arl.shared.experiments.compare    this file: CompareConfig, what is trained and evaluated (the jobs)
+    arl.shared.experiments.scheduler  running the jobs: local process pool or Ray tasks
+    arl.shared.experiments.report     interval estimates, verdict, table.md / table.csv
+    arl.shared.viz.comparison         comparison.png (Fig. 5) and learning_curves.png (Figs. 6-9)
 
 Outputs of ``run_comparison(config, DIR)``::
 
     DIR/suite.json                     the evaluation suite actually used
-    DIR/runs/<algo>_s<seed>/           one training run each (see shared.runs.training)
+    DIR/runs/<algo>_s<seed>/           one training run each (see arl.shared.runs.training)
     DIR/evals/<algo>_s<seed>.json      that run's evaluation on the suite (cached)
     DIR/baselines/<name>_s<seed>.json  baseline evaluations (cached)
     DIR/results.json                   everything below, per run and aggregated
@@ -36,7 +36,7 @@ and never a half-written one.
 Choices where the paper is silent
 ---------------------------------
 * **Intervals.** Mean and interquartile mean with 95 % stratified bootstrap
-  intervals over runs (seeds) and scenarios; see :mod:`shared.experiments.report`.
+  intervals over runs (seeds) and scenarios; see :mod:`arl.shared.experiments.report`.
   A learned method's seed seeds its training; ``random``'s is its controller
   seed; ``mpc`` and ``greedy`` are deterministic, so they are evaluated once
   and their interval is over scenarios only.
@@ -70,7 +70,7 @@ solves ~3 ms per step) start at once and the short ones fill the gaps.
 Adding a baseline row
 ---------------------
 ``BASELINES`` lists the rows in table order; a name shows up only when the
-controller registry (:mod:`shared.runs.registry`) knows it. The ``planner``
+controller registry (:mod:`arl.shared.runs.registry`) knows it. The ``planner``
 row is there already: registering a controller named ``planner`` (seeded,
 ``make_controller("planner", dim, seed=...)``) makes it one row per seed.
 """
@@ -86,10 +86,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from shared.config import apply_overrides, config_from_dict, config_to_dict, require
-from shared.errors import ToolkitError
-from shared.experiments import report
-from shared.experiments.scheduler import BACKENDS, Job, RaySession, emit, run_jobs
+from arl.shared.config import apply_overrides, config_from_dict, config_to_dict, require
+from arl.shared.errors import ToolkitError
+from arl.shared.experiments import report
+from arl.shared.experiments.scheduler import BACKENDS, Job, RaySession, emit, run_jobs
 
 LEARNED = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 #: baseline rows in table order; a row appears when the controller registry has the name
@@ -110,7 +110,7 @@ _EVAL_S_PER_EPISODE = {"ppo": 0.01, "ppo-smdp": 0.02, "ppo-smdp-mpc": 0.3, "plan
 
 def registered_methods() -> tuple[str, ...]:
     """Every row a comparison can have now: the learned methods and the registered baselines."""
-    from shared.runs.registry import CONTROLLERS
+    from arl.shared.runs.registry import CONTROLLERS
 
     return LEARNED + tuple(b for b in BASELINES if b in CONTROLLERS)
 
@@ -122,7 +122,7 @@ class CompareConfig:
     stage: str = "2d"
     """Stage the agents train and are evaluated on."""
     preset: str = "quick"
-    """Training preset of every learned method (shared.runs.config.PRESETS)."""
+    """Training preset of every learned method (arl.shared.runs.config.PRESETS)."""
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     """Training seeds of the learned methods, controller seeds of ``random`` (and ``planner``)."""
     timesteps: int | None = None
@@ -138,7 +138,7 @@ class CompareConfig:
     methods: tuple[str, ...] = ()
     """Rows to run, in table order; empty: every learned method and every registered baseline."""
     overrides: tuple[str, ...] = ()
-    """``KEY=VALUE`` assignments for every learned method's TrainConfig (``shared.config.apply_overrides``)."""
+    """``KEY=VALUE`` assignments for every learned method's TrainConfig (``arl.shared.config.apply_overrides``)."""
     backend: str = "local"
     """"local" (a process pool on this machine) or "ray" (Ray tasks)."""
     address: str | None = None
@@ -182,14 +182,14 @@ class CompareConfig:
         missing = [m for m in self.methods if m not in available]
         if missing:
             raise ToolkitError(f"--methods {' '.join(missing)}: no controller of that name is registered "
-                               "(shared.runs.registry.register_controller)")
+                               "(arl.shared.runs.registry.register_controller)")
         return tuple(m for m in METHODS if m in self.methods)
 
 
 # -- what is compared -----------------------------------------------------------------------
 def train_config(config: CompareConfig, algo: str, seed: int):
     """The TrainConfig of one learned method and seed: the preset, the budget, the curriculum, ``--set``."""
-    from shared.runs.config import make_preset
+    from arl.shared.runs.config import make_preset
 
     train_cfg = make_preset(config.preset, algo, config.stage, seed=seed, total_timesteps=config.timesteps)
     if not config.curriculum:
@@ -204,8 +204,8 @@ def evaluation_env_config(config: CompareConfig):
 
 def comparison_suite(config: CompareConfig) -> list:
     """The suite every method is evaluated on (``--suite FILE`` or the seeded default suite)."""
-    from shared.task.scenario import load_suite_for_stage
-    from shared.task.suites import default_suite
+    from arl.shared.task.scenario import load_suite_for_stage
+    from arl.shared.task.suites import default_suite
 
     if config.suite_file:
         return load_suite_for_stage(config.suite_file, config.stage)
@@ -237,9 +237,9 @@ def _check_visible(payload: dict[str, Any]) -> None:
 
 
 def _evaluate_into(controller, payload: dict[str, Any], key: str, extra: dict[str, Any]) -> dict[str, Any]:
-    from shared.runs.evaluation import evaluate
-    from shared.task.env import EnvConfig
-    from shared.task.scenario import load_suite
+    from arl.shared.runs.evaluation import evaluate
+    from arl.shared.task.env import EnvConfig
+    from arl.shared.task.scenario import load_suite
 
     suite = load_suite(payload["suite_path"])
     n = len(suite)
@@ -258,10 +258,10 @@ def _evaluate_into(controller, payload: dict[str, Any], key: str, extra: dict[st
 
 def train_and_evaluate(job: Job) -> str:
     """Job: bring the run to its budget (reuse, resume or start) and evaluate it on the suite."""
-    from shared.runs.agents import make_policy_controller
-    from shared.runs.checkpoints import read_checkpoint
-    from shared.runs.config import TrainConfig
-    from shared.runs.training import train
+    from arl.shared.runs.agents import make_policy_controller
+    from arl.shared.runs.checkpoints import read_checkpoint
+    from arl.shared.runs.config import TrainConfig
+    from arl.shared.runs.training import train
 
     p = job.payload
     _check_visible(p)
@@ -282,8 +282,8 @@ def train_and_evaluate(job: Job) -> str:
 
 def evaluate_baseline(job: Job) -> str:
     """Job: evaluate one baseline controller on the suite."""
-    from shared.runs.registry import make_controller
-    from shared.world.stages import get_stage
+    from arl.shared.runs.registry import make_controller
+    from arl.shared.world.stages import get_stage
 
     _check_visible(job.payload)
     emit(job.key, "start")
@@ -296,11 +296,11 @@ def evaluate_baseline(job: Job) -> str:
 # -- planning ---------------------------------------------------------------------------------------
 def _run_status(run: Path, train_cfg) -> tuple[str, int]:
     """``("new" | "resume" | "done", checkpoint timesteps)`` of a run directory for this config."""
-    from shared.runs.checkpoints import read_checkpoint
+    from arl.shared.runs.checkpoints import read_checkpoint
 
     if not (run / "checkpoints" / "latest.pt").exists():
         return "new", 0
-    from shared.runs.config import TrainConfig
+    from arl.shared.runs.config import TrainConfig
 
     saved = _read_json(run / "config.json") or {}
     try:  # through the dataclasses, so that a field added since (at its default) is no difference
@@ -368,7 +368,7 @@ def plan_jobs(config: CompareConfig, out: Path, suite_path: Path, digest: str) -
 # -- aggregation ------------------------------------------------------------------------------------
 def _run_budget(run_dir: Path) -> dict[str, Any]:
     """Steps trained (progress.csv's last ``timesteps``) and training wall-clock of one run."""
-    from shared.viz.curves import read_progress
+    from arl.shared.viz.curves import read_progress
 
     data = read_progress(run_dir)
     return {"steps_trained": int(data["timesteps"][-1]), "train_time_s": report.training_wall_clock(data["time_s"])}
@@ -423,7 +423,7 @@ def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) 
 
 def _write_outputs(results: dict[str, Any], out: Path) -> None:
     """results.json, table.md, table.csv and the two figures, each to a temporary name, then all renamed."""
-    from shared.viz.comparison import plot_compare_curves, plot_comparison
+    from arl.shared.viz.comparison import plot_compare_curves, plot_comparison
 
     staged: list[tuple[Path, Path]] = []
 
@@ -454,7 +454,7 @@ def run_comparison(config: CompareConfig, out_dir: str | Path, progress: bool = 
     Every check that can fail on bad input (suite, preset, ``--set``, the Ray
     connection) runs before anything is written.
     """
-    from shared.task.scenario import save_suite
+    from arl.shared.task.scenario import save_suite
 
     t0 = time.perf_counter()
     out = Path(out_dir)

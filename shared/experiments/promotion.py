@@ -18,7 +18,7 @@ Every 2D vector block of the observation (``ee``, each obstacle slot, ``goal``,
 and obstacle velocity) becomes the 3D block with z = 0; the scalar blocks
 (``mask``, ``radii``) map one to one. :func:`observation_index_map` gives, for
 every 2D index, its 3D index (matched by the labels of
-:func:`shared.task.observation.observation_labels`), e.g. in the plain layout::
+:func:`arl.shared.task.observation.observation_labels`), e.g. in the plain layout::
 
     2D  ee_x ee_y | o0_x o0_y | o1_x o1_y | o2_x o2_y | g_x g_y | v_x v_y | m0 m1 m2    (15)
     3D  ee_x ee_y ee_z | o0_x o0_y o0_z | ... | g_x g_y g_z | v_x v_y v_z | m0 m1 m2   (21)
@@ -42,10 +42,10 @@ option selector's output,
 duration head
 =============================  ==========================================================
 
-Inputs: "input layers" are ``bodies.0`` of :class:`~shared.rl.networks.ActorCritic`
+Inputs: "input layers" are ``bodies.0`` of :class:`~arl.shared.rl.networks.ActorCritic`
 (the actor's and the critic's first layers, stacked; ``backbone.0`` with a shared backbone)
 and ``backbone.0`` and ``selector.0`` of
-:class:`~shared.rl.networks.OptionsActorCritic`. In the discrete options mode
+:class:`~arl.shared.rl.networks.OptionsActorCritic`. In the discrete options mode
 the parameter heads have size 1 in both stages and are copied unchanged.
 
 So on a z = 0 observation the lifted agent's action mean (x, y), log-stds,
@@ -79,10 +79,9 @@ from typing import Any
 
 import numpy as np
 import torch
-
-from shared.errors import ToolkitError
-from shared.rl.networks import OptionsActorCritic, stack_actor_critic_state
-from shared.task.observation import observation_labels
+from arl.shared.errors import ToolkitError
+from arl.shared.rl.networks import OptionsActorCritic, stack_actor_critic_state
+from arl.shared.task.observation import observation_labels
 
 AXES = "xyz"
 
@@ -128,7 +127,7 @@ def _action_layers(policy) -> list[str]:
 
 
 def _stacked(policy) -> bool:
-    """Whether the flat policy's layers are :class:`~shared.rl.networks.StackedLinear` (weight ``(2, in, out)``)."""
+    """Whether the flat policy's layers are :class:`~arl.shared.rl.networks.StackedLinear` (weight ``(2, in, out)``)."""
     return not isinstance(policy, OptionsActorCritic) and not policy.shared_backbone
 
 
@@ -210,7 +209,7 @@ def promoted_config(config_2d, timesteps: int | None = None):
     measure that the 2D rate (1e-3) makes flat PPO collapse in 3D.
     ``env.world`` (the 2D world's physics kwargs) is dropped.
     """
-    from shared.runs.config import PRESETS, make_preset
+    from arl.shared.runs.config import PRESETS, make_preset
 
     preset = config_2d.preset if config_2d.preset in PRESETS else "quick"
     preset_3d = make_preset(preset, config_2d.algo, "3d")
@@ -222,7 +221,7 @@ def promoted_config(config_2d, timesteps: int | None = None):
 
 
 def _check_source(state: dict[str, Any], source: Path):
-    from shared.runs.config import TrainConfig
+    from arl.shared.runs.config import TrainConfig
 
     config = TrainConfig.from_dict(state["config"], f"{source} (config)")
     if config.env_id is not None:
@@ -239,12 +238,12 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
     """Create the 3D run directory ``out`` from the 2D run ``run_2d`` without training it.
 
     Writes ``config.json``, ``promotion.json`` and ``checkpoints/step_00000000.pt``
-    (= ``latest.pt``); ``shared.runs.training.train(None, out, resume=True)`` then
+    (= ``latest.pt``); ``arl.shared.runs.training.train(None, out, resume=True)`` then
     trains it. Returns ``(out, provenance)``.
     """
-    from shared.runs.agents import build_agent
-    from shared.runs.checkpoints import read_checkpoint, save_checkpoint
-    from shared.runs.vector_env import make_env
+    from arl.shared.runs.agents import build_agent
+    from arl.shared.runs.checkpoints import read_checkpoint, save_checkpoint
+    from arl.shared.runs.vector_env import make_env
 
     source = Path(run_2d)
     if not source.exists():
@@ -293,7 +292,7 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
         "algo": config.algo,
         "seed": config.seed,
         "from_scratch": bool(from_scratch),
-        "weights": "fresh (control run)" if from_scratch else "lifted from 2D with z = 0 (shared.experiments.promotion)",
+        "weights": "fresh (control run)" if from_scratch else "lifted from 2D with z = 0 (arl.shared.experiments.promotion)",
         "observation_index_map": obs_map.tolist(),
         "new_observation_indices": new_observation_indices(extended).tolist(),
     }
@@ -310,7 +309,7 @@ def read_provenance(run: str | Path) -> dict[str, Any] | None:
 def promote(run_2d: str | Path, out: str | Path, timesteps: int | None = None, from_scratch: bool = False,
             progress: bool = True) -> Path:
     """:func:`start_promoted_run`, then train the 3D run to its timesteps; returns the run directory."""
-    from shared.runs.training import train
+    from arl.shared.runs.training import train
 
     run, _ = start_promoted_run(run_2d, out, timesteps, from_scratch)
     return train(None, run, resume=True, progress=progress)

@@ -62,7 +62,7 @@ PAPER_LABELS = {"ppo": "PPO", "ppo-smdp": "PPO+SMDP", "ppo-smdp-mpc": "PPO+SMDP+
 @dataclass(frozen=True)
 class Metric:
     key: str
-    """Key in an evaluation summary (``shared.runs.evaluation.summarize``)."""
+    """Key in an evaluation summary (``arl.shared.runs.evaluation.summarize``)."""
     label: str
     """Column header."""
     episode: Callable[[dict[str, Any]], float]
@@ -370,7 +370,7 @@ def format_results_section(results: dict[str, Any]) -> str:
              f"({', '.join(f'{g} {n}' for g, n in suite['groups'].items())}); curriculum "
              + (f"levels {results['curriculum']}" if results["curriculum"] else "off") + ".",
              f"Each cell: mean [{100 * conf:.0f} % CI], a stratified bootstrap ({reps:,} replicates) over scenarios "
-             "and runs (runs resampled within each scenario, as rliable does; see shared.experiments.report). "
+             "and runs (runs resampled within each scenario, as rliable does; see arl.shared.experiments.report). "
              "mpc and greedy are deterministic: one run, so their interval is over scenarios only; "
              "random's runs are its controller seeds.",
              ""]

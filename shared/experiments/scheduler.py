@@ -32,7 +32,7 @@ from concurrent.futures import (
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from shared.errors import ToolkitError
+from arl.shared.errors import ToolkitError
 
 BACKENDS = ("local", "ray")
 #: the thread settings every job runs with, on every backend (identical inputs give identical numbers)

@@ -14,17 +14,18 @@ import json
 from pathlib import Path
 from typing import Any
 
-from shared.errors import ToolkitError
+from arl.shared.errors import ToolkitError
+from arl.shared.resources import checkpoints_dir
 
-#: where the shipped checkpoints live, relative to the repository root
-CHECKPOINT_DIR = Path(__file__).resolve().parents[2] / "checkpoints"
+#: where the shipped checkpoints live (``checkpoints/`` in the repository, ``arl.checkpoints`` installed)
+CHECKPOINT_DIR = checkpoints_dir()
 #: scenarios per scene kind in the reproduction slice
 PER_KIND = 2
 
 
 def slice_of(suite_path: str | Path, stage: str, per_kind: int = PER_KIND) -> list:
     """The first ``per_kind`` scenarios of every kind in the suite, in the suite's order."""
-    from shared.task.scenario import load_suite_for_stage
+    from arl.shared.task.scenario import load_suite_for_stage
 
     taken: dict[str, int] = {}
     out = []
@@ -37,8 +38,8 @@ def slice_of(suite_path: str | Path, stage: str, per_kind: int = PER_KIND) -> li
 
 def reproduce(checkpoint: str | Path, suite_path: str | Path, per_kind: int = PER_KIND) -> dict[str, Any]:
     """Evaluate the checkpoint's deterministic policy on the slice: ``{scenario: {success, collided, steps}}``."""
-    from shared.runs.agents import controller_for_agent, load_agent
-    from shared.runs.evaluation import evaluate
+    from arl.shared.runs.agents import controller_for_agent, load_agent
+    from arl.shared.runs.evaluation import evaluate
 
     agent, config = load_agent(checkpoint)
     controller = controller_for_agent(agent, config)

@@ -502,7 +502,7 @@ class OptionsActorCritic(nn.Module):
         return torch.cat(parts, -1), logp, self._state_value(values, option_logp)
 
     def numpy_rollout_snapshot(self) -> NumpyOptionsActorCritic:
-        """The decision sampler in numpy, for the async env copies (``shared.runs.async_copies``)."""
+        """The decision sampler in numpy, for the async env copies (``arl.shared.runs.async_copies``)."""
         return NumpyOptionsActorCritic(self)
 
     def evaluate(self, obs: torch.Tensor, decision: torch.Tensor):
@@ -520,7 +520,7 @@ class NumpyOptionsActorCritic:
     """:meth:`OptionsActorCritic.act` in numpy: the same decision distribution, logp (eq. 5) and V(s).
 
     For the async env copies, which sample one decision at a time in their own
-    processes (``shared.runs.async_copies``): a batch-1 forward of the options
+    processes (``arl.shared.runs.async_copies``): a batch-1 forward of the options
     network costs a few hundred us in torch (five heads) and a few tens in numpy,
     and it pickles without torch. It samples from a numpy Generator (inverse CDF
     for the option and the duration), so its draws differ from torch's for the

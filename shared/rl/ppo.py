@@ -15,7 +15,7 @@ Key equations
 
     loss = -L^CLIP + vf_coef * 0.5 (V(s_t) - R_t)^2 - ent_coef * H[pi(.|s_t)]
 
-Pseudocode (the same shape as :mod:`shared.rl.smdp`; the loop is in :mod:`shared.runs.training`)
+Pseudocode (the same shape as :mod:`arl.shared.rl.smdp`; the loop is in :mod:`arl.shared.runs.training`)
 ------------------------------------------------------------------------------------------
     for each update:
         collect n_steps x num_envs transitions into a RolloutBuffer      (buffer)
@@ -33,8 +33,8 @@ You should know
   details of PPO") are switches of :class:`PPOConfig`, all on by default except
   learning-rate annealing and reward scaling.
 * :func:`ppo_update` takes any policy with ``evaluate(obs, action) -> (logp,
-  entropy, value)``: the flat :class:`~shared.rl.networks.ActorCritic` and the
-  SMDP :class:`~shared.rl.networks.OptionsActorCritic` go through the same code.
+  entropy, value)``: the flat :class:`~arl.shared.rl.networks.ActorCritic` and the
+  SMDP :class:`~arl.shared.rl.networks.OptionsActorCritic` go through the same code.
 """
 
 from __future__ import annotations
@@ -44,9 +44,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-
-from shared.config import Section, require
-from shared.rl.networks import (
+from arl.shared.config import Section, require
+from arl.shared.rl.networks import (
     ACTIVATIONS,
     ActorCritic,
     IdentityNormalizer,
@@ -288,7 +287,7 @@ class RewardScaler:
 class PPOAgent:
     """A policy with its optimizer and observation normaliser: ``act`` for rollouts, ``update`` to learn.
 
-    :class:`shared.rl.smdp.SMDPAgent` has the same shape; only the policy network
+    :class:`arl.shared.rl.smdp.SMDPAgent` has the same shape; only the policy network
     and the advantage function (:meth:`advantages`) differ.
     """
 

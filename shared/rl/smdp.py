@@ -3,10 +3,10 @@
 Background
 ----------
 A decision (option, parameter, duration) lasts ``tau`` primitive steps
-(``tau <= d``: the option may end early, :mod:`shared.control.options`). The agent sees
+(``tau <= d``: the option may end early, :mod:`arl.shared.control.options`). The agent sees
 one transition per decision with the discounted reward of eq. (6), and the
 next state is ``tau`` steps away, so every discount of GAE becomes
-``gamma^tau``. The update itself is PPO's, unchanged (:func:`shared.rl.ppo.ppo_update`).
+``gamma^tau``. The update itself is PPO's, unchanged (:func:`arl.shared.rl.ppo.ppo_update`).
 
 Key equations
 -------------
@@ -15,7 +15,7 @@ Key equations
     delta_k = R_k + gamma^{tau_k} V(s_{k+1}) - V(s_k)
     A_k     = delta_k + (gamma lambda)^{tau_k} A_{k+1}      (eqs. 3-4 over SMDP transitions)
 
-Pseudocode (the same shape as :mod:`shared.rl.ppo`)
+Pseudocode (the same shape as :mod:`arl.shared.rl.ppo`)
 ------------------------------------------------
     for each update:
         collect n_steps decisions x num_envs through OptionsWrapper       (buffer)
@@ -35,10 +35,9 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-
-from shared.rl.networks import OptionsActorCritic
-from shared.rl.ppo import PPOAgent, PPOConfig, RolloutBuffer
-from shared.task.reward import smdp_return  # noqa: F401  (eq. 6 lives with the task's reward)
+from arl.shared.rl.networks import OptionsActorCritic
+from arl.shared.rl.ppo import PPOAgent, PPOConfig, RolloutBuffer
+from arl.shared.task.reward import smdp_return  # noqa: F401  (eq. 6 lives with the task's reward)
 
 
 def smdp_gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, durations: np.ndarray,
@@ -48,8 +47,8 @@ def smdp_gae(rewards: np.ndarray, values: np.ndarray, dones: np.ndarray, duratio
     ``delta_k = R_k + gamma^tau_k V(s_{k+1}) (1 - done_k) - V(s_k)``,
     ``A_k = delta_k + (gamma lambda)^tau_k (1 - done_k) A_{k+1}``.
 
-    Shapes as :func:`shared.rl.ppo.gae` plus ``durations`` ``(T, ...)``; with all
-    durations 1 it is exactly :func:`shared.rl.ppo.gae`.
+    Shapes as :func:`arl.shared.rl.ppo.gae` plus ``durations`` ``(T, ...)``; with all
+    durations 1 it is exactly :func:`arl.shared.rl.ppo.gae`.
     """
     T = rewards.shape[0]
     adv = np.zeros_like(rewards, dtype=np.float64)

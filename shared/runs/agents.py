@@ -1,12 +1,12 @@
 """Agents: building one for a config, loading one from a checkpoint, and trained agents as controllers, for ``arl evaluate --controller ppo|ppo-smdp --checkpoint PATH``.
 
-A controller acts one primitive step at a time (:mod:`shared.control.baselines`):
+A controller acts one primitive step at a time (:mod:`arl.shared.control.baselines`):
 
 * :class:`PolicyController` - the flat PPO policy, deterministic (the Gaussian mean).
 * :class:`SMDPController` - the options agent: at each decision it takes the
   modes of option, parameter and duration, then runs the macro-action through
-  the same :class:`~shared.control.options.OptionExecutor` as training's
-  :class:`~shared.control.options.OptionsWrapper`; ``decisions`` counts macro-actions
+  the same :class:`~arl.shared.control.options.OptionExecutor` as training's
+  :class:`~arl.shared.control.options.OptionsWrapper`; ``decisions`` counts macro-actions
   and ``layer`` says which layer produced the last action.
 
 Both normalise observations with the statistics saved in the checkpoint.
@@ -19,14 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from shared.errors import ToolkitError
-from shared.control.options import OptionExecutor
-from shared.rl.ppo import PPOAgent
-from shared.rl.smdp import SMDPAgent
-from shared.runs.checkpoints import read_checkpoint
-from shared.runs.config import ALGOS, TrainConfig
-from shared.runs.vector_env import make_env, options_for
-from shared.world.stages import get_stage
+from arl.shared.errors import ToolkitError
+from arl.shared.control.options import OptionExecutor
+from arl.shared.rl.ppo import PPOAgent
+from arl.shared.rl.smdp import SMDPAgent
+from arl.shared.runs.checkpoints import read_checkpoint
+from arl.shared.runs.config import ALGOS, TrainConfig
+from arl.shared.runs.vector_env import make_env, options_for
+from arl.shared.world.stages import get_stage
 
 
 def _check_obs(agent, obs: np.ndarray, name: str) -> None:
@@ -161,7 +161,7 @@ def make_policy_controller(path: str | Path, algo: str | None = None):
 
 
 def checkpoint_controller(dim: int, algo: str, checkpoint: str | Path | None = None, **_: Any):
-    """Registry factory of the learned controllers (:mod:`shared.runs.registry`): needs ``checkpoint``."""
+    """Registry factory of the learned controllers (:mod:`arl.shared.runs.registry`): needs ``checkpoint``."""
     if checkpoint is None:
         raise ToolkitError(f"--controller {algo} needs --checkpoint PATH (a run directory or .pt file)")
     return make_policy_controller(checkpoint, algo)

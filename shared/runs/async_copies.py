@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from shared.errors import ToolkitError
+from arl.shared.errors import ToolkitError
 
 
 def collect(env, obs: np.ndarray, request: RolloutRequest) -> tuple[list[tuple], np.ndarray]:

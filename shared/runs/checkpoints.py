@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from shared.errors import ToolkitError
-from shared.rl.ppo import PPOAgent
-from shared.runs.config import TrainConfig
+from arl.shared.errors import ToolkitError
+from arl.shared.rl.ppo import PPOAgent
+from arl.shared.runs.config import TrainConfig
 
 
 def plain_data(value: Any) -> Any:

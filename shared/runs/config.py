@@ -1,7 +1,7 @@
 """Training configs and presets: one dataclass per concern, composed into :class:`TrainConfig`.
 
 ``TrainConfig`` is what a run saves as ``config.json`` and reloads to the same
-run (:mod:`shared.config` converts it, refusing unknown keys at any depth).
+run (:mod:`arl.shared.config` converts it, refusing unknown keys at any depth).
 The presets are functions returning a TrainConfig: ``paper`` (section V's
 values) and ``quick`` (a check that learns in minutes on a laptop CPU).
 """
@@ -11,16 +11,16 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass, field, replace
 
-from shared.config import Section, require
-from shared.control.config import HybridConfig
-from shared.control.options import OptionsConfig
-from shared.errors import ToolkitError
-from shared.rl.ppo import PPOConfig
-from shared.task.curriculum import CurriculumConfig
-from shared.task.env import EnvConfig
-from shared.task.reward import PAPER, TOOLKIT
-from shared.runs.registry import PRESET_NAMES
-from shared.world.stages import get_stage
+from arl.shared.config import Section, require
+from arl.shared.control.config import HybridConfig
+from arl.shared.control.options import OptionsConfig
+from arl.shared.errors import ToolkitError
+from arl.shared.rl.ppo import PPOConfig
+from arl.shared.task.curriculum import CurriculumConfig
+from arl.shared.task.env import EnvConfig
+from arl.shared.task.reward import PAPER, TOOLKIT
+from arl.shared.runs.registry import PRESET_NAMES
+from arl.shared.world.stages import get_stage
 
 ALGOS = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 #: algorithms whose agent picks macro-actions (the options agent); the last adds the MPC layer
@@ -112,7 +112,7 @@ def quick_preset(algo: str = "ppo", stage: str = "2d") -> TrainConfig:
       timid), so it cannot be a < 5 minute check; the options agent reached
       ~25-50 % there after 100k steps.
     * reward ``toolkit`` (w_dist 1, w_coll 500): with the paper's weights an
-      untrained agent learns that crashing early is cheapest (see shared.task.reward).
+      untrained agent learns that crashing early is cheapest (see arl.shared.task.reward).
     * 100k timesteps, n_steps 1024 x 2 env copies (2048 per update, as usual
       for PPO; 512 decisions for the SMDP agent, whose decisions last several
       steps), 10 epochs: ~45 s of training plus ~5 s of evaluation.

@@ -24,11 +24,11 @@ from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
-from shared.task.env import ArmReachEnv, EnvConfig
-from shared.task.scenario import Scenario
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import Scenario
 
 if TYPE_CHECKING:  # matplotlib loads only when a replay is drawn
-    from shared.viz.replay import ReplayOptions
+    from arl.shared.viz.replay import ReplayOptions
 
 
 def is_mpc_layer(layer: str | None) -> bool:
@@ -37,7 +37,7 @@ def is_mpc_layer(layer: str | None) -> bool:
 
 
 def controller_mpc(controller):
-    """The :class:`~shared.control.hybrid.EnvMPC` behind a controller, or None.
+    """The :class:`~arl.shared.control.hybrid.EnvMPC` behind a controller, or None.
 
     The ``mpc`` baseline has its own (``controller.env_mpc``); ``ppo-smdp-mpc``
     has one in its options' hybrid low level (``controller.executor.config.low_level.env_mpc``).
@@ -51,7 +51,7 @@ def controller_mpc(controller):
 
 
 class TrajectoryRecorder:
-    """Collects what :func:`shared.viz.scenes.plot_trajectory` and :mod:`shared.viz.replay` draw.
+    """Collects what :func:`arl.shared.viz.scenes.plot_trajectory` and :mod:`arl.shared.viz.replay` draw.
 
     Two kinds of entries, kept aligned by step index ``t``:
 
@@ -96,7 +96,7 @@ class TrajectoryRecorder:
         executor = getattr(controller, "executor", None)
         option, waypoint, duration, remaining = None, np.full(dim, np.nan), 0, 0
         if executor is not None:
-            from shared.control.options import OPTION_NAMES
+            from arl.shared.control.options import OPTION_NAMES
 
             index = int(getattr(executor, "option", 0))
             option = OPTION_NAMES[index] if 0 <= index < len(OPTION_NAMES) else str(index)
@@ -214,7 +214,7 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
 
     ``record_dir`` saves, per episode ``i``, the trajectory picture ``iii_<scenario>.png``
     and beside it its replay ``iii_<scenario>.gif`` (or ``.mp4``), drawn with ``replay``
-    (:class:`shared.viz.replay.ReplayOptions`; its ``format="none"`` keeps the PNGs only).
+    (:class:`arl.shared.viz.replay.ReplayOptions`; its ``format="none"`` keeps the PNGs only).
     ``render_mode="human"`` shows 3D episodes in PyBullet's GUI as they run.
     ``source`` (what built the controller: ``controller``, ``checkpoint``, ...) is kept
     under ``results["source"]`` with the stage, the env config and the scenarios, so
@@ -232,8 +232,8 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
         episode, trajectory = run_episode(env, controller, scenario, record=record_dir is not None)
         episodes.append(episode)
         if trajectory is not None:
-            from shared.viz.replay import ReplayOptions, save_replay
-            from shared.viz.scenes import plot_trajectory
+            from arl.shared.viz.replay import ReplayOptions, save_replay
+            from arl.shared.viz.scenes import plot_trajectory
 
             stem = Path(record_dir) / f"{i:03d}_{scenario.name}"
             plot_trajectory(trajectory, stem.with_suffix(".png"),
@@ -275,7 +275,7 @@ def format_summary_table(results: dict[str, Any], title: str = "") -> str:
         vals = " ".join(f"{(f.format(s[k]) if s.get(k) is not None else '-'):>10}" for k, _, f in cols)
         lines.append(f"{name:<10} {s['episodes']:>4} {vals}")
     summary = results["summary"]
-    if summary.get("mpc_steps"):  # the MPC's own counters (shared.control.hybrid.EnvMPC.diagnostics)
+    if summary.get("mpc_steps"):  # the MPC's own counters (arl.shared.control.hybrid.EnvMPC.diagnostics)
         median = summary.get("mpc_solve_ms_median")
         lines.append(f"MPC: {summary['mpc_steps']} solves, median {'-' if median is None else f'{median:.2f}'} ms, "
                      f"{summary.get('mpc_fallbacks', 0)} braking fallbacks (failed QP)")

@@ -3,7 +3,7 @@
 Nothing registers as a side effect of an import, and asking for ``greedy`` never
 imports cvxpy (the MPC) or torch (the learned agents)::
 
-    controller = make_controller("mpc", dim=2)          # imports shared.control.hybrid now
+    controller = make_controller("mpc", dim=2)          # imports arl.shared.control.hybrid now
 
 Learned controllers (``ppo``, ``ppo-smdp``, ``ppo-smdp-mpc``) need a checkpoint:
 ``make_controller("ppo-smdp-mpc", 2, checkpoint="runs/...")``.
@@ -14,18 +14,18 @@ from __future__ import annotations
 import importlib
 from typing import Any, Callable
 
-from shared.errors import ToolkitError
+from arl.shared.errors import ToolkitError
 
 #: controller name -> "module:attribute" of its factory ``factory(dim, **kwargs)``
 CONTROLLERS: dict[str, str] = {
-    "hold": "shared.control.baselines:HoldController",
-    "random": "shared.control.baselines:RandomController",
-    "greedy": "shared.control.baselines:GreedyController",
-    "mpc": "shared.control.hybrid:MPCBaselineController",
-    "planner": "shared.control.planner:PlannerController",
-    "ppo": "shared.runs.agents:checkpoint_controller",
-    "ppo-smdp": "shared.runs.agents:checkpoint_controller",
-    "ppo-smdp-mpc": "shared.runs.agents:checkpoint_controller",
+    "hold": "arl.shared.control.baselines:HoldController",
+    "random": "arl.shared.control.baselines:RandomController",
+    "greedy": "arl.shared.control.baselines:GreedyController",
+    "mpc": "arl.shared.control.hybrid:MPCBaselineController",
+    "planner": "arl.shared.control.planner:PlannerController",
+    "ppo": "arl.shared.runs.agents:checkpoint_controller",
+    "ppo-smdp": "arl.shared.runs.agents:checkpoint_controller",
+    "ppo-smdp-mpc": "arl.shared.runs.agents:checkpoint_controller",
 }
 #: the names that need ``checkpoint=``
 LEARNED = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
@@ -61,6 +61,6 @@ def make_controller(name: str, dim: int, **kwargs):
     kwargs.pop("checkpoint", None)
     return factory(dim, **kwargs)
 
-#: the training presets by name (built by :data:`shared.runs.config.PRESETS`); here so that the CLI can list
+#: the training presets by name (built by :data:`arl.shared.runs.config.PRESETS`); here so that the CLI can list
 #: them without importing torch
 PRESET_NAMES = ("quick", "standard", "paper")

@@ -3,7 +3,7 @@
 One loop trains every agent (Spinning-Up / SB3 shape). Flat PPO is the SMDP
 path with duration 1: every decision has a duration ``tau`` (1 for a flat
 step, the steps a macro-action ran for the options agent), GAE discounts by
-``gamma^tau`` (:func:`shared.rl.smdp.smdp_gae` equals :func:`shared.rl.ppo.gae`
+``gamma^tau`` (:func:`arl.shared.rl.smdp.smdp_gae` equals :func:`arl.shared.rl.ppo.gae`
 when all ``tau`` are 1), and timesteps count primitive steps.
 
 Pseudocode of :func:`train`::
@@ -45,14 +45,14 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from shared.control.options import OPTION_NAMES
-from shared.errors import ToolkitError
-from shared.rl.networks import IdentityNormalizer
-from shared.rl.ppo import PPOAgent, RewardScaler, RolloutBuffer
-from shared.runs.agents import build_agent, controller_for_agent
-from shared.runs.checkpoints import read_checkpoint, restore_rng, save_checkpoint
-from shared.runs.config import TrainConfig, training_levels
-from shared.runs.vector_env import (
+from arl.shared.control.options import OPTION_NAMES
+from arl.shared.errors import ToolkitError
+from arl.shared.rl.networks import IdentityNormalizer
+from arl.shared.rl.ppo import PPOAgent, RewardScaler, RolloutBuffer
+from arl.shared.runs.agents import build_agent, controller_for_agent
+from arl.shared.runs.checkpoints import read_checkpoint, restore_rng, save_checkpoint
+from arl.shared.runs.config import TrainConfig, training_levels
+from arl.shared.runs.vector_env import (
     AsyncCopies,
     make_vector_env,
     set_difficulty,
@@ -60,8 +60,8 @@ from shared.runs.vector_env import (
     step_durations,
     unbatch_final,
 )
-from shared.task.curriculum import Curriculum
-from shared.world.stages import get_stage
+from arl.shared.task.curriculum import Curriculum
+from arl.shared.world.stages import get_stage
 
 OPTION_COLUMNS = [f"option_share_{name}" for name in OPTION_NAMES] + [
     "duration_chosen_mean", "duration_run_mean", "mpc_step_share", "mpc_fallbacks"]
@@ -77,7 +77,7 @@ def validation_suite(config: TrainConfig):
 
     Seeded by ``eval_seed`` (10,000 by default), apart from the suites comparisons report on.
     """
-    from shared.task.suites import default_suite
+    from arl.shared.task.suites import default_suite
 
     levels = training_levels(config)
     per_level = -(-config.eval_episodes // len(levels))
@@ -90,7 +90,7 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
     """Deterministic-policy evaluation: mean return, success rate and episode length (primitive steps).
 
     Stage envs run the validation suite through the same controllers as ``arl
-    evaluate`` (:mod:`shared.runs.agents`); generic envs run ``eval_episodes`` seeded episodes.
+    evaluate`` (:mod:`arl.shared.runs.agents`); generic envs run ``eval_episodes`` seeded episodes.
     """
     returns, successes, lengths = [], [], []
     if config.env_id is not None:
@@ -108,7 +108,7 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
             successes.append(float(info.get("is_success", np.nan)))
         env.close()
     else:
-        from shared.runs.evaluation import evaluate
+        from arl.shared.runs.evaluation import evaluate
 
         results = evaluate(controller_for_agent(agent, config),
                            scenarios if scenarios is not None else validation_suite(config),
@@ -124,7 +124,7 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
 def write_eval_summary(out: Path, agent: PPOAgent, config: TrainConfig) -> dict[str, Any]:
     """Evaluate the final policy on the validation suite (the metrics of ``arl evaluate``); write ``eval.json``."""
     if config.env_id is None:
-        from shared.runs.evaluation import evaluate
+        from arl.shared.runs.evaluation import evaluate
 
         summary = evaluate(controller_for_agent(agent, config), validation_suite(config), config.env, config.stage)
     else:
@@ -410,9 +410,9 @@ def _collect_async(envs: AsyncCopies, agent, buf: RolloutBuffer, config: TrainCo
     own process from the frozen policy and normaliser, with no round trip per
     decision. Reward scaling, time-limit bootstraps, normaliser updates, episode
     statistics and the curriculum run afterwards, row by row, so timing never
-    reaches the numbers (module docstring of :mod:`shared.runs.async_copies`).
+    reaches the numbers (module docstring of :mod:`arl.shared.runs.async_copies`).
     """
-    from shared.runs.async_copies import RolloutRequest
+    from arl.shared.runs.async_copies import RolloutRequest
 
     cfg, n_env, n_steps, box = config.ppo, config.num_envs, config.n_steps, envs.single_action_space
     sampler = agent.rollout_sampler()

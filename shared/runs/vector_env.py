@@ -3,7 +3,7 @@
 ``vector="serial"`` (default) steps the copies in this process through
 :class:`SerialVectorEnv`, in lockstep; ``"async"`` puts each copy in its own
 subprocess, where it collects its whole rollout with the frozen policy
-(:class:`AsyncCopies`, :mod:`shared.runs.async_copies`: no copy waits for
+(:class:`AsyncCopies`, :mod:`arl.shared.runs.async_copies`: no copy waits for
 another's macro-action to end). Measured on the 2-core machine with the 2D env: gymnasium's
 ``SyncVectorEnv`` adds ~150 us of info batching to a ~100 us env step, so the
 serial env keeps only what the loop reads; gymnasium's lockstep
@@ -20,11 +20,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from shared.control.options import OptionsConfig, OptionsWrapper
-from shared.errors import ToolkitError
-from shared.runs.config import TrainConfig
-from shared.runs.registry import resolve
-from shared.task.env import ArmReachEnv
+from arl.shared.control.options import OptionsConfig, OptionsWrapper
+from arl.shared.errors import ToolkitError
+from arl.shared.runs.config import TrainConfig
+from arl.shared.runs.registry import resolve
+from arl.shared.task.env import ArmReachEnv
 
 
 class EnvFactory:
@@ -58,7 +58,7 @@ def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
 
 
 #: the low level of each SMDP algorithm, as an import string resolved on use (ppo-smdp: P-control)
-LOW_LEVELS = {"ppo-smdp-mpc": "shared.control.hybrid:HybridLowLevel"}
+LOW_LEVELS = {"ppo-smdp-mpc": "arl.shared.control.hybrid:HybridLowLevel"}
 
 
 def options_for(config: TrainConfig, training: bool = False) -> OptionsConfig:
@@ -170,12 +170,12 @@ def step_durations(infos: dict, rewards: np.ndarray) -> tuple[np.ndarray, np.nda
 
 
 class AsyncCopies:
-    """``vector = "async"``: the env copies in subprocesses (:class:`~shared.runs.async_copies.CopyWorkers`),
+    """``vector = "async"``: the env copies in subprocesses (:class:`~arl.shared.runs.async_copies.CopyWorkers`),
     each collecting its own rollout, with the spaces the agent is built from. Not a lockstep vector env:
     the training loop's ``_collect_async`` hands every copy the frozen policy and gathers their rollouts."""
 
     def __init__(self, config: TrainConfig):
-        from shared.runs.async_copies import CopyWorkers
+        from arl.shared.runs.async_copies import CopyWorkers
 
         probe = make_env(config)   # for the spaces only
         self.single_observation_space, self.single_action_space = probe.observation_space, probe.action_space
@@ -205,7 +205,7 @@ def make_vector_env(config: TrainConfig) -> SerialVectorEnv | AsyncCopies:
 def set_duration_caps(envs: SerialVectorEnv, caps: list[int]) -> None:
     """Cap the next macro-action of copy ``i`` at ``caps[i]`` primitive steps (exact training budgets).
 
-    Sets :attr:`~shared.control.options.OptionsWrapper.duration_cap` in each copy.
+    Sets :attr:`~arl.shared.control.options.OptionsWrapper.duration_cap` in each copy.
     """
     for env, cap in zip(envs.envs, caps):
         env.duration_cap = int(cap)

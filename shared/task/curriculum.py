@@ -1,6 +1,6 @@
 """Curriculum learning (the paper's contribution 3, section VII-A).
 
-Training starts on the easiest level of :data:`shared.task.suites.LEVELS` (open
+Training starts on the easiest level of :data:`arl.shared.task.suites.LEVELS` (open
 reaching) and moves up one level -- a static blocker, obstacles crossing the
 path, three moving obstacles, a wall to go around, an obstacle coming at the
 arm, then every kind mixed -- once the rolling success rate over the last
@@ -13,8 +13,8 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
-from shared.config import Section, require
-from shared.task.suites import LEVELS
+from arl.shared.config import Section, require
+from arl.shared.task.suites import LEVELS
 
 
 @dataclass
@@ -24,7 +24,7 @@ class CurriculumConfig(Section):
     enabled: bool = True
     """Use the curriculum; False trains at the env config's ``difficulty`` throughout."""
     levels: tuple[int, ...] = (0, 1, 2, 3, 4, 5, 6)
-    """Difficulty levels (indices into ``shared.task.suites.LEVELS``), easiest first; the default climbs
+    """Difficulty levels (indices into ``arl.shared.task.suites.LEVELS``), easiest first; the default climbs
     the whole ladder and ends on every scene kind mixed."""
     promote_at: float = 0.6
     """Rolling success rate at which the next level starts."""
@@ -54,7 +54,7 @@ class Curriculum:
 
     @property
     def difficulty(self) -> int:
-        """The current difficulty level (an index into ``shared.task.suites.LEVELS``)."""
+        """The current difficulty level (an index into ``arl.shared.task.suites.LEVELS``)."""
         return self.config.levels[self.stage_index]
 
     @property

@@ -1,6 +1,6 @@
 """The reaching environment, one gymnasium env for every stage.
 
-:class:`ArmReachEnv` composes a stage's :class:`~shared.world.contract.World` (physics)
+:class:`ArmReachEnv` composes a stage's :class:`~arl.shared.world.contract.World` (physics)
 with the stage-independent task: scenarios, the observation of section III-A,
 the reward of eq. (8) and the episode rules. It is registered as
 ``ARL/PlanarArmReach-v0`` (2D, pymunk) and, with stage 2, ``ARL/KukaReach-v0``.
@@ -14,15 +14,14 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from arl.shared.config import Section, require
+from arl.shared.task.observation import build_observation, observation_size
+from arl.shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
+from arl.shared.task.scenario import Scenario
+from arl.shared.task.suites import LEVELS, sample_scenario
+from arl.shared.world.kinematics import clip_speed
+from arl.shared.world.stages import get_stage
 from gymnasium import spaces
-
-from shared.config import Section, require
-from shared.task.observation import build_observation, observation_size
-from shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
-from shared.task.scenario import Scenario
-from shared.task.suites import LEVELS, sample_scenario
-from shared.world.kinematics import clip_speed
-from shared.world.stages import get_stage
 
 REWARD_TERMS = ("r_dist", "r_prog", "r_goal", "r_time", "r_coll", "r_move", "r_expl")
 
@@ -43,10 +42,10 @@ class EnvConfig(Section):
     """Append relative vectors, obstacle velocities and radii to the observation (False: the paper's
     state and the mask only, in which a moving obstacle's velocity and every radius are unobservable)."""
     difficulty: int = 7
-    """Level of the generated scenarios when no suite is given (see ``shared.task.suites.LEVELS``;
+    """Level of the generated scenarios when no suite is given (see ``arl.shared.task.suites.LEVELS``;
     7, ``starter``: open scenes, a static blocker, or one or two obstacles crossing the path)."""
     reward: RewardConfig = field(default_factory=lambda: SHAPED)
-    """Reward weights, eq. (8): ``shared.task.reward.SHAPED`` (returns of order 10); ``PAPER`` holds the
+    """Reward weights, eq. (8): ``arl.shared.task.reward.SHAPED`` (returns of order 10); ``PAPER`` holds the
     paper's, ``TOOLKIT`` the training presets'."""
     world: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for the stage's world (physics settings; stage-specific, checked by the world)."""
@@ -83,7 +82,7 @@ class ArmReachEnv(gym.Env):
     The first ``6d`` values are the paper's state (section III-A). With
     ``extended_obs=False`` the observation stops after the mask (``6d + 3``
     values: 15 in 2D, 21 in 3D); a single such frame holds no obstacle
-    velocity or radius (see :mod:`shared.task.observation`).
+    velocity or radius (see :mod:`arl.shared.task.observation`).
 
     ## Action Space
 
@@ -98,7 +97,7 @@ class ArmReachEnv(gym.Env):
     ## Rewards
 
     Eq. (8): ``r_dist + r_prog + r_goal + r_time + r_coll + r_move + r_expl``
-    (:mod:`shared.task.reward`). ``info`` holds every term under its name.
+    (:mod:`arl.shared.task.reward`). ``info`` holds every term under its name.
     Weights of the presets (``config.reward``; ``d`` goal distance in m):
 
     | term                                  | ``shaped`` (default) | ``toolkit`` | ``paper`` |
@@ -117,7 +116,7 @@ class ArmReachEnv(gym.Env):
     env's suite (``scenarios=[...]``), or generated at ``config.difficulty``
     from the reset seed (default level 7, ``starter``: a third open, a third
     one static blocker on the straight path, a third one or two obstacles
-    timed to cross it; :mod:`shared.task.suites`).
+    timed to cross it; :mod:`arl.shared.task.suites`).
 
     ## Episode End
 
@@ -244,7 +243,7 @@ class ArmReachEnv(gym.Env):
         """Drive the world by joint rates ``qdot`` (rad/s, shape ``(n_joints,)``) in the next :meth:`step` only.
 
         For a whole-arm controller: the world tracks ``qdot`` (clipped to its
-        rate and position limits, :func:`shared.world.contract.limit_joint_rates`)
+        rate and position limits, :func:`arl.shared.world.contract.limit_joint_rates`)
         instead of the end-effector command. The caller still passes ``step``
         the normalised end-effector action that ``qdot`` implies (e.g.
         ``action_from_command(J qdot)``): it is what the reward's ``r_move``

@@ -27,9 +27,8 @@ from __future__ import annotations
 import functools
 
 import numpy as np
-
-from shared.task.scenario import MAX_OBSTACLES
-from shared.world.contract import ObstacleState
+from arl.shared.task.scenario import MAX_OBSTACLES
+from arl.shared.world.contract import ObstacleState
 
 K = MAX_OBSTACLES
 

@@ -25,9 +25,8 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-
-from shared.config import Section, require
-from shared.errors import ToolkitError
+from arl.shared.config import Section, require
+from arl.shared.errors import ToolkitError
 
 
 @dataclass(frozen=True)

@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from shared.errors import ScenarioError, ToolkitError
-from shared.world.stages import get_stage
+from arl.shared.errors import ScenarioError, ToolkitError
+from arl.shared.resources import packaged_suite, packaged_suite_names
+from arl.shared.world.stages import get_stage
 
 #: the observation holds this many obstacle slots (paper: "up to three dynamic obstacles")
 MAX_OBSTACLES = 3
@@ -218,13 +218,29 @@ def parse_suite(raw: Any, source: str = "<suite>") -> list[Scenario]:
     return [parse_scenario(item, source, i) for i, item in enumerate(raw)]
 
 
-def load_suite(path: str | Path) -> list[Scenario]:
-    """Read and validate a suite file; every problem is one :class:`ScenarioError` line."""
+def resolve_suite_path(path: str | Path) -> Path:
+    """``path`` itself when it names a file, else the committed suite of that name (``heldout_2d``).
+
+    So ``arl evaluate --suite heldout_2d`` works wherever the toolkit is installed, and a file of
+    that name in the current folder still wins.
+    """
     path = Path(path)
+    if path.exists():
+        return path
+    packaged = packaged_suite(str(path))
+    return packaged if packaged is not None else path
+
+
+def load_suite(path: str | Path) -> list[Scenario]:
+    """Read and validate a suite file (or a committed suite by name); every problem is one
+    :class:`ScenarioError` line."""
+    path = resolve_suite_path(path)
     try:
         text = path.read_text()
     except OSError as err:
-        raise ScenarioError(f"{path}: cannot read the suite file ({err.strerror})") from None
+        known = ", ".join(packaged_suite_names())
+        raise ScenarioError(f"{path}: cannot read the suite file ({err.strerror}); the committed suites, by "
+                            f"name: {known}") from None
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as err:

@@ -29,7 +29,7 @@ kind                   geometry
 =====================  ==================================================================
 
 A drawn scene is kept only if it passes :func:`rejection_reason`: the
-scenario checks of :func:`shared.task.scenario.parse_scenario` (goal reachable,
+scenario checks of :func:`arl.shared.task.scenario.parse_scenario` (goal reachable,
 everything inside the workspace), the start pose clear of every obstacle, the
 goal clear of every obstacle at the start, no obstacle whose path over the
 episode sweeps through the arm's fixed base (no controller can avoid that),
@@ -47,12 +47,11 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
-
-from shared.errors import ScenarioError, ToolkitError
-from shared.task.scenario import MAX_OBSTACLES, ObstacleSpec, Scenario, parse_scenario
-from shared.world.contract import ObstacleState
-from shared.world.geometry import points_to_segments_distance
-from shared.world.stages import StageSpec, get_stage
+from arl.shared.errors import ScenarioError, ToolkitError
+from arl.shared.task.scenario import MAX_OBSTACLES, ObstacleSpec, Scenario, parse_scenario
+from arl.shared.world.contract import ObstacleState
+from arl.shared.world.geometry import points_to_segments_distance
+from arl.shared.world.stages import StageSpec, get_stage
 
 KINDS: tuple[str, ...] = ("open", "blocker", "wall", "crossing", "three-moving", "collision-course")
 """The scene kinds, in the order :func:`kind_suite` writes them."""
@@ -156,7 +155,7 @@ def _turned(u: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray
 def obstacle_paths(obstacles, low, high, steps: int, dt: float = CONTROL_PERIOD) -> np.ndarray:
     """Centres ``(steps + 1, n, d)`` of constant-velocity obstacles reflecting off the box, at ``k dt``.
 
-    The same motion as :class:`shared.world.obstacles.ObstacleField` (elastic
+    The same motion as :class:`arl.shared.world.obstacles.ObstacleField` (elastic
     reflection keeps the surface inside ``[low, high]``), in closed form: on
     each axis the unreflected coordinate ``x0 + v t`` is folded into
     ``[low + r, high - r]`` with period ``2 (high - low - 2 r)``.

@@ -1,6 +1,6 @@
 """The pictures of ``arl compare``: Fig. 5 (metrics per method) and Figs. 6-9 (learning curves).
 
-Both read the ``results.json`` structure of :mod:`shared.experiments.compare`
+Both read the ``results.json`` structure of :mod:`arl.shared.experiments.compare`
 (methods with labels, interval estimates and run directories), so they know
 nothing of how the comparison ran::
 
@@ -15,8 +15,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from shared.viz import save_figure
+from arl.shared.viz import save_figure
 
 #: paper Figs. 7-9 draw PPO blue, PPO+SMDP green, PPO+SMDP+MPC red; baselines in quieter colours
 COLORS = {"ppo": "tab:blue", "ppo-smdp": "tab:green", "ppo-smdp-mpc": "tab:red", "planner": "tab:brown",
@@ -99,8 +98,7 @@ def plot_compare_curves(results: dict[str, Any], out: str | Path, path: str | Pa
     matplotlib.use("Agg")
     import matplotlib.colors as mcolors
     import matplotlib.pyplot as plt
-
-    from shared.viz.curves import draw_level_changes, read_progress, smooth
+    from arl.shared.viz.curves import draw_level_changes, read_progress, smooth
 
     out = Path(out)
     learned = [k for k, m in results["methods"].items() if m["kind"] == "learned"]

@@ -11,9 +11,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-
-from shared.errors import ToolkitError
-from shared.viz import save_figure
+from arl.shared.errors import ToolkitError
+from arl.shared.viz import save_figure
 
 
 def read_progress(run_dir: str | Path) -> dict[str, np.ndarray]:

@@ -12,7 +12,7 @@
    every decision of the final policy's evaluation episodes, coloured by option;
 4. the histogram of chosen durations in those episodes.
 
-Panels 3-4 come from trajectories recorded by :func:`shared.runs.evaluation.run_episode`
+Panels 3-4 come from trajectories recorded by :func:`arl.shared.runs.evaluation.run_episode`
 (``record=True``); the caller runs the episodes, this module only draws.
 """
 
@@ -21,9 +21,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
-from shared.errors import ToolkitError
-from shared.viz import save_figure
+from arl.shared.errors import ToolkitError
+from arl.shared.viz import save_figure
 
 #: one colour per option index, shared with the replays' waypoint markers
 OPTION_COLOURS = ("tab:blue", "tab:purple")

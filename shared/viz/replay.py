@@ -1,6 +1,6 @@
 """Episode replays: one recorded episode as an animation (GIF, or MP4 through ffmpeg).
 
-A replay is drawn from the trajectory that :class:`shared.runs.evaluation.TrajectoryRecorder`
+A replay is drawn from the trajectory that :class:`arl.shared.runs.evaluation.TrajectoryRecorder`
 records, never from a simulator, so both stages share one renderer. Each frame shows
 
 * the arm, coloured by the layer that acted in that state (:data:`LAYER_COLORS`:
@@ -51,15 +51,14 @@ from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
+from arl.shared.errors import ToolkitError
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, Rectangle
 from PIL import Image, ImageDraw
 
-from shared.errors import ToolkitError
-
-#: arm colour per acting layer (:mod:`shared.control.hybrid` names them); others get FALLBACK_COLORS
+#: arm colour per acting layer (:mod:`arl.shared.control.hybrid` names them); others get FALLBACK_COLORS
 LAYER_COLORS = {"option": "#1f77b4", "mpc-goal": "#2ca02c", "mpc-avoid": "#ff7f0e", "mpc-filter": "#e377c2",
                 "mpc-configuration": "#d62728",
                 "mpc": "#9467bd", "policy": "#17becf", None: "#555555"}

@@ -1,4 +1,4 @@
-"""Pictures of scenes and episode trajectories, with matplotlib (headless); learning curves are in shared.viz.curves."""
+"""Pictures of scenes and episode trajectories, with matplotlib (headless); learning curves are in arl.shared.viz.curves."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from shared.viz import save_figure
-from shared.world.contract import ObstacleState  # noqa: E402
+from arl.shared.viz import save_figure
+from arl.shared.world.contract import ObstacleState  # noqa: E402
 
 
 def _draw_scene(ax, link_points, obstacles: ObstacleState, goal, low, high, alpha=1.0):
@@ -40,9 +39,8 @@ def render_scene(link_points, obstacles: ObstacleState, goal, low, high, size=(4
 
 def _plot_path_by_layer(ax, ee: np.ndarray, layers: list, decisions=None) -> None:
     """The end-effector path, each step coloured by the layer that drove it; dots where an option began."""
+    from arl.shared.viz.replay import FALLBACK_COLORS, LAYER_COLORS
     from matplotlib.collections import LineCollection
-
-    from shared.viz.replay import FALLBACK_COLORS, LAYER_COLORS
 
     colors = dict(LAYER_COLORS)
     for layer in dict.fromkeys(layers):
@@ -61,7 +59,7 @@ def plot_trajectory(trajectory: dict, path: str | Path, title: str = "") -> Path
 
     ``trajectory`` holds ``links`` (T, k, dim), ``ee`` (T, dim), ``obstacles``
     (T, n, dim), ``radii`` (n,), ``goal``, ``low``, ``high`` as recorded by
-    :class:`shared.runs.evaluation.TrajectoryRecorder`. 3D episodes are drawn from above (x, y).
+    :class:`arl.shared.runs.evaluation.TrajectoryRecorder`. 3D episodes are drawn from above (x, y).
     With the recorder's ``layer`` (and ``decision``) the end-effector path is coloured by
     the layer that drove each step, with a dot where each option began.
     """

@@ -9,7 +9,7 @@ obstacle states and distances.
 
 A world is driven by end-effector velocity commands (m/s), one control period
 per :meth:`World.step`; the stage turns them into joint motion (damped least
-squares, :func:`shared.world.kinematics.damped_least_squares`) and runs its physics
+squares, :func:`arl.shared.world.kinematics.damped_least_squares`) and runs its physics
 substeps inside. A whole-arm controller can instead command the joint rates
 themselves (``step(..., joint_rates=qdot)``), and reads what it needs for that
 from the world: joint positions, rates and their limits, the end-effector
@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 if TYPE_CHECKING:
-    from shared.task.scenario import Scenario
+    from arl.shared.task.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ the link's axis closest to ``c`` is
 and the signed distance between the two surfaces is ``|c - p| - r - rho``
 (negative: penetration), with the unit normal ``n = (p - c) / |p - c|`` pointing
 from the obstacle toward the link. These are what a whole-arm avoidance
-constraint needs (:class:`shared.world.contract.LinkDistances`).
+constraint needs (:class:`arl.shared.world.contract.LinkDistances`).
 """
 
 from __future__ import annotations

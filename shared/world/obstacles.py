@@ -10,8 +10,7 @@ obstacles are kinematic.
 from __future__ import annotations
 
 import numpy as np
-
-from shared.world.contract import ObstacleState
+from arl.shared.world.contract import ObstacleState
 
 
 def reflect_in_box(

@@ -1,11 +1,11 @@
 """Registry of simulator stages.
 
-A stage package (``stage1_2d``, later ``stage2_3d``) exposes ``STAGE``, a
+A stage package (``arl.stage1_2d``, later ``arl.stage2_3d``) exposes ``STAGE``, a
 :class:`StageSpec` saying what the shared core needs to know about its arm
 without importing its simulator: the dimension, the joint count and limits,
 the reach used to validate goals, default start and workspace, a forward
 kinematics function for scenario generation, and how to build its
-:class:`~shared.world.contract.World`.
+:class:`~arl.shared.world.contract.World`.
 """
 
 from __future__ import annotations
@@ -15,12 +15,11 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
-
-from shared.errors import ToolkitError
+from arl.shared.errors import ToolkitError
 
 #: stage name -> package that defines ``STAGE``
-STAGE_PACKAGES = {"2d": "stage1_2d", "3d": "stage2_3d"}
-#: stage name -> gymnasium id (registered by ``import shared``)
+STAGE_PACKAGES = {"2d": "arl.stage1_2d", "3d": "arl.stage2_3d"}
+#: stage name -> gymnasium id (registered by ``import arl.shared``)
 ENV_IDS = {"2d": "ARL/PlanarArmReach-v0", "3d": "ARL/KukaReach-v0"}
 
 
@@ -69,11 +68,11 @@ class StageSpec:
     """Generated goals stay this far (m) inside the workspace box (e.g. to keep them off the floor)."""
     elbow_joint: int = 1
     """Index of the joint whose sign picks the elbow side (which way the arm bends), for the
-    configuration option (``shared.control.options.configuration_target``)."""
+    configuration option (``arl.shared.control.options.configuration_target``)."""
     link_radii: Callable[[], Sequence[float]] | None = None
     """Per-segment capsule radii (m), the base segment first and one more, the hand (a ball round the
     end effector), last; computed on demand (3D: measured on the collision meshes). None:
-    ``link_radius`` for every segment. The planner's collision model (``shared.control.planner``)."""
+    ``link_radius`` for every segment. The planner's collision model (``arl.shared.control.planner``)."""
     floor: float | None = None
     """Height (m) of a floor the links other than the base must stay above; None: no floor (2D)."""
 

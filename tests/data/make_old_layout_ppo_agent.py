@@ -8,8 +8,7 @@ It needs the code of that layout: ``git worktree add /tmp/old 826f2e9``, then fr
 import copy
 
 import torch
-
-from shared.rl.ppo import PPOAgent, PPOConfig, ppo_update
+from arl.shared.rl.ppo import PPOAgent, PPOConfig, ppo_update
 
 CFG = PPOConfig(normalize_obs=False, hidden=(8, 8), n_epochs=2, batch_size=16)
 
