@@ -8,7 +8,7 @@ and radius, joint limits, workspace) are defined once, in
 
 from __future__ import annotations
 
-from arl.shared.world.stages import StageSpec
+from arl.shared.world.stages import SceneSizes, StageSpec
 from arl.stage1_2d.kinematics import (
     HOME,
     JOINT_HIGH,
@@ -42,5 +42,11 @@ STAGE = StageSpec(
     env_id="ARL/PlanarArmReach-v0",
     make_world=_make_world,
     link_points=link_points,
+    # the narrow scene family: obstacle radii and speeds, start-to-goal distances (fractions of the reach)
+    scenes=SceneSizes(radius=(0.07, 0.11), speed=(0.08, 0.20),
+                      goal_distance={"open": (0.2, 0.6), "blocker": (0.4, 0.9), "wall": (0.5, 1.0),
+                                     "crossing": (0.4, 0.9), "three-moving": (0.4, 0.9),
+                                     "collision-course": (0.3, 0.8)},
+                      wall="row"),
     link_radius=LINK_RADIUS,
 )

@@ -38,7 +38,7 @@ import numpy as np
 import pymunk
 from arl.shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
 from arl.shared.world.geometry import PosedCapsules, revolute_point_jacobians
-from arl.shared.world.kinematics import damped_least_squares_2xn
+from arl.shared.world.kinematics import damped_least_squares_2xn, rates_within_limits
 from arl.shared.world.obstacles import ObstacleField
 from arl.stage1_2d.kinematics import (
     JOINT_LIMIT,
@@ -103,6 +103,7 @@ class PlanarArmWorld:
         self._rate_limits = np.full(3, cfg.max_joint_rate)
         self._joint_low = np.array([-np.inf, -cfg.joint_limit, -cfg.joint_limit])
         self._joint_high = -self._joint_low
+        self._joint_low_list, self._joint_high_list = self._joint_low.tolist(), self._joint_high.tolist()
         self._dt = cfg.control_period / cfg.substeps
         self.field = ObstacleField(2, np.array(WORKSPACE_LOW), np.array(WORKSPACE_HIGH))
         # link k is moved by joints 0..k: the Jacobians of its two ends need that count
@@ -186,6 +187,12 @@ class PlanarArmWorld:
             ratio = max(map(abs, rate_list)) / cfg.max_joint_rate
             if ratio > 1.0:
                 rate_list = [r / ratio for r in rate_list]
+            if any(not lo <= q + self.control_period * r <= hi
+                   for q, r, lo, hi in zip(self._q, rate_list, self._joint_low_list, self._joint_high_list)):
+                # a joint would pass its limit within the period: the limit-aware solve (rare)
+                rate_list = rates_within_limits(np.array([jx, jy]), np.array([vx, vy]), np.array(self._q),
+                                                self._joint_low, self._joint_high, self._rate_limits,
+                                                cfg.dls_damping, self.control_period).tolist()
             rates = np.array(rate_list)
         self.last_joint_rates = rates
         for motor, rate in zip(self.motors, rate_list):

@@ -36,7 +36,7 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
-from arl.shared.world.stages import StageSpec  # noqa: E402
+from arl.shared.world.stages import SceneSizes, StageSpec  # noqa: E402
 from arl.stage2_3d import kinematics  # noqa: E402
 from arl.stage2_3d.kinematics import FLOOR  # noqa: E402
 from arl.stage2_3d.world import WORKSPACE_HIGH, WORKSPACE_LOW, display_available  # noqa: E402
@@ -83,6 +83,13 @@ STAGE = StageSpec(
     env_id="ARL/KukaReach-v0",
     make_world=_make_world,
     link_points=kinematics.link_points,
+    # the narrow scene family: the KUKA's workspace is smaller and its links thicker (capsule radii
+    # 0.05-0.14 m), so its obstacles are smaller and slower; a wall is a shield before the goal
+    scenes=SceneSizes(radius=(0.06, 0.09), speed=(0.06, 0.15),
+                      goal_distance={"open": (0.2, 0.6), "blocker": (0.35, 0.7), "wall": (0.4, 0.75),
+                                     "crossing": (0.35, 0.7), "three-moving": (0.35, 0.7),
+                                     "collision-course": (0.3, 0.7)},
+                      wall="shield"),
     link_radius=kinematics.link_radius(),
     ee_radius=kinematics.hand_radius(),
     # the GUI only where it can open; gymnasium's check_env tries every declared mode

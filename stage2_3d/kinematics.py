@@ -47,7 +47,6 @@ import os
 import numpy as np
 import pybullet as pb
 import pybullet_data
-from arl.shared.world.kinematics import damped_least_squares, scale_to_limits
 
 URDF = "kuka_iiwa/model.urdf"
 #: PyBullet link index whose frame origin is the end-effector point
@@ -303,49 +302,3 @@ def link_radius() -> float:
 def hand_radius() -> float:
     """How far the hand (link 6, which carries the end-effector point) reaches out from that point (m)."""
     return link_radii()[-1]
-
-
-def rates_within_limits(jacobian: np.ndarray, velocity: np.ndarray, q: np.ndarray,
-                        low: np.ndarray, high: np.ndarray, rate_limits: np.ndarray,
-                        damping: float, period: float) -> np.ndarray:
-    """Joint rates that track ``velocity`` by damped least squares without leaving the joint limits.
-
-    1. ``qdot = J^T (J J^T + lambda^2 I)^-1 v``, scaled by one factor so every
-       ``|qdot_j| <= rate_limits_j`` (the Cartesian direction is kept).
-    2. A joint whose rate would carry it past ``[low, high]`` within one control
-       ``period`` is clamped to the rate that lands exactly on the limit (zero
-       once it is there), and the other joints solve again for what it no longer
-       delivers: ``v - J_clamped qdot_clamped``. Repeat until no joint is pushed
-       out (joint clamping in the spirit of Flacco, De Luca & Khatib 2012, SNS).
-
-    The arm then never presses against the URDF limits (which PyBullet would
-    otherwise enforce, slowly), and near a limit it keeps moving with the
-    joints that are still free.
-    """
-    rates = scale_to_limits(damped_least_squares(jacobian, velocity, damping), rate_limits)
-    # the common case, no limit within reach, checked on floats (seven numbers; numpy's per-call cost
-    # would be most of it)
-    for qj, rj, lo_j, hi_j in zip(q.tolist(), rates.tolist(), low.tolist(), high.tolist()):
-        after = qj + period * rj
-        if after < lo_j or after > hi_j:
-            break
-    else:
-        return rates
-    # allowed rates this period; clipping both ends keeps lo <= hi even for a joint already outside
-    lo = np.clip((low - q) / period, -rate_limits, rate_limits)
-    hi = np.clip((high - q) / period, -rate_limits, rate_limits)
-    outside = (rates < lo) | (rates > hi)
-    clamped = np.zeros(q.shape[0], dtype=bool)
-    for _ in range(q.shape[0]):
-        clamped |= outside
-        rates = np.where(clamped, np.clip(rates, lo, hi), rates)
-        free = ~clamped
-        if not free.any():
-            break
-        residual = velocity - jacobian[:, clamped] @ rates[clamped]
-        rates[free] = scale_to_limits(damped_least_squares(jacobian[:, free], residual, damping),
-                                      rate_limits[free])
-        outside = free & ((rates < lo) | (rates > hi))
-        if not outside.any():
-            break
-    return np.clip(rates, lo, hi)

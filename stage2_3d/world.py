@@ -7,7 +7,7 @@
 * An end-effector velocity command becomes joint rates by damped least squares
   on the 3x7 linear Jacobian of the link-6 frame origin (``calculateJacobian``),
   scaled to the joint-rate limits and clamped at the joint limits
-  (:func:`arl.stage2_3d.kinematics.rates_within_limits`), and is sent as
+  (:func:`arl.shared.world.kinematics.rates_within_limits`), and is sent as
   VELOCITY_CONTROL motor targets held for one control period of
   ``control_period / time_step`` physics substeps (12 by default). With gravity
   on, the velocity motors (300 N m each) hold the arm up. A joint-rate command
@@ -52,6 +52,7 @@ import pybullet as pb
 from arl.shared.errors import ToolkitError
 from arl.shared.world.contract import LinkDistances, ObstacleState, limit_joint_rates
 from arl.shared.world.geometry import PosedCapsules, revolute_point_jacobians
+from arl.shared.world.kinematics import rates_within_limits
 from arl.shared.world.obstacles import ObstacleField
 from arl.stage2_3d.kinematics import (
     EE_LINK,
@@ -63,7 +64,6 @@ from arl.stage2_3d.kinematics import (
     connect,
     link_capsules,
     load_arm,
-    rates_within_limits,
     read_joint_limits,
 )
 

@@ -1,8 +1,8 @@
 """The env step reproduces recorded episodes: what a user sees does not change when the step gets faster.
 
 ``tests/data/reference_steps_2d.npz`` and ``_3d.npz`` hold short episodes
-recorded with the step as it was before issue 13's optimisation (commit
-d2ef4a5): per stage, a few scenarios with moving obstacles (bouncing off the
+recorded with the step as it was before its optimisation (commit
+d2ef4a5; the 2D ones again when its end-effector commands became joint-limit aware): per stage, a few scenarios with moving obstacles (bouncing off the
 workspace walls, crossing the arm, a generated level-3 scene), driven by the
 greedy controller, by seeded random actions and by random joint-rate
 commands, ~100 control steps each, under explicit :class:`EnvConfig` values
@@ -20,7 +20,9 @@ The test replays the recorded actions (and joint-rate commands) and compares:
   (behind ``np.linalg.norm`` and ``@``) fuses multiply-adds where plain float
   arithmetic does not; so the joints drift by ~1e-15 from the first step on;
 * observations (float32) to one float32 rounding step: a float64 value that
-  moved by 1e-15 can round to the neighbouring float32.
+  moved by 1e-15 can round to the neighbouring float32. The recorded extended
+  layout is a prefix of today's (the joint configuration and the time left
+  come after it).
 
 Re-record only when the numbers are meant to change:
 ``python tests/test_env_reference.py --record``.
@@ -211,7 +213,10 @@ def test_optimised_step_reproduces_the_recorded_episodes(stage):
         for key in FLOAT_FIELDS:
             np.testing.assert_allclose(new[key], ref[f"{name}/{key}"], rtol=0, atol=1e-9,
                                        err_msg=f"{stage} {name}: {key}")
-        assert _one_float32_step(new["obs"], ref[f"{name}/obs"]), f"{stage} {name}: observations"
+        # the recorded layout is a prefix of today's extended one (the joint configuration and the time left
+        # were appended after it: tests/test_env.py checks them)
+        recorded = ref[f"{name}/obs"]
+        assert _one_float32_step(new["obs"][:, :recorded.shape[1]], recorded), f"{stage} {name}: observations"
 
 
 def test_reference_episodes_see_what_they_should():
@@ -219,7 +224,9 @@ def test_reference_episodes_see_what_they_should():
     for stage in ("2d", "3d"):
         ref, names = _load(stage)
         assert any(ref[f"{n}/collision"].any() for n in names), stage
-        assert {ref[f"{n}/obs"].shape[1] for n in names} == {6 * int(stage[0]) + 3, 13 * int(stage[0]) + 6}
+        paper, extended_before = 6 * int(stage[0]) + 3, 13 * int(stage[0]) + 6
+        widths = {ref[f"{n}/obs"].shape[1] for n in names}
+        assert paper in widths and len(widths) == 2 and max(widths) >= extended_before
         assert sum(ref[f"{n}/action"].shape[0] for n in names) >= 4 * STEPS
 
 

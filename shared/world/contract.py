@@ -25,12 +25,9 @@ like its formula, the first-order Taylor expansion of ``d`` in ``q``:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, runtime_checkable
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from arl.shared.task.scenario import Scenario
 
 
 @dataclass(frozen=True)
@@ -101,6 +98,28 @@ def limit_joint_rates(joint_rates: np.ndarray, q: np.ndarray, low: np.ndarray, h
     return np.clip(rates, lo, hi)
 
 
+class ObstacleStart(Protocol):
+    """One obstacle as a world is handed it at reset: centre (m), radius (m), velocity (m/s)."""
+
+    position: Sequence[float]
+    radius: float
+    velocity: Sequence[float]
+
+
+class Scene(Protocol):
+    """What a world needs to set itself up: the start pose, the goal, the box and the obstacles.
+
+    The task's scenarios (:class:`arl.shared.task.scenario.Scenario`, with every default resolved)
+    are such scenes; the world knows nothing else about the task.
+    """
+
+    start_joints: Sequence[float]
+    goal: Sequence[float]
+    workspace_low: Sequence[float]
+    workspace_high: Sequence[float]
+    obstacles: Sequence[ObstacleStart]
+
+
 @runtime_checkable
 class World(Protocol):
     """A simulated arm among moving obstacles, commanded in end-effector velocity or in joint rates."""
@@ -112,7 +131,7 @@ class World(Protocol):
     #: seconds simulated by one :meth:`step`
     control_period: float
 
-    def reset(self, scenario: Scenario) -> None:
+    def reset(self, scenario: Scene) -> None:
         """Place the arm at ``scenario.start_joints`` and the obstacles at their start."""
 
     def step(self, ee_velocity_command: np.ndarray, joint_rates: np.ndarray | None = None) -> None:
