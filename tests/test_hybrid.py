@@ -165,7 +165,7 @@ def test_a_wall_stops_the_mpc_alone_and_one_change_of_configuration_gets_the_hyb
     from arl.shared.control.hybrid import MPC_CONFIGURATION
     from arl.shared.task.suites import kind_suite
 
-    scenario = kind_suite("2d", ["wall"], 1, seed=0)[0]
+    scenario = kind_suite("2d", ["wall"], 1, seed=0, distribution="narrow")[0]
     alone, _ = run_episode(ArmReachEnv("2d"), MPCBaselineController(2), scenario)
     assert not alone["success"] and not alone["collided"]
     low = HybridLowLevel()

@@ -30,7 +30,7 @@ def _run(env, controller, scenario, max_steps=None):
 
 
 def test_planner_goes_round_a_wall_of_static_obstacles_where_greedy_stops():
-    scenario = kind_suite("2d", ["wall"], 1, seed=0)[0]
+    scenario = kind_suite("2d", ["wall"], 1, seed=0, distribution="narrow")[0]
     env = ArmReachEnv("2d")
     greedy_success, greedy_collided, _ = _run(env, make_controller("greedy", 2), scenario)
     assert not greedy_success and greedy_collided  # the straight line runs into the wall
@@ -43,7 +43,7 @@ def test_planner_goes_round_a_wall_of_static_obstacles_where_greedy_stops():
 
 
 def test_planner_finds_a_collision_free_path_in_3d_that_ends_on_the_goal():
-    scenario = kind_suite("3d", ["wall"], 1, seed=0)[0]
+    scenario = kind_suite("3d", ["wall"], 1, seed=0, distribution="narrow")[0]
     env = ArmReachEnv("3d")
     env.reset(seed=scenario.seed, options={"scenario": scenario})
     planner = PlannerController(3, seed=0, config=PlannerConfig(time_limit=5.0))
@@ -67,7 +67,7 @@ def test_planner_finds_a_collision_free_path_in_3d_that_ends_on_the_goal():
 
 def test_no_path_in_time_is_a_counted_failure_and_the_mpc_holds_the_arm_clear():
     # an obstacle aimed at the resting arm: holding still would be hit, so "clear" needs the MPC
-    scenario = kind_suite("2d", ["collision-course"], 1, seed=0)[0]
+    scenario = kind_suite("2d", ["collision-course"], 1, seed=0, distribution="narrow")[0]
     env = ArmReachEnv("2d")
     planner = PlannerController(2, seed=0, config=PlannerConfig(time_limit=1e-6, retry_every=5))
     success, collided, layers = _run(env, planner, scenario, max_steps=80)
@@ -82,7 +82,7 @@ def test_no_path_in_time_is_a_counted_failure_and_the_mpc_holds_the_arm_clear():
 def test_planning_time_per_call_is_reported_in_the_evaluation_summary():
     from arl.shared.runs.evaluation import evaluate
 
-    scenario = kind_suite("2d", ["blocker"], 1, seed=1)[0]
+    scenario = kind_suite("2d", ["blocker"], 1, seed=1, distribution="narrow")[0]
     planner = PlannerController(2, seed=0, config=PlannerConfig(replan_every=20))
     summary = evaluate(planner, [scenario], stage="2d")["summary"]
     assert summary["planning_calls"] == len(planner.planning_ms) >= 1

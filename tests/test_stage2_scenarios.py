@@ -6,9 +6,10 @@ import pytest
 from arl.shared.errors import ScenarioError
 from arl.shared.runs.registry import make_controller
 from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.feasibility import START_CLEARANCE
 from arl.shared.task.observation import observation_labels, observation_size, unpack_observation
 from arl.shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from arl.shared.task.suites import START_CLEARANCE, default_suite, generate_suite
+from arl.shared.task.suites import default_suite, generate_suite
 from arl.shared.world.stages import get_stage
 from arl.stage2_3d import kinematics
 from gymnasium.utils.env_checker import check_env
@@ -53,8 +54,8 @@ def test_observation_is_the_paper_state_in_3_vectors_then_the_mask():
     env = ArmReachEnv("3d")
     scenario = Scenario("o", "3d", (0.5, 0.2, 0.5), obstacles=(ObstacleSpec((0.3, -0.5, 0.4), 0.08, (0.1, 0.0, 0.0)),))
     obs, info = env.reset(seed=0, options={"scenario": scenario})
-    assert obs.shape == (observation_size(3, extended=True),) == (45,)  # the default: the extended layout
-    assert len(observation_labels(3)) == 21 and len(observation_labels(3, extended=True)) == 45
+    assert obs.shape == (observation_size(3, extended=True, n_joints=7),) == (60,)  # the default: the extended layout
+    assert len(observation_labels(3)) == 21 and len(observation_labels(3, extended=True, n_joints=7)) == 60
     parts = unpack_observation(obs, 3)
     np.testing.assert_allclose(parts["ee"], env.world.ee_position, atol=1e-6)
     np.testing.assert_allclose(parts["goal"], [0.5, 0.2, 0.5], atol=1e-6)

@@ -8,23 +8,20 @@ import numpy as np
 import pytest
 from arl.shared.runs.config import TrainConfig, make_preset
 from arl.shared.runs.evaluation import evaluate
+from arl.shared.runs.hooks import validation_suite
 from arl.shared.runs.registry import make_controller
-from arl.shared.runs.training import validation_suite
 from arl.shared.task.curriculum import CurriculumConfig
 from arl.shared.task.env import EnvConfig
-from arl.shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from arl.shared.task.suites import (
-    KINDS,
-    LEVELS,
+from arl.shared.task.feasibility import (
     REACTION_TIME,
     START_CLEARANCE,
     base_segment,
-    generate_suite,
-    kind_suite,
     obstacle_paths,
     rejection_reason,
     resting_hit_time,
 )
+from arl.shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
+from arl.shared.task.suites import KINDS, LEVELS, generate_suite, kind_suite
 from arl.shared.world.geometry import points_to_segments_distance
 from arl.shared.world.stages import get_stage
 
@@ -76,7 +73,7 @@ def test_each_kind_has_its_geometry(drawn):
             assert all(moving)
         if s.group in ("crossing", "three-moving"):
             # every obstacle's path crosses the straight line to the goal within the episode
-            paths = obstacle_paths(s.obstacles, spec.workspace_low, spec.workspace_high, s.max_steps)
+            paths = obstacle_paths(s.obstacles, spec.workspace_low, spec.workspace_high, s.max_steps, spec.control_period)
             for k, o in enumerate(s.obstacles):
                 gaps = points_to_segments_distance(paths[:, k], np.asarray(start)[None], np.asarray(s.goal)[None])
                 assert gaps.min() < o.radius, s.name
@@ -93,7 +90,7 @@ def test_obstacles_start_clear_of_the_arm_and_never_sweep_its_base(drawn):
         _, info = env.reset(options={"scenario": s})
         assert not info["collision"]
         assert info["clearance"] >= START_CLEARANCE - 1e-9 or not s.obstacles
-        paths = obstacle_paths(s.obstacles, spec.workspace_low, spec.workspace_high, s.max_steps)
+        paths = obstacle_paths(s.obstacles, spec.workspace_low, spec.workspace_high, s.max_steps, spec.control_period)
         for k, o in enumerate(s.obstacles):
             assert points_to_segments_distance(paths[:, k], a[None], b[None]).min() > o.radius + base_radius
         hit = resting_hit_time(s)
@@ -139,7 +136,8 @@ def test_collision_course_scenes_hit_the_resting_arm_under_hold(stage):
     assert [e["collided"] for e in results["episodes"]] == [True] * 3
     for s, e in zip(suite, results["episodes"]):
         assert REACTION_TIME <= resting_hit_time(s) <= 4.0
-        assert e["steps"] * 0.05 == pytest.approx(resting_hit_time(s), abs=0.2)  # when the generator says
+        # when the generator says; a held 3D arm sags a little under gravity in stretched poses
+        assert e["steps"] * 0.05 == pytest.approx(resting_hit_time(s), abs=0.3)
 
 
 def test_the_ladder_starts_open_and_the_default_curriculum_reaches_every_kind():

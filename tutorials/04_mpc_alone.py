@@ -124,7 +124,7 @@ def main(argv=None):
     print("                   around that point only; the links follow damped least squares (shared/control/mpc.py)")
 
     env = ArmReachEnv("2d")
-    course = kind_suite("2d", ["collision-course"], per_kind=1, seed=2)[0]
+    course = kind_suite("2d", ["collision-course"], per_kind=1, seed=2, distribution="narrow")[0]
     print(f"\nStep 2. Scene {course.name}: the arm starts at rest and a disc flies at one of its links.")
     pictures = {}
     for name, cfg in (("point", point_cfg), ("arm", arm_cfg)):
@@ -148,7 +148,7 @@ def main(argv=None):
     print("  in its model. The arm model has a constraint for that link and moves it out of the way.")
 
     per_kind = 3 if args.quick else 10
-    suite = kind_suite("2d", KINDS, per_kind=per_kind, seed=0, max_steps=300)
+    suite = kind_suite("2d", KINDS, per_kind=per_kind, seed=0, max_steps=300, distribution="narrow")
     print(f"\nStep 3. Greedy vs point vs arm on {len(suite)} scenes ({per_kind} per kind: {', '.join(KINDS)}).")
     results, controllers = {}, {}
     for name, make in (("greedy", lambda: make_controller("greedy", 2)),

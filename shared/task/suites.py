@@ -2,22 +2,33 @@
 
 The paper randomises obstacle positions and sizes every episode and raises the
 difficulty with a curriculum (sections III-A and VII-A). This module draws the
-scenes. Every scene is built in the frame of the straight end-effector path
-from the start ``s`` to the goal ``g`` (direction ``u = (g - s) / |g - s|``,
-length ``L``), because that path is what a controller without planning follows.
-The **kinds** (:data:`KINDS`), each named after what makes it hard:
+scenes, in two families:
+
+``wide`` (the task as defined: what the registered envs and the ``standard`` preset train on)
+    the start pose uniform within the joint limits (either elbow side, any base
+    angle), the goal uniform in the reachable annulus (2D) or shell (3D) around
+    the base, independent of the start; obstacle radii 0.05-0.12 m and speeds
+    up to 0.3 m/s on every stage.
+``narrow`` (the first family, kept as curriculum levels and for the ``paper`` preset)
+    the start pose within 0.3 rad per joint of the stage's home pose, the goal
+    a kind-dependent distance from the start's end effector, the stage's own
+    obstacle sizes (:class:`arl.shared.world.stages.SceneSizes`).
+
+Every scene is built in the frame of the straight end-effector path from the
+start ``s`` to the goal ``g`` (direction ``u = (g - s) / |g - s|``, length
+``L``), because that path is what a controller without planning follows. The
+**kinds** (:data:`KINDS`), each named after what makes it hard:
 
 =====================  ==================================================================
 kind                   geometry
 =====================  ==================================================================
-``open``               no obstacle; goal 0.2-0.6 reach from the start
+``open``               no obstacle
 ``blocker``            one static obstacle centred on the straight path (40-65 % along it)
-``wall``               three static obstacles across the path with a way round. 2D:
-                       adjacent/overlapping discs (spacing 1.7-2 r) in a straight row
-                       across the path, 50-70 % along it. 3D: overlapping spheres
-                       (spacing 1.3-1.6 r) in a triangle across the path just before
-                       the goal, a concave shield: the straight path runs into the
-                       dimple where the three meet
+``wall``               three static obstacles across the path with a way round, laid as the
+                       stage says (``SceneSizes.wall``): a "row" of adjacent/overlapping discs
+                       (spacing 1.7-2 r) across the path 50-70 % along it, or a "shield", a
+                       triangle of overlapping spheres (spacing 1.3-1.6 r) across the path just
+                       before the goal, whose dimple the straight path runs into
 ``crossing``           one or two moving obstacles, each timed to cross the straight path
                        when the end effector would pass there (``NOMINAL_EE_SPEED``)
 ``three-moving``       three moving obstacles, timed to cross the path one after another
@@ -25,60 +36,70 @@ kind                   geometry
 ``collision-course``   one moving obstacle aimed at a link of the resting start pose (not
                        the end effector) from 0.2-0.5 m away on the goal's side, moving
                        within 40 deg of ``-u``: it hits the arm 1-4 s in if the arm holds
-                       still, and sooner if the arm reaches straight for the goal
+                       still, and sooner if the arm reaches straight for the goal; in the
+                       wide family under a short time limit (100-200 control steps)
 =====================  ==================================================================
 
-A drawn scene is kept only if it passes :func:`rejection_reason`: the
-scenario checks of :func:`arl.shared.task.scenario.parse_scenario` (goal reachable,
-everything inside the workspace), the start pose clear of every obstacle, the
-goal clear of every obstacle at the start, no obstacle whose path over the
-episode sweeps through the arm's fixed base (no controller can avoid that),
-and no goal that obstacles cover from the earliest moment the end effector
-could arrive until the episode ends. Otherwise the scene is drawn again.
+A drawn scene is kept only if it passes
+:func:`arl.shared.task.feasibility.rejection_reason` (no task decided before
+it starts, none no controller could solve); otherwise it is drawn again.
 
-:data:`LEVELS` is the difficulty ladder the curriculum climbs, one kind per
-level and then all of them mixed (plus ``starter``, the registered envs' default mix); :func:`generate_suite` draws a reproducible
-suite from one level and :func:`kind_suite` one of given kinds.
+:data:`LEVELS` is the difficulty ladder the curriculum climbs; :func:`generate_suite`
+draws a reproducible suite from one level and :func:`kind_suite` one of given kinds.
 """
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
-from arl.shared.errors import ScenarioError, ToolkitError
-from arl.shared.task.scenario import MAX_OBSTACLES, ObstacleSpec, Scenario, parse_scenario
-from arl.shared.world.contract import ObstacleState
-from arl.shared.world.geometry import points_to_segments_distance
+from arl.shared.errors import ToolkitError
+from arl.shared.task.feasibility import (
+    GOAL_CLEARANCE,
+    base_segment,
+    rejection_reason,
+    resting_hit_time,
+)
+from arl.shared.task.scenario import MAX_OBSTACLES, ObstacleSpec, Scenario
 from arl.shared.world.stages import StageSpec, get_stage
 
 KINDS: tuple[str, ...] = ("open", "blocker", "wall", "crossing", "three-moving", "collision-course")
 """The scene kinds, in the order :func:`kind_suite` writes them."""
+DISTRIBUTIONS: tuple[str, ...] = ("wide", "narrow")
+"""The scene families (module docstring)."""
 
-#: seconds per control step of both worlds (their ``control_period`` default): obstacle paths are sampled at it
-CONTROL_PERIOD = 0.05
 #: speed (m/s) at which a straight-line controller makes progress (speed limit 0.5, less while it
 #: accelerates and tracks): moving obstacles are timed against it
 NOMINAL_EE_SPEED = 0.4
-#: obstacles start at least this far (m) from the surface of the start pose
-START_CLEARANCE = 0.05
-#: and none touches the arm held at its start pose sooner than this (s): time to get out of the way
-REACTION_TIME = 1.0
-#: obstacle centres start at least ``radius +`` this far (m) from the goal
-GOAL_CLEARANCE = 0.10
-#: an obstacle coming this close (m) to the fixed base's surface counts as sweeping through it
-BASE_MARGIN = 0.02
+#: the wide family's obstacle radii (m) and moving obstacles' speeds (m/s), the same on every stage
+WIDE_RADIUS = (0.05, 0.12)
+WIDE_SPEED = (0.05, 0.30)
+#: the wide family keeps this far (rad) inside a joint's limits, and draws an unlimited joint in [-pi, pi)
+JOINT_MARGIN = 0.05
+#: the wide family's shortest straight path (m) of a scene with obstacles (something has to fit between)
+MIN_OBSTACLE_PATH = 0.35
+#: and of an open scene (a goal already reached is no task)
+MIN_OPEN_PATH = 0.15
+#: the wide family's collision courses run for this many control steps (short: dodge, then reach) ...
+COURSE_STEPS = (100, 200)
+#: ... and the straight path must take at most this share of them at ``NOMINAL_EE_SPEED``
+COURSE_PATH_SHARE = 0.6
+#: a collision-course obstacle touches the resting arm within this many seconds
+COURSE_HIT_BY = 4.0
+#: draws of a whole scene (start pose, goal, obstacles) before a kind gives up
+MAX_ATTEMPTS = 500
 
 
 @dataclass(frozen=True)
 class Level:
-    """One difficulty level of the generated tasks: the scene kinds it draws, in equal shares."""
+    """One difficulty level of the generated tasks: the scene kinds it draws, in equal shares, and the family."""
 
     name: str
     """Name of the level (its scenarios are named after their kind)."""
     kinds: tuple[str, ...]
     """Scene kinds (members of :data:`KINDS`) drawn at this level."""
+    distribution: str = "narrow"
+    """The scene family, "wide" or "narrow" (module docstring)."""
 
 
 LEVELS: tuple[Level, ...] = (
@@ -90,48 +111,34 @@ LEVELS: tuple[Level, ...] = (
     Level("collision-course", ("collision-course",)),
     Level("mixed", KINDS),
     Level("starter", ("open", "blocker", "crossing")),
+    Level("wide-open", ("open",), "wide"),
+    Level("wide-starter", ("open", "blocker", "crossing"), "wide"),
+    Level("wide-mixed", KINDS, "wide"),
 )
-"""The ladder (0-6): open reaching, then one hard case per level (reactive ones first, then the static
-wall that needs planning and the obstacle coming at the arm), then every kind mixed. Level 7,
-``starter``, is off the ladder: the registered envs' default (``EnvConfig.difficulty``), a third of
-its scenes open, the rest one static blocker or one or two crossing obstacles -- what a standard PPO
-learns from without a curriculum (``benchmarks/bench_sb3_defaults.py``)."""
+"""Levels 0-7 are the narrow family: open reaching, one hard case per level (reactive ones first,
+then the static wall that needs planning and the obstacle coming at the arm), every kind mixed (6),
+and ``starter`` (7: a third open, the rest one static blocker or one or two crossing obstacles).
+Levels 8-10 are the wide family: open reaching, the starter mix (the registered envs' default,
+``EnvConfig.difficulty``: what a standard PPO learns from without a curriculum) and every kind mixed."""
 
 
-@dataclass(frozen=True)
-class KindSizes:
-    """A stage's obstacle sizes and speeds, and the start-to-goal distances of each kind."""
-
-    radius: tuple[float, float]
-    """Range of obstacle radii (m)."""
-    speed: tuple[float, float]
-    """Range of moving obstacles' speeds (m/s)."""
-    goal_distance: dict[str, tuple[float, float]]
-    """Kind -> range of the start-to-goal distance as a fraction of the arm's reach."""
-
-
-SIZES = {
-    "2d": KindSizes(radius=(0.07, 0.11), speed=(0.08, 0.20),
-                    goal_distance={"open": (0.2, 0.6), "blocker": (0.4, 0.9), "wall": (0.5, 1.0),
-                                   "crossing": (0.4, 0.9), "three-moving": (0.4, 0.9),
-                                   "collision-course": (0.3, 0.8)}),
-    # the KUKA's workspace is smaller and its links thicker (capsule radii 0.05-0.14 m)
-    "3d": KindSizes(radius=(0.06, 0.09), speed=(0.06, 0.15),
-                    goal_distance={"open": (0.2, 0.6), "blocker": (0.35, 0.7), "wall": (0.4, 0.75),
-                                   "crossing": (0.35, 0.7), "three-moving": (0.35, 0.7),
-                                   "collision-course": (0.3, 0.7)}),
-}
-
-
-def level(index: int) -> Level:
+def level(index: int | str) -> Level:
+    """A level by index or by name."""
+    if isinstance(index, str):
+        for lvl in LEVELS:
+            if lvl.name == index:
+                return lvl
+        raise ToolkitError(f"unknown level {index!r}; known: {', '.join(lvl.name for lvl in LEVELS)}")
     if not 0 <= index < len(LEVELS):
         raise ToolkitError(f"difficulty must be 0..{len(LEVELS) - 1}, got {index}")
     return LEVELS[index]
 
 
-def _check_kind(kind: str) -> None:
+def _check(kind: str, distribution: str) -> None:
     if kind not in KINDS:
         raise ToolkitError(f"unknown scene kind {kind!r}; known: {', '.join(KINDS)}")
+    if distribution not in DISTRIBUTIONS:
+        raise ToolkitError(f"unknown scene family {distribution!r}; known: {', '.join(DISTRIBUTIONS)}")
 
 
 # -- geometry helpers ------------------------------------------------------------------------
@@ -152,131 +159,63 @@ def _turned(u: np.ndarray, angle: float, rng: np.random.Generator) -> np.ndarray
     return np.cos(angle) * u + np.sin(angle) * _perpendicular(u, rng)
 
 
-def obstacle_paths(obstacles, low, high, steps: int, dt: float = CONTROL_PERIOD) -> np.ndarray:
-    """Centres ``(steps + 1, n, d)`` of constant-velocity obstacles reflecting off the box, at ``k dt``.
-
-    The same motion as :class:`arl.shared.world.obstacles.ObstacleField` (elastic
-    reflection keeps the surface inside ``[low, high]``), in closed form: on
-    each axis the unreflected coordinate ``x0 + v t`` is folded into
-    ``[low + r, high - r]`` with period ``2 (high - low - 2 r)``.
-    """
-    if not obstacles:
-        return np.zeros((steps + 1, 0, len(low)))
-    p = np.array([o.position for o in obstacles], dtype=float)
-    v = np.array([o.velocity for o in obstacles], dtype=float)
-    r = np.array([o.radius for o in obstacles], dtype=float)[:, None]
-    lo, hi = np.asarray(low, dtype=float) + r, np.asarray(high, dtype=float) - r
-    width = np.maximum(hi - lo, 1e-9)
-    t = (np.arange(steps + 1) * dt)[:, None, None]
-    y = np.mod(p + v * t - lo, 2.0 * width)
-    return lo + np.where(y > width, 2.0 * width - y, y)
+def _floats(v) -> tuple[float, ...]:
+    return tuple(float(x) for x in v)
 
 
-def base_segment(spec: StageSpec) -> tuple[np.ndarray, np.ndarray, float]:
-    """The arm's fixed base as a segment ``a b`` and a radius (m): what no joint can move away.
-
-    From the base origin (the first link point) to ``spec.base`` (2D: the same
-    point, the first joint; 3D: the shoulder, which joint 1 turns about its own
-    axis), thickened by the stage's link radius (3D: the base's capsule, the thickest).
-    """
-    a = np.asarray(spec.link_points(np.asarray(spec.default_start_joints)), dtype=float)[0]
-    return a, np.asarray(spec.base, dtype=float), float(spec.link_radius)
+# -- start pose and goal of each family -------------------------------------------------------
+def _narrow_start(spec: StageSpec, rng: np.random.Generator) -> np.ndarray:
+    q0 = np.asarray(spec.default_start_joints) + rng.uniform(-0.3, 0.3, size=spec.n_joints)
+    return np.clip(q0, np.asarray(spec.joint_low) + 0.1, np.asarray(spec.joint_high) - 0.1)
 
 
-class _ArmProbe:
-    """One world of the stage, kept per process, that measures the arm at a pose against given obstacles.
-
-    Exact link surfaces (the world's own capsules, :meth:`World.link_distances`),
-    not a bound: the 3D links are 0.05-0.14 m thick, and one radius for all of
-    them would keep every obstacle off the short straight paths.
-    """
-
-    _worlds: dict[tuple[str, int], object] = {}
-
-    @classmethod
-    def distances(cls, stage: str, start_joints, centres: np.ndarray, radii: np.ndarray) -> np.ndarray:
-        """Surface distance (m) from the arm at ``start_joints`` to each ball: shape ``(n,)``."""
-        key = (stage, os.getpid())
-        if key not in cls._worlds:
-            cls._worlds[key] = get_stage(stage).make_world()
-        world = cls._worlds[key]
-        world.reset(Scenario("probe", stage, goal=tuple(np.asarray(get_stage(stage).base, dtype=float)),
-                             start_joints=tuple(start_joints)))
-        rows = world.link_distances(ObstacleState(centres, np.zeros_like(centres), radii))
-        out = np.full(radii.shape[0], np.inf)
-        keep = rows.obstacle >= 0  # the floor rows (3D) are not obstacles
-        np.minimum.at(out, rows.obstacle[keep], rows.distance[keep])
-        return out
+def _wide_start(spec: StageSpec, rng: np.random.Generator) -> np.ndarray:
+    """Uniform within the joint limits (``JOINT_MARGIN`` inside them; an unlimited joint in [-pi, pi))."""
+    low = np.asarray(spec.joint_low, dtype=float)
+    high = np.asarray(spec.joint_high, dtype=float)
+    low = np.where(np.isfinite(low), low + JOINT_MARGIN, -np.pi)
+    high = np.where(np.isfinite(high), high - JOINT_MARGIN, np.pi)
+    return rng.uniform(low, high)
 
 
-def resting_hit_time(scenario: Scenario) -> float | None:
-    """Seconds until an obstacle first touches the arm held at its start pose, or None if none does."""
-    s = scenario.resolved()
-    if not s.obstacles:
-        return None
-    paths = obstacle_paths(s.obstacles, s.workspace_low, s.workspace_high, s.max_steps)   # (T+1, n, d)
-    radii = np.tile([o.radius for o in s.obstacles], paths.shape[0])
-    gaps = _ArmProbe.distances(s.stage, s.start_joints, paths.reshape(-1, paths.shape[2]), radii)
-    touching = np.flatnonzero(gaps <= 0.0)
-    return None if touching.size == 0 else float(touching[0] // len(s.obstacles)) * CONTROL_PERIOD
+def _inside_box(spec: StageSpec, goal: np.ndarray) -> bool:
+    m = spec.goal_margin
+    return bool(np.all(goal > np.asarray(spec.workspace_low) + m) and np.all(goal < np.asarray(spec.workspace_high) - m))
 
 
-def rejection_reason(scenario: Scenario, delta_goal: float = 0.05) -> str | None:
-    """Why a generated scene cannot be used (a short sentence), or None if it can.
+def _narrow_goal(spec: StageSpec, start_ee: np.ndarray, kind: str, rng) -> np.ndarray | None:
+    """A goal a kind-dependent distance from the start, well inside the reachable region."""
+    base = np.asarray(spec.base)
+    r_min, r_max = spec.reachable_radii
+    for _ in range(50):
+        goal = start_ee + _unit(rng.normal(size=spec.dim)) * rng.uniform(*spec.scenes.goal_distance[kind]) * spec.reach
+        if r_min < np.linalg.norm(goal - base) < r_max and _inside_box(spec, goal):
+            return goal
+    return None
 
-    Checks, in order: the scenario checks of :func:`parse_scenario`; the start
-    pose's link surfaces clear of every obstacle by ``START_CLEARANCE``, and
-    no obstacle reaching the arm held there within ``REACTION_TIME``; every
-    obstacle centre at least ``radius + GOAL_CLEARANCE`` from the goal; no
-    obstacle path over the episode (``max_steps`` control steps) within
-    ``BASE_MARGIN`` of the fixed base (:func:`base_segment`); and the goal not
-    covered by an obstacle at every step from the earliest arrival (``|g -
-    ee_0|`` at 0.5 m/s) to the end. Covered means no point within
-    ``delta_goal`` of the goal keeps the end effector's own radius clear of the obstacle.
-    """
-    try:
-        parse_scenario(scenario.to_dict(), "generated")
-    except ScenarioError as err:
-        return str(err)
-    spec = get_stage(scenario.stage)
-    s = scenario.resolved()
-    if not s.obstacles:
-        return None
-    goal = np.asarray(s.goal, dtype=float)
-    centres = np.array([o.position for o in s.obstacles], dtype=float)
-    radii = np.array([o.radius for o in s.obstacles], dtype=float)
-    gaps = _ArmProbe.distances(s.stage, s.start_joints, centres, radii)
-    if gaps.min() < START_CLEARANCE:
-        return f"obstacle {int(gaps.argmin())} starts {gaps.min():.3f} m from the arm"
-    hit = resting_hit_time(s)
-    if hit is not None and hit < REACTION_TIME:
-        return f"an obstacle hits the resting arm after {hit:.2f} s, too soon to get out of the way"
-    goal_gap = np.linalg.norm(centres - goal, axis=1) - radii
-    if goal_gap.min() < GOAL_CLEARANCE:
-        return f"obstacle {int(goal_gap.argmin())} starts {goal_gap.min():.3f} m from the goal"
-    paths = obstacle_paths(s.obstacles, s.workspace_low, s.workspace_high, s.max_steps)   # (T+1, n, d)
-    a, b, base_radius = base_segment(spec)
-    to_base = points_to_segments_distance(paths.reshape(-1, spec.dim), a[None], b[None]).reshape(paths.shape[:2])
-    hit = to_base - radii[None, :] - base_radius < BASE_MARGIN
-    if hit.any():
-        step, k = np.argwhere(hit)[0]
-        return f"obstacle {k}'s path sweeps through the arm's fixed base at t = {step * CONTROL_PERIOD:.2f} s"
-    ee = np.asarray(spec.link_points(np.asarray(s.start_joints)), dtype=float)[-1]
-    ee_radius = spec.ee_radius if spec.ee_radius is not None else spec.link_radius
-    first = int(np.linalg.norm(goal - ee) / 0.5 / CONTROL_PERIOD)
-    covered = (np.linalg.norm(paths[first:] - goal, axis=2) <= radii[None, :] + ee_radius - delta_goal).any(axis=1)
-    if covered.size and covered.all():
-        return "obstacles cover the goal from the earliest arrival to the end of the episode"
+
+def _wide_goal(spec: StageSpec, rng) -> np.ndarray | None:
+    """A goal uniform in the reachable annulus / shell (volume element r^(d-1) dr), inside the box."""
+    base = np.asarray(spec.base)
+    r_min, r_max = spec.reachable_radii
+    d = spec.dim
+    for _ in range(50):
+        r = (rng.uniform(r_min**d, r_max**d)) ** (1.0 / d)
+        goal = base + r * _unit(rng.normal(size=d))
+        if _inside_box(spec, goal):
+            return goal
     return None
 
 
 # -- the kinds -------------------------------------------------------------------------------
 @dataclass
 class _Frame:
-    """What every kind builds on: the stage, the start pose and the straight path to the goal."""
+    """What every kind builds on: the stage, the sizes, the start pose and the straight path to the goal."""
 
     spec: StageSpec
-    sizes: KindSizes
+    radii: tuple[float, float]
+    speeds: tuple[float, float]
+    wall: str
     arm: np.ndarray
     start: np.ndarray
     goal: np.ndarray
@@ -299,10 +238,10 @@ class _Frame:
         return bool(np.all(centre > self.low + radius) and np.all(centre < self.high - radius))
 
     def radius(self, rng) -> float:
-        return float(rng.uniform(*self.sizes.radius))
+        return float(rng.uniform(*self.radii))
 
     def speed(self, rng) -> float:
-        return float(rng.uniform(*self.sizes.speed))
+        return float(rng.uniform(*self.speeds))
 
     def timed(self, at: np.ndarray, heading: np.ndarray, seconds: float, speed: float, radius: float):
         """An obstacle that passes centre ``at`` after ``seconds``, moving along ``heading``; None if it
@@ -311,10 +250,6 @@ class _Frame:
         if not (self.inside(start, radius) and self.inside(at, radius)):
             return None
         return ObstacleSpec(_floats(start), radius, _floats(speed * heading))
-
-
-def _floats(v) -> tuple[float, ...]:
-    return tuple(float(x) for x in v)
 
 
 def _static(centre: np.ndarray, radius: float) -> ObstacleSpec:
@@ -336,30 +271,40 @@ def _blocker(f: _Frame, rng) -> list[ObstacleSpec] | None:
     return [_static(centre, r)] if f.inside(centre, r) else None
 
 
+def _row_wall(f: _Frame, r: float, e: np.ndarray, clear: float, rng):
+    """Three discs in a straight row across the path, 50-70 % along it: centres and the points past its ends."""
+    spacing = rng.uniform(1.7, 2.0) * r            # 2 r: discs touching; less: overlapping
+    middle = f.start + rng.uniform(0.5, 0.7) * f.path + rng.uniform(-0.5, 0.5) * spacing * e
+    centres = [middle + k * spacing * e for k in (-1, 0, 1)]
+    return centres, [centres[0] - clear * e, centres[2] + clear * e]
+
+
+def _shield_wall(f: _Frame, r: float, e: np.ndarray, clear: float, rng):
+    """A triangle of overlapping spheres across the path just before the goal: seen from the start, a bowl
+    whose bottom (where the three meet) is what the straight path runs into; centres and rim points."""
+    spacing = rng.uniform(1.3, 1.6) * r
+    e2 = np.cross(f.u, e)
+    middle = f.goal - (r + GOAL_CLEARANCE + rng.uniform(0.01, 0.05)) * f.u
+    angles = rng.uniform(0.0, 2.0 * np.pi) + 2.0 * np.pi * np.arange(3) / 3
+    centres = [middle + spacing / np.sqrt(3) * (np.cos(a) * e + np.sin(a) * e2) for a in angles]
+    rim = [middle + (spacing / np.sqrt(3) + clear) * (np.cos(a) * e + np.sin(a) * e2)
+           for a in angles + np.pi / 3]                                                 # between two spheres
+    return centres, rim
+
+
+_WALLS = {"row": _row_wall, "shield": _shield_wall}
+
+
 def _wall(f: _Frame, rng) -> list[ObstacleSpec] | None:
     r = f.radius(rng)
     e = _perpendicular(f.u, rng)
     ee_radius = f.spec.ee_radius if f.spec.ee_radius is not None else f.spec.link_radius
-    clear = r + ee_radius + 0.05                       # the end effector passing a sphere's surface
-    if f.spec.dim == 2:
-        spacing = rng.uniform(1.7, 2.0) * r            # 2 r: discs touching; less: overlapping
-        middle = f.start + rng.uniform(0.5, 0.7) * f.path + rng.uniform(-0.5, 0.5) * spacing * e
-        centres = [middle + k * spacing * e for k in (-1, 0, 1)]
-        rim = [centres[0] - clear * e, centres[2] + clear * e]                      # past either end
-    else:
-        # a triangle of overlapping spheres across the path: seen from the start, a bowl whose bottom
-        # (where the three meet) is what the straight path runs into
-        spacing = rng.uniform(1.3, 1.6) * r
-        e2 = np.cross(f.u, e)
-        middle = f.goal - (r + GOAL_CLEARANCE + rng.uniform(0.01, 0.05)) * f.u
-        angles = rng.uniform(0.0, 2.0 * np.pi) + 2.0 * np.pi * np.arange(3) / 3
-        centres = [middle + spacing / np.sqrt(3) * (np.cos(a) * e + np.sin(a) * e2) for a in angles]
-        rim = [middle + (spacing / np.sqrt(3) + clear) * (np.cos(a) * e + np.sin(a) * e2)
-               for a in angles + np.pi / 3]                                         # between two spheres
+    clear = r + ee_radius + 0.05                       # the end effector passing an obstacle's surface
+    centres, rim = _WALLS[f.wall](f, r, e, clear, rng)
     if not all(f.inside(c, r) for c in centres):
         return None
-    # a way round: past the shield's rim somewhere, the end effector still fits inside the box and reach
-    lo, hi = f.spec.goal_radii or (0.25 * f.spec.reach, 0.92 * f.spec.reach)
+    # a way round: past the wall's rim somewhere, the end effector still fits inside the box and reach
+    lo, hi = f.spec.reachable_radii
     if not any(f.inside(w, ee_radius) and lo < np.linalg.norm(w - np.asarray(f.spec.base)) < hi for w in rim):
         return None
     return [_static(c, r) for c in centres]
@@ -386,7 +331,7 @@ def _three_moving(f: _Frame, rng) -> list[ObstacleSpec] | None:
 
 def _collision_course(f: _Frame, rng) -> list[ObstacleSpec] | None:
     r, v = f.radius(rng), f.speed(rng)
-    a, b, base_radius = base_segment(f.spec)
+    _, b, _ = base_segment(f.spec)
     # the links past the fixed base (3D: from the shoulder on), each a segment between link points
     first = int(np.flatnonzero(np.linalg.norm(f.arm - b, axis=1) < 1e-6).max())
     j = int(rng.integers(first, f.arm.shape[0] - 1))
@@ -405,93 +350,89 @@ _BUILDERS = {"open": _open, "blocker": _blocker, "wall": _wall, "crossing": _cro
 assert set(_BUILDERS) == set(KINDS)
 
 
-def _sample_goal(spec: StageSpec, start_ee: np.ndarray, distance: tuple[float, float],
-                 rng: np.random.Generator) -> np.ndarray | None:
-    base = np.asarray(spec.base)
-    low = np.asarray(spec.workspace_low)
-    high = np.asarray(spec.workspace_high)
-    r_min, r_max = spec.goal_radii or (0.25 * spec.reach, 0.92 * spec.reach)
-    m = spec.goal_margin
-    for _ in range(50):
-        direction = _unit(rng.normal(size=spec.dim))
-        goal = start_ee + direction * rng.uniform(*distance) * spec.reach
-        r = np.linalg.norm(goal - base)
-        # keep well inside the reachable annulus so the goal is reachable without singular poses
-        if r_min < r < r_max and np.all(goal > low + m) and np.all(goal < high - m):
-            return goal
-    return None
-
-
-#: a collision-course obstacle touches the resting arm within this many seconds
-COURSE_HIT_BY = 4.0
-#: draws of a whole scene (start pose, goal, obstacles) before a kind gives up
-MAX_ATTEMPTS = 500
+def _draw(spec: StageSpec, kind: str, distribution: str, rng, max_steps: int):
+    """One candidate scene: ``(q0, goal, obstacles, max_steps)``, or None to draw again."""
+    wide = distribution == "wide"
+    q0 = _wide_start(spec, rng) if wide else _narrow_start(spec, rng)
+    arm = np.asarray(spec.link_points(q0), dtype=float)
+    goal = _wide_goal(spec, rng) if wide else _narrow_goal(spec, arm[-1], kind, rng)
+    if goal is None:
+        return None
+    length = float(np.linalg.norm(goal - arm[-1]))
+    if wide and length < (MIN_OPEN_PATH if kind == "open" else MIN_OBSTACLE_PATH):
+        return None   # the narrow family's goal distances are drawn per kind already
+    if wide and kind == "collision-course":
+        max_steps = min(max_steps, int(rng.integers(COURSE_STEPS[0], COURSE_STEPS[1] + 1)))
+        if length / NOMINAL_EE_SPEED > COURSE_PATH_SHARE * max_steps * spec.control_period:
+            return None
+    radii, speeds = (WIDE_RADIUS, WIDE_SPEED) if wide else (spec.scenes.radius, spec.scenes.speed)
+    frame = _Frame(spec, radii, speeds, spec.scenes.wall, arm, arm[-1], goal,
+                   np.asarray(spec.workspace_low), np.asarray(spec.workspace_high))
+    obstacles = _BUILDERS[kind](frame, rng)
+    return None if obstacles is None else (q0, goal, obstacles, max_steps)
 
 
 def sample_kind(stage: str, kind: str, rng: np.random.Generator, name: str | None = None,
-                max_steps: int = 400) -> Scenario:
-    """Draw one valid scene of ``kind`` from ``rng`` (redrawn until :func:`rejection_reason` passes it)."""
-    _check_kind(kind)
+                max_steps: int = 400, distribution: str = "wide") -> Scenario:
+    """Draw one valid scene of ``kind`` and family ``distribution`` from ``rng`` (redrawn until
+    :func:`~arl.shared.task.feasibility.rejection_reason` passes it)."""
+    _check(kind, distribution)
     spec = get_stage(stage)
-    sizes = SIZES[stage]
-    low, high = np.asarray(spec.workspace_low), np.asarray(spec.workspace_high)
     for _ in range(MAX_ATTEMPTS):
-        q0 = np.asarray(spec.default_start_joints) + rng.uniform(-0.3, 0.3, size=spec.n_joints)
-        q0 = np.clip(q0, np.asarray(spec.joint_low) + 0.1, np.asarray(spec.joint_high) - 0.1)
-        arm = np.asarray(spec.link_points(q0), dtype=float)
-        goal = _sample_goal(spec, arm[-1], sizes.goal_distance[kind], rng)
-        if goal is None:
+        drawn = _draw(spec, kind, distribution, rng, max_steps)
+        if drawn is None:
             continue
-        obstacles = _BUILDERS[kind](_Frame(spec, sizes, arm, arm[-1], goal, low, high), rng)
-        if obstacles is None:
-            continue
+        q0, goal, obstacles, steps = drawn
         scenario = Scenario(name=name or kind, stage=stage, goal=_floats(goal),
                             seed=int(rng.integers(0, 2**31 - 1)), start_joints=_floats(q0),
-                            obstacles=tuple(obstacles[:MAX_OBSTACLES]), max_steps=max_steps)
+                            obstacles=tuple(obstacles[:MAX_OBSTACLES]), max_steps=steps)
         if rejection_reason(scenario) is not None:
             continue
         if kind == "collision-course" and (resting_hit_time(scenario) or np.inf) > COURSE_HIT_BY:
             continue  # it must actually hit the arm at rest, and soon
         return scenario
-    raise ToolkitError(f"could not draw a valid {kind!r} scene for stage {stage} in {MAX_ATTEMPTS} attempts")
+    raise ToolkitError(f"could not draw a valid {distribution} {kind!r} scene for stage {stage} "
+                       f"in {MAX_ATTEMPTS} attempts")
 
 
 def sample_scenario(stage: str, difficulty: int | Level, rng: np.random.Generator,
                     name: str | None = None, max_steps: int = 400) -> Scenario:
     """Draw one scenario of the given level from ``rng`` (one of its kinds, uniformly)."""
-    lvl = level(difficulty) if isinstance(difficulty, int) else difficulty
+    lvl = level(difficulty) if isinstance(difficulty, (int, str)) else difficulty
     kind = lvl.kinds[0] if len(lvl.kinds) == 1 else lvl.kinds[int(rng.integers(len(lvl.kinds)))]
-    return sample_kind(stage, kind, rng, name, max_steps)
+    return sample_kind(stage, kind, rng, name, max_steps, lvl.distribution)
 
 
-def generate_suite(stage: str, difficulty: int, n: int, seed: int = 0,
+def generate_suite(stage: str, difficulty: int | str, n: int, seed: int = 0,
                    max_steps: int = 400) -> list[Scenario]:
     """``n`` scenarios of one level drawn reproducibly from ``seed``, its kinds in turn, named ``<kind>-01 ...``."""
-    rng = np.random.default_rng([seed, difficulty])
-    kinds = level(difficulty).kinds
-    counts = dict.fromkeys(kinds, 0)
+    lvl = level(difficulty)
+    rng = np.random.default_rng([seed, LEVELS.index(lvl)])
+    counts = dict.fromkeys(lvl.kinds, 0)
     suite = []
     for i in range(n):
-        kind = kinds[i % len(kinds)]
+        kind = lvl.kinds[i % len(lvl.kinds)]
         counts[kind] += 1
-        suite.append(sample_kind(stage, kind, rng, f"{kind}-{counts[kind]:02d}", max_steps))
+        suite.append(sample_kind(stage, kind, rng, f"{kind}-{counts[kind]:02d}", max_steps, lvl.distribution))
     return suite
 
 
 def kind_suite(stage: str, kinds=KINDS, per_kind: int = 10, seed: int = 0,
-               max_steps: int = 400) -> list[Scenario]:
-    """``per_kind`` scenarios of each of ``kinds``, named ``<kind>-01 ...``.
+               max_steps: int = 400, distribution: str = "wide") -> list[Scenario]:
+    """``per_kind`` scenarios of each of ``kinds`` from family ``distribution``, named ``<kind>-01 ...``.
 
-    Each kind draws from its own stream (``seed`` and the kind's index in
-    :data:`KINDS`), so a kind's scenes do not depend on which other kinds are asked for.
+    Each kind draws from its own stream (``seed``, the kind's index in :data:`KINDS` and the family),
+    so a kind's scenes do not depend on which other kinds are asked for.
     """
     kinds = list(KINDS) if kinds in ("all", None) else list(kinds)
     for kind in kinds:
-        _check_kind(kind)
+        _check(kind, distribution)
     suite = []
     for kind in kinds:
-        rng = np.random.default_rng([seed, 100 + KINDS.index(kind)])
-        suite += [sample_kind(stage, kind, rng, f"{kind}-{i + 1:02d}", max_steps) for i in range(per_kind)]
+        stream = [seed, 100 + KINDS.index(kind)] + ([] if distribution == "narrow" else [DISTRIBUTIONS.index(distribution)])
+        rng = np.random.default_rng(stream)
+        suite += [sample_kind(stage, kind, rng, f"{kind}-{i + 1:02d}", max_steps, distribution)
+                  for i in range(per_kind)]
     return suite
 
 
@@ -502,3 +443,4 @@ def default_suite(stage: str, per_level: int = 5, seed: int = 0, levels=(0, 1, 2
     for lvl in levels:
         suite += generate_suite(stage, lvl, per_level, seed, max_steps)
     return suite
+
