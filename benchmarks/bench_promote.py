@@ -88,7 +88,7 @@ def run_seed(algo: str, seed: int, steps_2d: int, steps_3d: int, out: Path) -> d
 def start_success(run: Path) -> float:
     """Validation success of the run's step-0 agent (lifted or fresh), before any 3D training."""
     from arl.shared.runs.agents import load_agent
-    from arl.shared.runs.training import evaluate_agent
+    from arl.shared.runs.hooks import evaluate_agent
 
     agent, config = load_agent(run / "checkpoints" / "step_00000000.pt")
     return float(evaluate_agent(agent, config)["success_rate"])

@@ -184,7 +184,7 @@ def _plot_options(args) -> int:
     from arl.shared.runs.checkpoints import read_checkpoint
     from arl.shared.runs.config import TrainConfig
     from arl.shared.runs.evaluation import run_episode
-    from arl.shared.runs.training import validation_suite
+    from arl.shared.runs.hooks import validation_suite
     from arl.shared.task.env import ArmReachEnv
     from arl.shared.viz.curves import read_progress
     from arl.shared.viz.options import plot_options
@@ -336,7 +336,7 @@ def _run_env_config(config):
 
 def _replay_from_run(path: Path, args):
     from arl.shared.runs.agents import controller_for_agent, load_agent
-    from arl.shared.runs.training import validation_suite
+    from arl.shared.runs.hooks import validation_suite
     from arl.shared.task.scenario import load_suite_for_stage
 
     agent, config = load_agent(path)

@@ -35,7 +35,7 @@ def test_disabled_curriculum_trains_at_the_env_difficulty():
     from dataclasses import replace
 
     from arl.shared.runs.config import make_preset, training_levels
-    from arl.shared.runs.training import validation_suite
+    from arl.shared.runs.hooks import validation_suite
 
     cfg = make_preset("quick", "ppo")
     assert training_levels(cfg) == (0, 1)

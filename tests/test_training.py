@@ -13,8 +13,9 @@ from arl.shared.errors import ToolkitError
 from arl.shared.runs.agents import load_agent, make_policy_controller
 from arl.shared.runs.checkpoints import read_checkpoint
 from arl.shared.runs.config import TrainConfig, make_preset
+from arl.shared.runs.hooks import OPTION_COLUMNS, PROGRESS_COLUMNS, validation_suite
 from arl.shared.runs.registry import make_controller
-from arl.shared.runs.training import OPTION_COLUMNS, PROGRESS_COLUMNS, train, validation_suite
+from arl.shared.runs.training import train
 from arl.shared.task.curriculum import CurriculumConfig
 from arl.shared.task.env import ArmReachEnv
 from arl.shared.viz.curves import plot_learning_curves

@@ -15,8 +15,9 @@ from arl.shared.runs.config import (
     make_preset,
 )
 from arl.shared.runs.evaluation import evaluate
+from arl.shared.runs.hooks import validation_suite
 from arl.shared.runs.registry import make_controller
-from arl.shared.runs.training import train, validation_suite
+from arl.shared.runs.training import train
 from arl.shared.task.curriculum import CurriculumConfig
 
 ARL = [sys.executable, "-m", "arl.shared.cli"]
@@ -62,7 +63,7 @@ def test_arl_train_on_3d_writes_a_normal_run(tmp_path):
     assert proc.returncode == 0, proc.stderr[-2000:]
     state = read_checkpoint(out)
     assert state["config"]["stage"] == "3d" and state["timesteps"] == 300  # exactly the budget: one short update
-    assert state["agent"]["obs_rms"]["mean"].shape == (45,)  # the default observation: the extended layout
+    assert state["agent"]["obs_rms"]["mean"].shape == (60,)  # the default observation: the extended layout
     eval_json = json.loads((out / "eval.json").read_text())
     assert eval_json["env"] == "3d" and eval_json["summary"]["episodes"] == 20
 
@@ -74,7 +75,7 @@ def test_options_agents_train_and_evaluate_on_3d(tmp_path, algo):
                   ppo=replace(cfg.ppo, n_epochs=2, batch_size=32))
     run = train(cfg, tmp_path / algo, progress=False)
     state = read_checkpoint(run)
-    assert state["timesteps"] >= 200 and state["agent"]["obs_rms"]["mean"].shape == (45,)
+    assert state["timesteps"] >= 200 and state["agent"]["obs_rms"]["mean"].shape == (60,)
     summary = json.loads((run / "eval.json").read_text())["summary"]
     assert summary["episodes"] == len(validation_suite(cfg))
     if algo == "ppo-smdp-mpc":

@@ -36,7 +36,8 @@ from arl.shared.runs.agents import load_agent, make_policy_controller  # noqa: E
 from arl.shared.runs.checkpoints import read_checkpoint  # noqa: E402
 from arl.shared.runs.config import TrainConfig, make_preset  # noqa: E402
 from arl.shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode  # noqa: E402
-from arl.shared.runs.training import evaluate_agent, train  # noqa: E402
+from arl.shared.runs.hooks import evaluate_agent  # noqa: E402
+from arl.shared.runs.training import train  # noqa: E402
 from arl.shared.task.env import ArmReachEnv  # noqa: E402
 from arl.shared.task.suites import default_suite  # noqa: E402
 from arl.shared.viz.curves import read_progress, smooth  # noqa: E402

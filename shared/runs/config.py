@@ -55,6 +55,9 @@ class TrainConfig(Section):
     """Seed of the fixed validation suite (distinct from training seeds)."""
     checkpoint_every: int = 500_000
     """Write checkpoints/step_*.pt and latest.pt every this many timesteps (and at the end)."""
+    checkpoint_minutes: float = 5.0
+    """Also write them after this many minutes of wall-clock since the last one (0: by steps only), so a
+    killed run loses at most that much work."""
     stats_window: int = 20
     """Training return/success/length are means over the last this many finished episodes."""
     env: EnvConfig = field(default_factory=EnvConfig)
@@ -78,6 +81,7 @@ class TrainConfig(Section):
         require(self.vector in VECTOR_MODES, "vector", f"must be one of {', '.join(VECTOR_MODES)}, got {self.vector!r}")
         require(self.eval_episodes >= 0, "eval_episodes", f"must be >= 0, got {self.eval_episodes}")
         require(self.stats_window >= 1, "stats_window", f"must be >= 1, got {self.stats_window}")
+        require(self.checkpoint_minutes >= 0, "checkpoint_minutes", f"must be >= 0, got {self.checkpoint_minutes}")
 
     @property
     def smdp(self) -> bool:

@@ -1,4 +1,4 @@
-"""Async env copies (a subprocess each, its own stream of decisions) train reproducibly (issue 13)."""
+"""Env copies (in this process or a subprocess each, each with its own stream of decisions) train reproducibly."""
 
 import csv
 from dataclasses import replace
@@ -17,11 +17,11 @@ def _rows(config, out):
 
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo-smdp"])
-def test_async_copies_train_the_same_numbers_on_every_run_and_the_exact_budget(algo, tmp_path):
+def test_copies_train_the_same_numbers_in_one_process_or_many_and_the_exact_budget(algo, tmp_path):
     """Arrival order depends on timing, the numbers must not: each copy samples from its own stream
-    and everything shared is updated after the rollout in a fixed order (shared/runs/async_copies.py).
-    Serial and async runs of one seed differ by design (different sampling streams, a normaliser
-    frozen during the rollout); both train exactly ``total_timesteps``."""
+    and everything shared is updated after the rollout in a fixed order (shared/runs/rollout.py).
+    So async and serial runs of one seed give the same numbers, and both train exactly
+    ``total_timesteps``."""
     # a Move to Configuration decision can run up to 200 steps: 4 decisions per copy per update keep
     # at least two updates inside the budget
     config = replace(make_preset("quick", algo, "2d"), total_timesteps=600 if algo == "ppo" else 1200,
@@ -33,7 +33,9 @@ def test_async_copies_train_the_same_numbers_on_every_run_and_the_exact_budget(a
     assert int(first[-1]["timesteps"]) == config.total_timesteps
     serial = _rows(replace(config, vector="serial"), tmp_path / "serial")
     assert int(serial[-1]["timesteps"]) == config.total_timesteps
-    assert serial != first
+    assert serial == first
+    other_seed = _rows(replace(config, seed=1), tmp_path / "other")
+    assert other_seed != first
 
 
 def test_masked_reward_scaling_advances_only_the_copies_given():
