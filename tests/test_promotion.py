@@ -59,14 +59,16 @@ def real_2d_observations(n=24):
 def test_observation_index_map_embeds_every_vector_block_with_z_zero():
     for extended in (False, True):
         m = observation_index_map(extended)
-        labels2, labels3 = observation_labels(2, extended), observation_labels(3, extended)
+        labels2, labels3 = observation_labels(2, extended, 3), observation_labels(3, extended, 7)
         assert [labels3[i] for i in m] == labels2
         new = new_observation_indices(extended)
-        assert all(labels3[i].endswith("_z") or labels3[i].endswith("_vz") for i in new)
+        # the z axes, and the KUKA's joints 4-7, which the planar arm does not have
+        assert all(labels3[i].endswith(("_z", "_vz")) or labels3[i][:6] in {f"joint{j}" for j in range(3, 7)}
+                   for i in new)
         assert len(m) + len(new) == len(labels3)
     obs2 = real_2d_observations(4)   # the default observation: the extended layout
     obs3 = embed_observation(obs2, extended=True)
-    assert obs3.shape == (4, 45)
+    assert obs3.shape == (4, 60)
     np.testing.assert_array_equal(obs3[:, observation_index_map(extended=True)], obs2)
     assert not obs3[:, new_observation_indices(extended=True)].any()
 
@@ -76,7 +78,7 @@ def test_lifted_network_computes_the_2d_function_on_z0_inputs(runs_2d, tmp_path,
     run, _ = start_promoted_run(runs_2d[algo], tmp_path / "promoted", timesteps=1000)
     a2, _ = load_agent(runs_2d[algo])
     a3, c3 = load_agent(run)
-    assert c3.stage == "3d" and (a2.obs_dim, a3.obs_dim) == (32, 45)  # the default, extended layout
+    assert c3.stage == "3d" and (a2.obs_dim, a3.obs_dim) == (39, 60)  # the default, extended layout
     obs2 = real_2d_observations()
     x2 = torch.from_numpy(a2.obs_rms.normalize(obs2))
     x3 = torch.from_numpy(a3.obs_rms.normalize(embed_observation(obs2, extended=True)))
@@ -210,19 +212,3 @@ def _unstacked(state: dict) -> dict:
                 part = tensor[k, :, :width[head]]
                 old[f"{head}.{kind}"] = part.T.contiguous() if kind == "weight" else part[0]
     return old
-
-
-def test_a_2d_checkpoint_of_the_earlier_flat_layout_lifts_as_the_stacked_one(runs_2d):
-    from arl.shared.experiments.promotion import action_index_map, lift_policy_state
-    from arl.shared.rl.networks import ActorCritic
-
-    a2, _ = load_agent(runs_2d["ppo"])
-    stacked = a2.policy.state_dict()
-    old = _unstacked(stacked)
-    assert "actor_body.0.weight" in old and not any(k.startswith("bodies") for k in old)
-    policy_3d = ActorCritic(45, 3, tuple(a2.cfg.hidden), a2.cfg.activation)
-    maps = (observation_index_map(extended=True), action_index_map("ppo"))
-    lifted, lifted_old = lift_policy_state(stacked, policy_3d, *maps), lift_policy_state(old, policy_3d, *maps)
-    assert lifted.keys() == lifted_old.keys() == policy_3d.state_dict().keys()
-    for name, tensor in lifted.items():
-        assert torch.equal(tensor, lifted_old[name]), name

@@ -116,32 +116,3 @@ def test_options_network_log_prob_is_sum_of_option_param_and_duration_terms():
     torch.testing.assert_close(logp2, logp)
     torch.testing.assert_close(value2, value)
     assert ((decision[:, -1] >= 1) & (decision[:, -1] <= 4)).all()
-
-
-@pytest.mark.parametrize("continuous", [True, False])
-def test_numpy_options_sampler_has_torchs_modes_log_probs_and_values(continuous):
-    """The async collector's numpy sampler: the same network, so the same modes, eq. (5) log-probs and V(s)."""
-    torch.manual_seed(3)
-    net = OptionsActorCritic(10, 2, num_options=3, max_duration=5, continuous=continuous)
-    with torch.no_grad():   # logits far from uniform, so that the modes and the draws mean something
-        for p in net.parameters():
-            p.add_(0.5 * torch.randn_like(p))
-    fast = net.numpy_rollout_snapshot()
-    obs = np.random.default_rng(0).standard_normal((64, 10)).astype(np.float32)
-    with torch.no_grad():
-        mode, mode_logp, mode_value = net.act(torch.from_numpy(obs), deterministic=True)
-    decision, logp, value = fast.act(obs, True, np.random.default_rng(1))
-    np.testing.assert_array_equal(decision[:, [0, -1]], mode.numpy()[:, [0, -1]])
-    np.testing.assert_allclose(decision, mode.numpy(), atol=1e-5)
-    np.testing.assert_allclose(logp, mode_logp.numpy(), rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(value, mode_value.numpy(), rtol=1e-5, atol=1e-4)
-    decision, logp, value = fast.act(np.repeat(obs[:1], 4000, axis=0), False, np.random.default_rng(2))
-    with torch.no_grad():   # sampled decisions: torch's eq. (5) log-prob of what numpy drew
-        torch_logp, _, torch_value = net.evaluate(torch.from_numpy(np.repeat(obs[:1], 4000, axis=0)),
-                                                  torch.from_numpy(decision))
-    np.testing.assert_allclose(logp, torch_logp.numpy(), rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(value, torch_value.numpy(), rtol=1e-5, atol=1e-4)
-    # and the draws follow the selector: option frequencies match pi_o(o|s) within sampling error
-    probs = torch.softmax(net.selector(torch.from_numpy(obs[:1])), -1).detach().numpy()[0]
-    counts = np.bincount(decision[:, 0].astype(int), minlength=3) / 4000
-    np.testing.assert_allclose(counts, probs, atol=0.03)

@@ -16,7 +16,10 @@ The lift: z = 0 embeds the 2D task in the 3D one
 Every 2D vector block of the observation (``ee``, each obstacle slot, ``goal``,
 ``ee_velocity``; with ``extended_obs`` also ``goal_rel``, each ``obstacle_rel``
 and obstacle velocity) becomes the 3D block with z = 0; the scalar blocks
-(``mask``, ``radii``) map one to one. :func:`observation_index_map` gives, for
+(``mask``, ``radii``, ``time_left``) map one to one, and the planar arm's three
+joints feed the KUKA's first three joint inputs (joint 1, the base turn, is the
+same joint on both arms; the others have no counterpart, and PPO must relearn
+what they mean). :func:`observation_index_map` gives, for
 every 2D index, its 3D index (matched by the labels of
 :func:`arl.shared.task.observation.observation_labels`), e.g. in the plain layout::
 
@@ -80,34 +83,41 @@ from typing import Any
 import numpy as np
 import torch
 from arl.shared.errors import ToolkitError
-from arl.shared.rl.networks import OptionsActorCritic, stack_actor_critic_state
+from arl.shared.rl.networks import OptionsActorCritic
 from arl.shared.task.observation import observation_labels
+from arl.shared.world.stages import get_stage
 
 AXES = "xyz"
 
 
 # -- index maps -----------------------------------------------------------------------------
-def observation_index_map(extended: bool = False, dim_from: int = 2, dim_to: int = 3) -> np.ndarray:
-    """For each index of the ``dim_from`` observation, its index in the ``dim_to`` observation.
+def _labels(stage: str, extended: bool) -> list[str]:
+    spec = get_stage(stage)
+    return observation_labels(spec.dim, extended, spec.n_joints)
 
-    Matched by label (``ee_x`` -> ``ee_x``, ``mask0`` -> ``mask0``); the ``dim_to``
-    indices not in the map are the new z entries.
+
+def observation_index_map(extended: bool = False, stage_from: str = "2d", stage_to: str = "3d") -> np.ndarray:
+    """For each index of the ``stage_from`` observation, its index in the ``stage_to`` observation.
+
+    Matched by label (``ee_x`` -> ``ee_x``, ``mask0`` -> ``mask0``, ``joint0_sin`` -> ``joint0_sin``); the
+    ``stage_to`` indices not in the map are the new entries (the z axes, the joints the 2D arm lacks).
     """
-    labels_to = {label: i for i, label in enumerate(observation_labels(dim_to, extended))}
-    return np.array([labels_to[label] for label in observation_labels(dim_from, extended)])
+    labels_to = {label: i for i, label in enumerate(_labels(stage_to, extended))}
+    return np.array([labels_to[label] for label in _labels(stage_from, extended)])
 
 
-def new_observation_indices(extended: bool = False, dim_from: int = 2, dim_to: int = 3) -> np.ndarray:
-    """The indices of the ``dim_to`` observation that have no ``dim_from`` counterpart (the z entries)."""
-    n_to = len(observation_labels(dim_to, extended))
-    return np.setdiff1d(np.arange(n_to), observation_index_map(extended, dim_from, dim_to))
+def new_observation_indices(extended: bool = False, stage_from: str = "2d", stage_to: str = "3d") -> np.ndarray:
+    """The indices of the ``stage_to`` observation that have no ``stage_from`` counterpart."""
+    n_to = len(_labels(stage_to, extended))
+    return np.setdiff1d(np.arange(n_to), observation_index_map(extended, stage_from, stage_to))
 
 
-def embed_observation(obs: np.ndarray, extended: bool = False, dim_from: int = 2, dim_to: int = 3) -> np.ndarray:
-    """A 2D observation (or batch) as the 3D observation of the same state with z = 0."""
+def embed_observation(obs: np.ndarray, extended: bool = False, stage_from: str = "2d",
+                      stage_to: str = "3d") -> np.ndarray:
+    """A 2D observation (or batch) as the 3D observation with z = 0 and the joints the 2D arm lacks at 0."""
     obs = np.asarray(obs)
-    out = np.zeros((*obs.shape[:-1], len(observation_labels(dim_to, extended))), dtype=obs.dtype)
-    out[..., observation_index_map(extended, dim_from, dim_to)] = obs
+    out = np.zeros((*obs.shape[:-1], len(_labels(stage_to, extended))), dtype=obs.dtype)
+    out[..., observation_index_map(extended, stage_from, stage_to)] = obs
     return out
 
 
@@ -127,7 +137,7 @@ def _action_layers(policy) -> list[str]:
 
 
 def _stacked(policy) -> bool:
-    """Whether the flat policy's layers are :class:`~arl.shared.rl.networks.StackedLinear` (weight ``(2, in, out)``)."""
+    """Whether the flat policy's layers are :class:`~arl.shared.rl.fast.StackedLinear` (weight ``(2, in, out)``)."""
     return not isinstance(policy, OptionsActorCritic) and not policy.shared_backbone
 
 
@@ -142,9 +152,6 @@ def lift_policy_state(state_2d: dict[str, torch.Tensor], policy_3d, obs_map: np.
     target = policy_3d.state_dict()
     inputs, actions = set(_input_layers(policy_3d)), set(_action_layers(policy_3d))
     stacked = _stacked(policy_3d)
-    if stacked:  # a checkpoint of the earlier flat layout reads as the stacked one
-        state_2d = dict(state_2d)
-        stack_actor_critic_state(state_2d)
     out: dict[str, torch.Tensor] = {}
     obs_idx, act_idx = torch.as_tensor(obs_map), torch.as_tensor(act_map)
     for name, like in target.items():

@@ -45,13 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 from arl.shared.config import Section, require
-from arl.shared.rl.networks import (
-    ACTIVATIONS,
-    ActorCritic,
-    IdentityNormalizer,
-    RunningMeanStd,
-    stack_optimizer_state,
-)
+from arl.shared.rl.networks import ACTIVATIONS, ActorCritic, IdentityNormalizer, RunningMeanStd
 
 
 @dataclass
@@ -364,12 +358,8 @@ class PPOAgent:
                 "rng": self.rng.bit_generator.state}
 
     def load_state_dict(self, state: dict) -> None:
-        saved_names = list(state["policy"])
         self.policy.load_state_dict(state["policy"])
-        optimizer = state["optimizer"]
-        if isinstance(self.policy, ActorCritic):   # a checkpoint of the earlier flat layout resumes too
-            optimizer = stack_optimizer_state(optimizer, self.policy, saved_names)
-        self.optimizer.load_state_dict(optimizer)
+        self.optimizer.load_state_dict(state["optimizer"])
         self.obs_rms.load_state_dict(state["obs_rms"])
         if "generator" in state:
             self.generator.set_state(state["generator"])
