@@ -21,7 +21,7 @@ def test_observation_holds_the_paper_state_in_fixed_slots():
     env = ArmReachEnv("2d")
     scenario = Scenario("o", "2d", (0.6, 0.4), obstacles=(ObstacleSpec((0.3, -0.5), 0.08, (0.1, 0.0)),))
     obs, _ = env.reset(seed=0, options={"scenario": scenario})
-    assert obs.shape == (observation_size(2, extended=True),) == (32,)  # the default: the extended layout
+    assert obs.shape == (observation_size(2, extended=True, n_joints=3),) == (39,)  # the default: the extended layout
     assert len(observation_labels(2)) == 15                          # of which the paper's state and mask come first
     parts = unpack_observation(obs, 2)
     np.testing.assert_allclose(parts["ee"], env.world.ee_position, atol=1e-6)
@@ -29,7 +29,7 @@ def test_observation_holds_the_paper_state_in_fixed_slots():
     np.testing.assert_allclose(parts["obstacles"][0], [0.3, -0.5], atol=1e-6)
     np.testing.assert_allclose(parts["obstacles"][1:], 0.0)
     np.testing.assert_allclose(parts["mask"], [1, 0, 0])
-    assert observation_size(2, extended=True) == len(observation_labels(2, extended=True)) == 15 + 2 + 12 + 3
+    assert observation_size(2, True, 3) == len(observation_labels(2, True, 3)) == 15 + 2 + 12 + 3 + 2 * 3 + 1
 
 
 def test_success_terminates_with_goal_bonus():

@@ -120,7 +120,7 @@ def test_low_level_is_pluggable_and_every_step_records_its_layer():
 class FixedDecisionAgent:
     """Stands in for a trained agent: always option 0, parameter 0, duration 3."""
 
-    obs_dim = 32  # the default (extended) 2D observation
+    obs_dim = 39  # the default (extended) 2D observation
 
     class obs_rms:  # noqa: N801 - mimics the normaliser interface
         @staticmethod

@@ -43,7 +43,7 @@ def _decoded(path):
 class _FixedDecisionAgent:
     """Stands in for a trained SMDP agent: always Avoid Obstacle for 4 steps."""
 
-    obs_dim = 32  # the default (extended) 2D observation
+    obs_dim = 39  # the default (extended) 2D observation
 
     class obs_rms:
         @staticmethod

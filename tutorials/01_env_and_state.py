@@ -52,7 +52,7 @@ def main(argv=None):
           f"{n_obstacles} obstacle{'s' if n_obstacles != 1 else ''}) and read the state vector.")
     obs, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
     extended = bool(env.unwrapped.config.extended_obs)
-    labels = observation_labels(2, extended)
+    labels = observation_labels(2, extended, env.unwrapped.world.n_joints)
     for i, (label, value) in enumerate(zip(labels, obs)):
         print(f"  obs[{i:2d}] {label:<18} {value:+.3f}")
     parts = unpack_observation(obs, 2)
@@ -84,7 +84,7 @@ def main(argv=None):
     greedy_open, greedy_obst = episodes[open_scene.name], episodes[scenario.name]
     see.check(f"the observation has {len(obs)} values: 12 of the paper's state + 3 mask entries"
               + (f" + {len(obs) - 15} extended ones" if extended else ""),
-              len(obs) == observation_size(2, extended) == len(labels) and observation_size(2) == 15)
+              len(obs) == observation_size(2, extended, 3) == len(labels) and observation_size(2) == 15)
     see.check(f"the mask marks {int(parts['mask'].sum())} of 3 slots used = the scene's {n_obstacles} obstacle(s)",
               int(parts["mask"].sum()) == n_obstacles)
     see.check("obs[0:2] is the end effector's position and obs[8:10] the goal: their distance "

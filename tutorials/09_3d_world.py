@@ -104,7 +104,7 @@ def main(argv=None):
     print(f"\nStep 2. Reset on {scenario.name} (from the suite of Step 4) and read the state vector.")
     obs, info = env.reset(seed=scenario.seed, options={"scenario": scenario})
     extended = bool(kuka.config.extended_obs)
-    for i, (label, value) in enumerate(zip(observation_labels(3, extended), obs)):
+    for i, (label, value) in enumerate(zip(observation_labels(3, extended, 7), obs)):
         print(f"  obs[{i:2d}] {label:<18} {value:+.3f}")
     print("  The first 18 values are the paper's state S_t = {EE position, 3 obstacle positions, goal,")
     print("  EE velocity} in 3D (12 in 2D); obs[18:21] mark which obstacle slots are used"
@@ -196,7 +196,7 @@ def main(argv=None):
               len(set(suite_names)) == len(suite_names))
     see.check(f"the observation has {len(obs)} values: 18 of the paper's state (3-vectors) + 3 mask entries"
               + (f" + {len(obs) - 21} extended ones (EnvConfig.extended_obs)" if extended else ""),
-              len(obs) == observation_size(3, extended) and observation_size(3) == 21)
+              len(obs) == observation_size(3, extended, 7) and observation_size(3) == 21)
     see.check(f"Step 3 captured {len(frames)} TinyRenderer frames and the picture shows {n_show} of them",
               len(picks) == n_show == min(4, len(frames)))
     greedy_coll = sum(e["collided"] for e in rows["greedy"][:-1])

@@ -93,7 +93,7 @@ def main(argv=None):
     print("\nStep 2. Lift the networks from 2D to 3D (arl.shared.experiments.promotion).")
     extended = bool(config_2d.env.extended_obs)  # the run's observation layout (tutorial 01)
     index_map = observation_index_map(extended)
-    labels2, labels3 = observation_labels(2, extended), observation_labels(3, extended)
+    labels2, labels3 = observation_labels(2, extended, 3), observation_labels(3, extended, 7)
     print("  2D index -> 3D index of the same quantity (z entries are new):")
     print("   " + "  ".join(f"{labels2[i]}:{i}->{j}" for i, j in enumerate(index_map)))
     print("   new z inputs: " + ", ".join(f"{labels3[j]}:{j}" for j in new_observation_indices(extended)))

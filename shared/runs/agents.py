@@ -111,7 +111,7 @@ def build_agent(config: TrainConfig, observation_space, action_space) -> PPOAgen
         # the decision vector is [o, param..., d]; in discrete mode the (unused) heads get size 1
         param_dim = int(action_space.shape[0]) - 2 if continuous else 1
         return SMDPAgent.build(obs_dim, param_dim, config.ppo, config.seed, opt.num_options, opt.max_duration,
-                               continuous)
+                               continuous, opt.default_bias)
     raise ToolkitError(f"unknown algo {config.algo!r}; known: {', '.join(ALGOS)}")
 
 
@@ -137,6 +137,11 @@ def load_agent(path: str | Path):
         agent = build_agent(config, env.observation_space, env.action_space)
     finally:
         env.close()
+    saved = _saved_obs_size(state)
+    if saved is not None and saved != agent.obs_dim:
+        raise ToolkitError(f"checkpoint {state['path']} was trained on observations of size {saved}; the env of "
+                           f"its config gives {agent.obs_dim} (the observation now holds the joint configuration "
+                           "and the time left): train it again")
     try:
         agent.load_state_dict(state["agent"])
     except (RuntimeError, KeyError) as err:
@@ -144,6 +149,17 @@ def load_agent(path: str | Path):
                            "it may come from another toolkit version") from None
     agent.policy.eval()
     return agent, config
+
+
+def _saved_obs_size(state: dict) -> int | None:
+    """The observation size a checkpoint's agent was trained on (its normaliser's, else its first layer's)."""
+    agent = state.get("agent")
+    if not isinstance(agent, dict):
+        return None
+    mean = (agent.get("obs_rms") or {}).get("mean") if isinstance(agent.get("obs_rms"), dict) else None
+    if hasattr(mean, "shape") and len(mean.shape) == 1:
+        return int(mean.shape[0])
+    return None
 
 
 def make_policy_controller(path: str | Path, algo: str | None = None):

@@ -15,7 +15,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from arl.shared.config import Section, require
-from arl.shared.task.observation import build_observation, observation_size
+from arl.shared.task.observation import build_observation, observation_size, observation_slices
 from arl.shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
 from arl.shared.task.scenario import Scenario
 from arl.shared.task.suites import LEVELS, sample_scenario
@@ -65,24 +65,27 @@ class ArmReachEnv(gym.Env):
 
     ## Observation Space
 
-    ``Box(shape=(13*dim + 6,))`` by default (32 values in 2D, 45 in 3D), ``d = dim``:
+    ``Box(shape=(13*d + 2*n + 7,))`` by default, ``d = dim``, ``n`` joints (39 values in 2D, 60 in 3D):
 
-    | index            | observation                            | min  | max | unit |
-    |------------------|----------------------------------------|------|-----|------|
-    | 0 .. d-1         | end-effector position                  | -5   | 5   | m    |
-    | d .. 4d-1        | obstacle 1..3 centre (0 if absent)     | -5   | 5   | m    |
-    | 4d .. 5d-1       | goal position                          | -5   | 5   | m    |
-    | 5d .. 6d-1       | end-effector velocity                  | -5   | 5   | m/s  |
-    | 6d .. 6d+2       | obstacle slot occupied (mask)          | 0    | 1   |      |
-    | 6d+3 .. 7d+2     | goal - end effector                    | -5   | 5   | m    |
-    | 7d+3 .. 10d+2    | obstacle 1..3 centre - end effector    | -5   | 5   | m    |
-    | 10d+3 .. 13d+2   | obstacle 1..3 velocity (0 if absent)   | -5   | 5   | m/s  |
-    | 13d+3 .. 13d+5   | obstacle 1..3 radius (0 if absent)     | 0    | 5   | m    |
+    | index              | observation                            | min  | max | unit |
+    |--------------------|----------------------------------------|------|-----|------|
+    | 0 .. d-1           | end-effector position                  | -5   | 5   | m    |
+    | d .. 4d-1          | obstacle 1..3 centre (0 if absent)     | -5   | 5   | m    |
+    | 4d .. 5d-1         | goal position                          | -5   | 5   | m    |
+    | 5d .. 6d-1         | end-effector velocity                  | -5   | 5   | m/s  |
+    | 6d .. 6d+2         | obstacle slot occupied (mask)          | 0    | 1   |      |
+    | 6d+3 .. 7d+2       | goal - end effector                    | -5   | 5   | m    |
+    | 7d+3 .. 10d+2      | obstacle 1..3 centre - end effector    | -5   | 5   | m    |
+    | 10d+3 .. 13d+2     | obstacle 1..3 velocity (0 if absent)   | -5   | 5   | m/s  |
+    | 13d+3 .. 13d+5     | obstacle 1..3 radius (0 if absent)     | 0    | 5   | m    |
+    | 13d+6 .. 13d+n+5   | sin of joint 1..n                      | -1   | 1   |      |
+    | 13d+n+6 .. 13d+2n+5| cos of joint 1..n                      | -1   | 1   |      |
+    | 13d+2n+6           | fraction of the episode's steps left   | 0    | 1   |      |
 
     The first ``6d`` values are the paper's state (section III-A). With
     ``extended_obs=False`` the observation stops after the mask (``6d + 3``
     values: 15 in 2D, 21 in 3D); a single such frame holds no obstacle
-    velocity or radius (see :mod:`arl.shared.task.observation`).
+    velocity or radius, no arm configuration and no clock (see :mod:`arl.shared.task.observation`).
 
     ## Action Space
 
@@ -151,13 +154,16 @@ class ArmReachEnv(gym.Env):
         self.render_mode = render_mode
         self.dim = self.stage.dim
         self.world = self.stage.make_world(render_mode=render_mode, **self.config.world)
-        n = observation_size(self.dim, self.config.extended_obs)
+        slices = observation_slices(self.dim, self.config.extended_obs, self.world.n_joints)
+        n = observation_size(self.dim, self.config.extended_obs, self.world.n_joints)
         low = np.full(n, -5.0, dtype=np.float32)
         high = np.full(n, 5.0, dtype=np.float32)
-        mask = slice(6 * self.dim, 6 * self.dim + 3)
-        low[mask], high[mask] = 0.0, 1.0
+        low[slices["mask"]], high[slices["mask"]] = 0.0, 1.0
         if self.config.extended_obs:
-            low[-3:] = 0.0
+            low[slices["radii"]] = 0.0
+            for name in ("joints_sin", "joints_cos"):
+                low[slices[name]], high[slices[name]] = -1.0, 1.0
+            low[slices["time_left"]], high[slices["time_left"]] = 0.0, 1.0
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.dim,), dtype=np.float32)
         self.visits = VisitCounter(self.config.reward.expl_cell)
@@ -264,5 +270,7 @@ class ArmReachEnv(gym.Env):
         return np.clip(np.asarray(command, dtype=float) / self.config.speed_limit, -1.0, 1.0)
 
     def _observation(self, ee: np.ndarray | None = None) -> np.ndarray:
-        return build_observation(self.world.ee_position if ee is None else ee, self.world.ee_velocity,
-                                 self.goal, self.world.obstacles, self.config.extended_obs)
+        world = self.world
+        return build_observation(world.ee_position if ee is None else ee, world.ee_velocity, self.goal,
+                                 world.obstacles, self.config.extended_obs, world.joint_positions,
+                                 max(self.max_steps - self.steps, 0) / self.max_steps)

@@ -17,9 +17,26 @@ slice                      size        meaning
 The first ``6 d`` values are the paper's state (12 in 2D, 18 in 3D); the mask
 lets the network tell an absent obstacle from one at the origin.
 
-The opt-in extended observation (``extended=True``) appends what the paper's
-state leaves the network to infer: ``goal - ee`` (d), ``obstacle - ee`` per
-slot (K d), obstacle velocities (K d) and radii (K).
+The extended observation (``extended=True``, the env's default) appends what
+the paper's state leaves the network to infer, and what a choice among the
+macro-actions depends on:
+
+=========================  ==========  ======================================
+``goal_rel``               d           goal - end effector (m)
+``obstacles_rel``          K * d       obstacle centre - end effector (m)
+``obstacle_velocities``    K * d       obstacle velocities (m/s)
+``radii``                  K           obstacle radii (m)
+``joints_sin``             n           sin of every joint angle (n joints)
+``joints_cos``             n           cos of every joint angle
+``time_left``              1           fraction of the episode's steps left (1 at reset)
+=========================  ==========  ======================================
+
+Which way round a wall works depends on the arm's configuration, which the
+end effector alone does not show (the same point is reached elbow up or elbow
+down); sin and cos keep a joint that turns freely continuous. When to give up
+on a waypoint depends on the time left: a policy that cannot see it treats a
+time-out as part of the state (Pardo et al., "Time Limits in Reinforcement
+Learning", ICML 2018).
 """
 
 from __future__ import annotations
@@ -33,23 +50,24 @@ from arl.shared.world.contract import ObstacleState
 K = MAX_OBSTACLES
 
 
-def observation_size(dim: int, extended: bool = False) -> int:
+def observation_size(dim: int, extended: bool = False, n_joints: int = 0) -> int:
+    """Length of the observation of a ``dim``-dimensional arm with ``n_joints`` joints (the module table)."""
     base = 6 * dim + K
-    return base + (dim + 2 * K * dim + K if extended else 0)
+    return base + (dim + 2 * K * dim + K + 2 * n_joints + 1 if extended else 0)
 
 
-def observation_slices(dim: int, extended: bool = False) -> dict[str, slice]:
+def observation_slices(dim: int, extended: bool = False, n_joints: int = 0) -> dict[str, slice]:
     """Name -> slice of each block in the observation vector."""
-    return dict(_slices(dim, extended))
+    return dict(_slices(dim, extended, n_joints))
 
 
 @functools.lru_cache(maxsize=8)
-def _slices(dim: int, extended: bool) -> dict[str, slice]:
+def _slices(dim: int, extended: bool, n_joints: int = 0) -> dict[str, slice]:
     """:func:`observation_slices`, computed once per layout (controllers unpack every step)."""
     sizes = [("ee", dim), ("obstacles", K * dim), ("goal", dim), ("ee_velocity", dim), ("mask", K)]
     if extended:
         sizes += [("goal_rel", dim), ("obstacles_rel", K * dim), ("obstacle_velocities", K * dim),
-                  ("radii", K)]
+                  ("radii", K), ("joints_sin", n_joints), ("joints_cos", n_joints), ("time_left", 1)]
     out, start = {}, 0
     for name, size in sizes:
         out[name] = slice(start, start + size)
@@ -57,8 +75,8 @@ def _slices(dim: int, extended: bool) -> dict[str, slice]:
     return out
 
 
-def observation_labels(dim: int, extended: bool = False) -> list[str]:
-    """A human-readable label for every index (used by docs and tutorial 01)."""
+def observation_labels(dim: int, extended: bool = False, n_joints: int = 0) -> list[str]:
+    """A human-readable label for every index (used by docs, tutorial 01 and the 2D -> 3D promotion)."""
     axes = "xyz"[:dim]
     labels = [f"ee_{a}" for a in axes]
     labels += [f"obstacle{k}_{a}" for k in range(K) for a in axes]
@@ -69,20 +87,25 @@ def observation_labels(dim: int, extended: bool = False) -> list[str]:
         labels += [f"obstacle{k}_rel_{a}" for k in range(K) for a in axes]
         labels += [f"obstacle{k}_v{a}" for k in range(K) for a in axes]
         labels += [f"obstacle{k}_radius" for k in range(K)]
+        labels += [f"joint{j}_sin" for j in range(n_joints)] + [f"joint{j}_cos" for j in range(n_joints)]
+        labels += ["time_left"]
     return labels
 
 
 def build_observation(ee: np.ndarray, ee_velocity: np.ndarray, goal: np.ndarray,
-                      obstacles: ObstacleState, extended: bool = False) -> np.ndarray:
-    """Assemble the float32 observation from world quantities (see the module table).
+                      obstacles: ObstacleState, extended: bool = False, joints: np.ndarray | None = None,
+                      time_left: float = 1.0) -> np.ndarray:
+    """Assemble the float32 observation from world quantities (see the module tables).
 
+    ``joints`` (rad) and ``time_left`` (fraction of the episode's steps left) feed the extended layout.
     Written block by block into one float32 array (zeros where a slot is
     empty): each value is rounded to float32 once, as a float64 concatenation
     cast at the end would, without building the intermediate arrays.
     """
     dim = ee.shape[0]
     n = min(obstacles.count, K)
-    out = np.zeros(observation_size(dim, extended), dtype=np.float32)
+    n_joints = 0 if joints is None else len(joints)
+    out = np.zeros(observation_size(dim, extended, n_joints), dtype=np.float32)
     out[:dim] = ee
     out[4 * dim:5 * dim] = goal
     out[5 * dim:6 * dim] = ee_velocity
@@ -99,6 +122,11 @@ def build_observation(ee: np.ndarray, ee_velocity: np.ndarray, goal: np.ndarray,
             out[vel:vel + n * dim] = obstacles.velocities[:n].ravel()
             radii = vel + K * dim
             out[radii:radii + n] = obstacles.radii[:n]
+        start = rel + 2 * K * dim + K     # the joint blocks and the time left close the vector
+        if n_joints:
+            out[start:start + n_joints] = np.sin(joints)
+            out[start + n_joints:start + 2 * n_joints] = np.cos(joints)
+        out[-1] = time_left
     return out
 
 
