@@ -1,7 +1,9 @@
 """What the three learners share: the same observation, and a hybrid that starts no worse than its MPC."""
 
+import numpy as np
 import pytest
 from arl.shared.experiments.promotion import promoted_config
+from arl.shared.rl.networks import IdentityNormalizer
 from arl.shared.runs.agents import build_agent, controller_for_agent
 from arl.shared.runs.config import ALGOS, make_preset
 from arl.shared.runs.evaluation import evaluate
@@ -18,20 +20,56 @@ def test_every_learner_observes_the_same_vector(stage):
         spaces[algo] = env.observation_space
         env.close()
     assert len({(s.shape, s.low.tobytes(), s.high.tobytes()) for s in spaces.values()}) == 1
-    # obstacle velocities and radii are in it: what the options and the MPC use, flat PPO sees too
-    assert spaces["ppo"].shape[0] == 13 * (2 if stage == "2d" else 3) + 6
+    # obstacle velocities and radii, the joint configuration and the time left are in it: what the options,
+    # the MPC and the choice among the options use, flat PPO sees too
+    dim, joints = (2, 3) if stage == "2d" else (3, 7)
+    assert spaces["ppo"].shape[0] == 13 * dim + 6 + 2 * joints + 1
 
 
-def test_an_untrained_hybrid_reaches_open_goals_as_often_as_the_mpc_alone():
-    config = make_preset("quick", "ppo-smdp-mpc", "2d")
+class _AlwaysTheGoal:
+    """A scripted high level: Move to Waypoint with parameter 0 (the goal itself) at every decision."""
+
+    def __init__(self, dim: int):
+        self.dim = dim
+        self.obs_dim = None
+
+    def act(self, obs_norm, deterministic=True):
+        decision = np.zeros((obs_norm.shape[0], self.dim + 2), dtype=np.float32)
+        decision[:, -1] = 8.0
+        return decision, None, None
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_a_hybrid_that_always_picks_the_goal_itself_is_the_mpc_alone_episode_for_episode(stage):
+    """Move to Waypoint with parameter 0 under the hybrid's MPC tracks the goal at every step, as the MPC
+    alone does: the same steps, outcomes and returns on every scene kind of the wide family."""
+    from arl.shared.control.options import OptionExecutor
+    from arl.shared.runs.agents import SMDPController
+    from arl.shared.runs.vector_env import options_for
+
+    config = make_preset("standard", "ppo-smdp-mpc", stage)
+    dim = 2 if stage == "2d" else 3
+    scripted = SMDPController(_AlwaysTheGoal(dim), options_for(config), dim)
+    scripted.agent.obs_rms = IdentityNormalizer()
+    scripted.agent.obs_dim = make_env(config).observation_space.shape[0]
+    suite = kind_suite(stage, per_kind=2 if stage == "2d" else 1, seed=77)
+    hybrid = evaluate(scripted, suite, config.env, stage)["episodes"]
+    mpc = evaluate(make_controller("mpc", dim, config=config.hybrid.mpc), suite, config.env, stage)["episodes"]
+    keys = ("scenario", "success", "collided", "steps", "return")
+    assert [{k: e[k] for k in keys} for e in hybrid] == [{k: e[k] for k in keys} for e in mpc]
+    assert isinstance(scripted.executor, OptionExecutor)
+
+
+@pytest.mark.parametrize("algo", ["ppo-smdp", "ppo-smdp-mpc"])
+def test_an_untrained_options_agent_decides_move_to_waypoint_with_parameter_zero(algo):
+    """The default decision (OptionsConfig.default_bias): the goal itself, whatever the observation."""
+    config = make_preset("standard", algo, "2d")
     env = make_env(config)
     agent = build_agent(config, env.observation_space, env.action_space)
+    obs = np.stack([env.reset(seed=k)[0] for k in range(16)])
     env.close()
-    suite = kind_suite("2d", ["open"], 6, seed=4242)
-    hybrid = evaluate(controller_for_agent(agent, config), suite, config.env, "2d")["summary"]
-    mpc = evaluate(make_controller("mpc", 2), suite, config.env, "2d")["summary"]
-    assert mpc["success_rate"] == 1.0
-    assert hybrid["success_rate"] >= mpc["success_rate"] and hybrid["collision_rate"] == 0.0
+    decision, _, _ = agent.act(agent.obs_rms.normalize(obs), deterministic=True)
+    assert (decision[:, 0] == 0).all() and np.abs(decision[:, 1:-1]).max() == 0.0
 
 
 def test_promotion_trains_with_the_3d_presets_learning_rate():

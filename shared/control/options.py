@@ -14,13 +14,11 @@ the discrete mode). The paper names the first two; the third is ours
 ======  ================  ===========================================================
 index   name              waypoint the low level steers the end effector to
 ======  ================  ===========================================================
-0       Move to Waypoint  ``goal + c * |goal - ee| * clip1(param)`` (anchor "goal",
-                          default, ``c = waypoint_contraction``): a point within
-                          ``c`` times the goal distance of the goal; or the fixed
-                          scale ``goal + param * waypoint_scale`` (contraction
-                          None), or ``ee + param * waypoint_scale`` (anchor "ee");
-                          fixed when the option starts; the option ends when the
-                          EE is within ``waypoint_reached`` of it
+0       Move to Waypoint  ``goal + c * |goal - ee| * clip1(param)``
+                          (``c = waypoint_contraction``): a point within ``c``
+                          times the goal distance of the goal, parameter 0 the
+                          goal itself; fixed when the option starts; the option
+                          ends when the EE is within ``waypoint_reached`` of it
 1       Avoid Obstacle    a point on the circle/sphere of radius ``r + avoid_margin``
                           around the obstacle nearest to the end effector, in the
                           direction ``unit(t + param)``, where ``t`` is the unit
@@ -33,8 +31,11 @@ index   name              waypoint the low level steers the end effector to
                           which way the elbow bends; sign of param[0]: which way the
                           base turns, the long way round included, where joint 1 turns
                           freely); fixed when the option starts; it runs up to
-                          ``d * configuration_steps`` steps and ends when the joints
-                          are within ``configuration_reached`` of the target
+                          ``d * configuration_steps`` steps (at most
+                          ``configuration_time_share`` of the steps left) and ends
+                          when the joints are within ``configuration_reached`` of
+                          the target, or when they stop getting closer to it
+                          (``configuration_patience``)
 ======  ================  ===========================================================
 
 Why a configuration option: a wall of static obstacles across the straight
@@ -91,15 +92,10 @@ class OptionsConfig(Section):
     """Largest duration d (primitive steps) the agent may choose; d is in 1..max_duration."""
     gamma: float = 0.99
     """Discount of eq. (6); training sets it to the PPO gamma."""
-    waypoint_anchor: str = "goal"
-    """Move to Waypoint's reference point: "goal" or "ee"."""
-    waypoint_scale: float = 0.3
-    """Metres of waypoint offset per unit of parameter (when ``waypoint_contraction`` is None)."""
-    waypoint_contraction: float | None = 0.8
+    waypoint_contraction: float = 0.8
     """Move to Waypoint's offset from the goal is at most this fraction of the goal distance (parameter
     clipped to the unit ball), so every reached waypoint is closer to the goal than the EE was: a
-    deterministic policy cannot park its waypoint short of the goal. None: the fixed ``waypoint_scale``
-    (the first toolkit version, whose trained policies parked 0.2-0.3 m short and timed out)."""
+    deterministic policy cannot park its waypoint short of the goal."""
     waypoint_reached: float = 0.02
     """Move to Waypoint ends when the EE is this close (m) to its waypoint (the option's termination
     condition beta); 0 runs it for its whole duration."""
@@ -119,6 +115,16 @@ class OptionsConfig(Section):
     configuration_rate: float = 0.8
     """Largest joint-rate norm (rad/s) of a configuration move: 1 rad/s of the base joint moves the 2D
     arm's tip at 1.2 m/s, more than twice the end-effector speed limit, so it is capped."""
+    configuration_patience: int = 20
+    """Move to Configuration also ends when its joint distance to the target has not shrunk by 0.05 rad
+    over this many steps (blocked: the arm hands back to the high level instead of running the clock out)."""
+    configuration_time_share: float = 0.5
+    """... and runs at most this share of the episode's steps left when it starts, leaving the rest for
+    the reach."""
+    default_bias: float = 2.0
+    """Logit of Move to Waypoint over the other options in the untrained selector; with the parameter
+    heads' zero initial weights the untrained policy's decision is Move to Waypoint with parameter 0, the
+    goal itself (under the hybrid's MPC: the MPC alone). 0: a uniform selector."""
     gain: float = DEFAULT_GAIN
     """Proportional gain (1/s) of every P-controller steering to a waypoint (the default low level and
     the hybrid's option layer): v = gain * (waypoint - ee), capped."""
@@ -130,6 +136,11 @@ class OptionsConfig(Section):
         require(self.max_duration >= 1, "max_duration", f"must be at least 1, got {self.max_duration}")
         require(self.configuration_steps >= 1, "configuration_steps",
                 f"must be at least 1, got {self.configuration_steps}")
+        require(self.configuration_patience >= 1, "configuration_patience",
+                f"must be at least 1, got {self.configuration_patience}")
+        require(0.0 < self.configuration_time_share <= 1.0, "configuration_time_share",
+                f"must be in (0, 1], got {self.configuration_time_share}")
+        require(np.isfinite(self.default_bias), "default_bias", f"must be a number, got {self.default_bias}")
         for name in ("configuration_reached", "configuration_rate"):
             value = getattr(self, name)
             require(np.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
@@ -164,21 +175,17 @@ def _perpendicular(e: np.ndarray) -> np.ndarray:
 
 
 def move_to_waypoint_target(ee: np.ndarray, goal: np.ndarray, param: np.ndarray, cfg: OptionsConfig):
-    """Move to Waypoint's target: the anchor (goal or EE) plus the parameter's offset.
+    """Move to Waypoint's target: ``goal + c |goal - ee| u``, ``u`` the parameter clipped to the unit ball.
 
-    With ``waypoint_contraction`` c (anchor "goal"): ``goal + c |goal - ee| u``
-    where ``u`` is ``param`` clipped to the unit ball: the waypoint lies inside
-    the ball of radius ``c |goal - ee|`` around the goal, so reaching it shrinks
-    the goal distance by at least the factor c, and parameter 0 (an untrained
-    policy's mean) is the goal itself. Otherwise ``anchor + param * waypoint_scale``.
+    With ``c = waypoint_contraction`` the waypoint lies inside the ball of radius
+    ``c |goal - ee|`` around the goal, so reaching it shrinks the goal distance
+    by at least the factor c, and parameter 0 (the untrained policy's mean) is
+    the goal itself.
     """
     param = np.asarray(param, dtype=float)
-    if cfg.waypoint_anchor == "goal" and cfg.waypoint_contraction is not None:
-        norm = float(np.linalg.norm(param))
-        u = param / norm if norm > 1.0 else param
-        return goal + cfg.waypoint_contraction * float(np.linalg.norm(goal - ee)) * u
-    anchor = goal if cfg.waypoint_anchor == "goal" else ee
-    return anchor + param * cfg.waypoint_scale
+    norm = float(np.linalg.norm(param))
+    u = param / norm if norm > 1.0 else param
+    return goal + cfg.waypoint_contraction * float(np.linalg.norm(goal - ee)) * u
 
 
 def nearest_obstacle(ee: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> int | None:
@@ -209,6 +216,8 @@ def avoid_obstacle_target(ee: np.ndarray, goal: np.ndarray, centre: np.ndarray, 
     return centre + (radius + cfg.avoid_margin) * u
 
 
+#: joint-space progress (rad, L2) that counts as Move to Configuration getting closer to its target
+STALL_PROGRESS = 0.05
 #: a base turn shorter than this (rad) is always taken the short way: near its target the sign of the
 #: remaining turn flips, and the long way would then be a whole extra turn
 SHORT_TURN = 0.3
@@ -295,6 +304,8 @@ class OptionExecutor:
         self.layer = "option"
         self.ended_by = ""
         self.env = None
+        self._best_distance = np.inf   # Move to Configuration: the closest the joints came to the target ...
+        self._best_at = 0              # ... and at which step
 
     @property
     def param_dim(self) -> int:
@@ -330,9 +341,12 @@ class OptionExecutor:
         self.obstacle = nearest_obstacle(world.ee_position, obstacles.positions, obstacles.radii)
         self.joint_target = None
         if self.option == MOVE_TO_CONFIGURATION:
-            self.joint_target = JointTarget(configuration_target(env, self.param), self.config.configuration_rate)
-            self.duration *= self.config.configuration_steps
+            cfg = self.config
+            self.joint_target = JointTarget(configuration_target(env, self.param), cfg.configuration_rate)
+            left = max(env.max_steps - env.steps, 1)
+            self.duration = max(1, min(self.duration * cfg.configuration_steps, int(cfg.configuration_time_share * left)))
             self.waypoint = np.asarray(env.goal, dtype=float).copy()   # where the configuration puts the EE
+            self._best_distance, self._best_at = self._configuration_distance(), 0
         else:
             self.waypoint = self._waypoint(env)
 
@@ -360,12 +374,23 @@ class OptionExecutor:
             self.layer = "custom"
         return np.asarray(out, dtype=np.float32)
 
-    def _configuration_reached(self) -> bool:
-        """Move to Configuration's termination condition: the joints have reached the target."""
-        if self.joint_target is None or self.env is None:
-            return False
+    def _configuration_distance(self) -> float:
         error = np.asarray(self.env.world.joint_positions, dtype=float) - self.joint_target.joints
-        return float(np.linalg.norm(error)) < self.config.configuration_reached
+        return float(np.linalg.norm(error))
+
+    def _configuration_ended(self) -> str:
+        """Move to Configuration's termination conditions: "configuration" when the joints have reached the
+        target, "stalled" when they have not come 0.05 rad closer to it in ``configuration_patience`` steps."""
+        if self.joint_target is None or self.env is None:
+            return ""
+        distance = self._configuration_distance()
+        if distance < self.config.configuration_reached:
+            return "configuration"
+        if distance < self._best_distance - STALL_PROGRESS:
+            self._best_distance, self._best_at = distance, self.steps
+        elif self.steps - self._best_at >= self.config.configuration_patience:
+            return "stalled"
+        return ""
 
     def _waypoint_reached(self, info: dict[str, Any]) -> bool:
         """Move to Waypoint's termination condition: the EE has reached the waypoint."""
@@ -389,8 +414,8 @@ class OptionExecutor:
             self.ended_by = "safety"   # only for steps no MPC guarded: the MPC keeps its own margin
         elif self._waypoint_reached(info):
             self.ended_by = "waypoint"
-        elif self._configuration_reached():
-            self.ended_by = "configuration"
+        elif ended := self._configuration_ended():
+            self.ended_by = ended
         elif self.steps >= self.duration:
             self.ended_by = "duration"
         return bool(self.ended_by)

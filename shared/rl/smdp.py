@@ -71,10 +71,10 @@ class SMDPAgent(PPOAgent):
 
     @classmethod
     def build(cls, obs_dim: int, param_dim: int, cfg: PPOConfig, seed: int = 0, num_options: int = 2,
-              max_duration: int = 8, continuous: bool = True) -> SMDPAgent:
+              max_duration: int = 8, continuous: bool = True, default_bias: float = 0.0) -> SMDPAgent:
         torch.manual_seed(seed)
         policy = OptionsActorCritic(obs_dim, param_dim, num_options, max_duration, continuous,
-                                    cfg.orthogonal_init, cfg.log_std_init)
+                                    cfg.orthogonal_init, cfg.log_std_init, default_bias)
         return cls(policy, cfg, obs_dim, seed)
 
     def advantages(self, buf: RolloutBuffer, last_value: np.ndarray) -> None:
