@@ -79,8 +79,8 @@ import osqp
 import scipy.sparse as sp
 from arl.bench import at_least_one
 from arl.shared.control.mpc import (
-    MPCConfig,
     MPCController,
+    PointMPCConfig,
     braking_command,
     clip_speed,
     linearised_obstacle_halfspaces,
@@ -109,7 +109,7 @@ class RawOSQPReference:
     obstacle-normal entries of A change; the solver is set up once.
     """
 
-    def __init__(self, config: MPCConfig, dim: int, workspace_low, workspace_high):
+    def __init__(self, config: PointMPCConfig, dim: int, workspace_low, workspace_high):
         self.config = cfg = config
         self.dim = dim
         h, m = cfg.horizon, cfg.max_obstacles
@@ -208,9 +208,7 @@ class RawOSQPReference:
         self.solver = osqp.OSQP()
         self.solver.setup(
             _csc32(sp.triu(self.P, format="csc")), self.q, _csc32(self.A), self.l, self.u,
-            verbose=False, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
-            polishing=cfg.polishing, warm_starting=cfg.warm_start,
-            check_dualgap=cfg.check_dualgap, adaptive_rho_interval=cfg.adaptive_rho_interval,
+            verbose=False, **cfg.solver_options,
         )
         self.plan = None
         self.applied_input = np.zeros(dim)
@@ -335,7 +333,7 @@ def _replay(controller, inputs):
 
 def run_case(dim: int, horizon: int, steps: int = 200, repeats: int = 1, seed: int = 0) -> dict:
     """Time the three controllers on the same closed-loop situations; return stats in ms."""
-    base = MPCConfig(model="point", horizon=horizon)
+    base = PointMPCConfig(horizon=horizon)
     low, high = -np.ones(dim), np.ones(dim)
     times = {name: [] for name in CONTROLLERS}
     fallbacks = dict.fromkeys(CONTROLLERS, 0)
@@ -424,9 +422,9 @@ def _random_goal(stage: str, rng: np.random.Generator) -> np.ndarray:
 def run_arm_case(stage: str, horizon: int, steps: int = 200, seed: int = 0, **overrides) -> dict:
     """Time the arm MPC against the raw OSQP floor and CVXPY's own re-solve on the same QPs.
 
-    ``overrides`` are MPCConfig fields (e.g. ``link_pairs=6``)."""
+    ``overrides`` are ArmMPCConfig fields (e.g. ``link_pairs=6``)."""
     import cvxpy as cp
-    from arl.shared.control.config import MPCConfig as Config
+    from arl.shared.control.config import ArmMPCConfig as Config
     from arl.shared.control.hybrid import EnvMPC
     from arl.shared.task.env import ArmReachEnv
 
@@ -617,7 +615,7 @@ def run_benchmark(
         "arm_cases": arm_cases,
         "benchmark": "mpc",
         "bar_ms": BAR_MS,
-        "config": asdict(MPCConfig(model="point")),
+        "config": asdict(PointMPCConfig()),
         "versions": {
             "python": platform.python_version(),
             "cvxpy": cvxpy.__version__,

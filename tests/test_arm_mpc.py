@@ -4,7 +4,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 from arl.shared.control.arm_mpc import ArmMPC, ParametricOSQP, braking_joint_rates
-from arl.shared.control.config import MPCConfig
+from arl.shared.control.config import ArmMPCConfig
 from arl.shared.control.hybrid import EnvMPC, _pair_count
 from arl.shared.errors import ToolkitError
 from arl.shared.task.env import ArmReachEnv
@@ -49,7 +49,7 @@ def station_keeping(env: ArmReachEnv, scenario: Scenario, controller, steps: int
 def arm_mpc_for(env: ArmReachEnv, **overrides) -> ArmMPC:
     world = env.world
     low, high = world.joint_limits
-    cfg = MPCConfig(**{"dt": world.control_period, **overrides})
+    cfg = ArmMPCConfig(**{"dt": world.control_period, **overrides})
     return ArmMPC(cfg, world.n_joints, env.dim, low, high, world.joint_rate_limits,
                   pairs=min(cfg.link_pairs, _pair_count(world, cfg.max_obstacles, env.dim)))
 
@@ -67,7 +67,7 @@ def test_mpc_alone_dodges_an_obstacle_on_collision_course_where_hold_collides(st
     scenario = collision_course(stage)
     held, _ = station_keeping(env, scenario, lambda env, reference: np.zeros(env.dim, dtype=np.float32))
     assert held
-    mpc = EnvMPC(MPCConfig())
+    mpc = EnvMPC(ArmMPCConfig())
     collided, clearance = station_keeping(env, scenario, mpc.command)
     assert not collided and clearance > 0.0
     assert mpc.fallbacks == 0 and mpc.steps > 20
@@ -97,7 +97,7 @@ def test_fast_path_solution_equals_cvxpys_own_solve_on_the_same_data(stage):
     env = ArmReachEnv(stage)
     env.reset(options={"scenario": collision_course(stage, distance=0.2)})
     world = env.world
-    mpc = arm_mpc_for(env, eps_abs=1e-8, eps_rel=1e-8, max_iter=200_000)
+    mpc = arm_mpc_for(env, solver_options={"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 200_000})
     result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env.goal,
                        world.obstacles, world.link_distances)
     assert result.status == "solved"
@@ -146,7 +146,7 @@ def test_start_inside_an_obstacle_still_solves_with_slack(env2d):
 @pytest.mark.parametrize("stage", ["2d", "3d"])
 def test_a_failing_solver_is_counted_and_the_braking_fallback_keeps_the_arm_clear(stage):
     env = ArmReachEnv(stage)
-    mpc = EnvMPC(MPCConfig(max_iter=1))  # OSQP cannot solve in one iteration: every step falls back
+    mpc = EnvMPC(ArmMPCConfig(solver_options={"max_iter": 1}))  # OSQP cannot solve in one iteration: it falls back
     collided, clearance = station_keeping(env, collision_course(stage), mpc.command)
     assert mpc.fallbacks == mpc.steps > 0
     assert mpc.last.status != "solved" and mpc.last.fallback
@@ -269,9 +269,9 @@ def test_free_replan_settings_are_checked_and_training_alone_uses_the_hybrids_se
     from arl.shared.runs.vector_env import options_for
 
     with pytest.raises(ToolkitError, match="free_replan_every"):
-        MPCConfig(free_replan_every=0)
+        ArmMPCConfig(free_replan_every=0)
     with pytest.raises(ToolkitError, match="free_plan_tolerance"):
-        MPCConfig(free_plan_tolerance=0.0)
+        ArmMPCConfig(free_plan_tolerance=0.0)
     with pytest.raises(ToolkitError, match="train_free_replan_every"):
         HybridConfig(train_free_replan_every=0)
     config = make_preset("quick", "ppo-smdp-mpc", "3d")
@@ -299,4 +299,4 @@ def test_with_a_follow_clearance_a_plan_near_an_obstacle_is_followed_while_it_mo
     now = world.obstacles   # the ball changes its velocity: the plan's prediction is wrong, solve again
     assert step(ObstacleState(now.positions, 2.0 * now.velocities, now.radii)) == "solved"
     with pytest.raises(ToolkitError, match="follow_clearance"):
-        MPCConfig(follow_clearance=0.01)
+        ArmMPCConfig(follow_clearance=0.01)

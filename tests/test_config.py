@@ -4,7 +4,7 @@ import json
 
 import pytest
 from arl.shared.config import apply_overrides, config_from_dict, config_to_dict, load_config_file
-from arl.shared.control.config import HybridConfig, MPCConfig
+from arl.shared.control.config import ArmMPCConfig, HybridConfig, PointMPCConfig
 from arl.shared.control.options import OptionsConfig
 from arl.shared.errors import ToolkitError
 from arl.shared.rl.ppo import PPOConfig
@@ -13,7 +13,7 @@ from arl.shared.task.curriculum import CurriculumConfig
 from arl.shared.task.env import EnvConfig
 from arl.shared.task.reward import PAPER, RewardConfig
 
-SECTIONS = [TrainConfig, EnvConfig, RewardConfig, PPOConfig, OptionsConfig, HybridConfig, MPCConfig,
+SECTIONS = [TrainConfig, EnvConfig, RewardConfig, PPOConfig, OptionsConfig, HybridConfig, ArmMPCConfig, PointMPCConfig,
             CurriculumConfig]
 
 

@@ -1,6 +1,6 @@
 import numpy as np
 import pytest
-from arl.shared.control.config import MPCConfig, point_mpc_config
+from arl.shared.control.config import ArmMPCConfig, point_mpc_config
 from arl.shared.control.hybrid import (
     MPC_AVOID,
     MPC_FILTER,
@@ -69,7 +69,8 @@ def test_mpc_solver_failure_falls_back_inside_an_episode(monkeypatch):
 
 
 def test_evaluation_reports_the_fallbacks():
-    results = evaluate(MPCBaselineController(2, config=MPCConfig(max_iter=1)), [_obstacle_on_the_line()])
+    one_iteration = ArmMPCConfig(solver_options={"max_iter": 1})
+    results = evaluate(MPCBaselineController(2, config=one_iteration), [_obstacle_on_the_line()])
     summary = results["summary"]
     assert summary["mpc_fallbacks"] == summary["mpc_steps"] > 0
 

@@ -8,8 +8,8 @@ import cvxpy as cp
 import numpy as np
 import pytest
 from arl.shared.control.mpc import (
-    MPCConfig,
     MPCController,
+    PointMPCConfig,
     mpc_step_diagnostics,
     point_model,
     riccati_terminal_weight,
@@ -21,7 +21,7 @@ SPEED_TOL = 1e-6
 
 
 def make_mpc(dim=2, **overrides):
-    return MPCController(MPCConfig(**overrides), dim, -np.ones(dim), np.ones(dim))
+    return MPCController(PointMPCConfig(**overrides), dim, -np.ones(dim), np.ones(dim))
 
 
 def closed_loop(controller, start, goal, obstacles=(), steps=100):
@@ -91,7 +91,7 @@ def test_closed_loop_converges_to_reference_within_speed_limit(dim, model):
 
 
 def test_static_obstacle_on_the_line_is_avoided_where_p_control_collides():
-    config = MPCConfig()
+    config = PointMPCConfig()
     start, goal = np.array([-0.4, 0.0]), np.array([0.4, 0.0])
     obstacle = [((0.0, 0.0), (0.0, 0.0), 0.1)]  # centred on the start-goal segment
 
@@ -108,7 +108,7 @@ def test_static_obstacle_on_the_line_is_avoided_where_p_control_collides():
 
 
 def test_moving_obstacle_crossing_the_path_is_avoided():
-    config = MPCConfig()
+    config = PointMPCConfig()
     start, goal = np.array([-0.4, 0.0]), np.array([0.4, 0.0])
     # Reaches the start-goal line when the straight-line controller does.
     obstacle = [((0.0, -0.2), (0.0, 0.25), 0.1)]
@@ -180,8 +180,8 @@ def test_wrong_shapes_raise_a_clear_error():
 def test_clarabel_solver_option_matches_osqp():
     start, goal = np.array([-0.4, 0.0]), np.array([0.4, 0.1])
     obstacle = [((0.0, 0.0), (0.0, 0.0), 0.1)]
-    osqp_mpc = MPCController(MPCConfig(), 2, LOW2, HIGH2)
-    clarabel_mpc = MPCController(MPCConfig(solver="CLARABEL"), 2, LOW2, HIGH2)
+    osqp_mpc = MPCController(PointMPCConfig(), 2, LOW2, HIGH2)
+    clarabel_mpc = MPCController(PointMPCConfig(solver="CLARABEL"), 2, LOW2, HIGH2)
     first_osqp = osqp_mpc.solve(start, np.zeros(2), goal, obstacle)
     first_clarabel = clarabel_mpc.solve(start, np.zeros(2), goal, obstacle)
     assert first_clarabel.status == "optimal"
@@ -257,15 +257,18 @@ def test_speed_polytope_is_inscribed_in_the_speed_ball(dim):
 
 
 # -- settings (shared/control/config.py) ---------------------------------------------------------
-@pytest.mark.parametrize("field, value", [
-    ("horizon", 0), ("obstacle_margin", -0.01), ("q_track", -1.0), ("joint_effort", -0.1), ("r_smooth", -1.0),
-    ("speed_limit", 0.0), ("joint_rate_limit", 0.0), ("slack_penalty", 0.0), ("dt", 0.0), ("model", "pointy"),
+@pytest.mark.parametrize("cls, field, value", [
+    ("arm", "horizon", 0), ("arm", "obstacle_margin", -0.01), ("point", "q_track", -1.0),
+    ("arm", "joint_effort", -0.1), ("point", "r_smooth", -1.0), ("point", "speed_limit", 0.0),
+    ("arm", "joint_rate_limit", 0.0), ("arm", "slack_penalty", 0.0), ("point", "dt", 0.0), ("arm", "model", "pointy"),
+    ("point", "model", "arm"), ("arm", "solver_options", {"eps_abs": 0.0}), ("arm", "solver_options", {"polish": True}),
 ])
-def test_a_setting_that_cannot_work_is_refused_naming_its_field(field, value):
+def test_a_setting_that_cannot_work_is_refused_naming_its_field(cls, field, value):
+    from arl.shared.control.config import ArmMPCConfig
     from arl.shared.errors import ToolkitError
 
-    with pytest.raises(ToolkitError, match=rf"^{field} ") as error:
-        MPCConfig(**{field: value})
+    with pytest.raises(ToolkitError, match=rf"^{field}[ .]") as error:
+        (ArmMPCConfig if cls == "arm" else PointMPCConfig)(**{field: value})
     assert "\n" not in str(error.value)
 
 
@@ -281,13 +284,15 @@ def test_a_bad_setting_in_a_config_file_names_its_dotted_key():
 
 
 def test_the_whole_arm_model_is_the_default_and_the_point_model_a_named_choice():
-    from arl.shared.control.config import HybridConfig, point_mpc_config
+    from arl.shared.config import config_from_dict, config_to_dict
+    from arl.shared.control.config import ArmMPCConfig, HybridConfig, point_mpc_config
 
-    assert MPCConfig().model == "arm" and HybridConfig().mpc.model == "arm"
+    assert HybridConfig().mpc.model == "arm" and isinstance(HybridConfig().mpc, ArmMPCConfig)
     assert point_mpc_config().model == "point"
-    # configs saved before the arm model named the point model's integrator `model`
-    old = MPCConfig(model="single_integrator")
-    assert old.model == "point" and old.point_dynamics == "single_integrator"
+    point = config_from_dict(HybridConfig, {"mpc": {"model": "point", "horizon": 5}})
+    assert isinstance(point.mpc, PointMPCConfig) and point.mpc.model == "point" and point.mpc.horizon == 5
+    assert config_from_dict(HybridConfig, config_to_dict(point)) == point
+    assert config_to_dict(HybridConfig())["mpc"]["solver_options"]["eps_abs"] == 1e-3
 
 
 @pytest.mark.parametrize("dynamics", ["double_integrator", "single_integrator"])

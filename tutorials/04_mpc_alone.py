@@ -40,7 +40,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from arl.shared.control.config import MPCConfig, point_mpc_config  # noqa: E402
+from arl.shared.control.config import ArmMPCConfig, point_mpc_config  # noqa: E402
 from arl.shared.runs.evaluation import evaluate, run_episode  # noqa: E402
 from arl.shared.runs.registry import make_controller  # noqa: E402
 from arl.shared.task.env import ArmReachEnv  # noqa: E402
@@ -99,8 +99,8 @@ def outcome(episode) -> str:
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="3 scenes per kind instead of 10")
-    parser.add_argument("--horizon", type=int, help="the arm model's horizon H (default: MPCConfig's)")
-    parser.add_argument("--margin", type=float, help="the arm model's obstacle margin in m (default: MPCConfig's)")
+    parser.add_argument("--horizon", type=int, help="the arm model's horizon H (default: ArmMPCConfig's)")
+    parser.add_argument("--margin", type=float, help="the arm model's obstacle margin in m (default: ArmMPCConfig's)")
     parser.add_argument("--out", default="outputs/tutorials")
     args = parser.parse_args(argv)
     out = Path(args.out)
@@ -110,7 +110,7 @@ def main(argv=None):
     changed = args.horizon is not None or args.margin is not None
 
     print("Step 1. Two models for the state s of eq. (7).")
-    arm_cfg, point_cfg = MPCConfig(), point_mpc_config()
+    arm_cfg, point_cfg = ArmMPCConfig(), point_mpc_config()
     if args.horizon is not None:
         arm_cfg = replace(arm_cfg, horizon=args.horizon)
     if args.margin is not None:

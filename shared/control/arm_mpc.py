@@ -156,17 +156,19 @@ from __future__ import annotations
 import copy
 import time
 from collections.abc import Callable
-from dataclasses import astuple, dataclass
+from dataclasses import dataclass, fields
 
 import cvxpy as cp
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from arl.shared.control.config import MPCConfig
+from arl.shared.control.config import ArmMPCConfig
 from arl.shared.control.mpc import point_model, riccati_terminal_weight, speed_polytope
 from arl.shared.world.contract import LinkDistances, ObstacleState
 
 #: what OSQP reads as infinite (OSQP_INFTY)
+#: an obstacle constraint counts as active when within this many metres of tight
+ACTIVE_TOLERANCE = 1.0e-3
 _OSQP_INFINITY = 1.0e30
 #: a joint without a limit gets this much room (rad): finite, so OSQP's data stays finite
 _UNLIMITED = 1.0e3
@@ -448,7 +450,7 @@ class ArmMPCResult:
 
 
 def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previous_rates,
-                      terminal_weight: float, config: MPCConfig) -> cp.Expression:
+                      terminal_weight: float, config: ArmMPCConfig) -> cp.Expression:
     """Eq. (7) in joint space: tracking through the linearised EE map, effort, smoothness, terminal, L1 slack.
 
     rates (H n,) = qdot_0..qdot_{H-1} stacked step by step; offsets (H, n) = dq_1..dq_H = q_k - q_0;
@@ -471,7 +473,7 @@ def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previou
             + cp.sum(slack) + _SLACK_CURVATURE * cp.sum_squares(slack))
 
 
-def arm_terminal_weight(config: MPCConfig, dim: int) -> float:
+def arm_terminal_weight(config: ArmMPCConfig, dim: int) -> float:
     """P_H: the LQR cost-to-go of the EE as a single integrator, weights q_track and joint_effort (scalar)."""
     ad, bd = point_model("single_integrator", dim, config.dt)
     weight = riccati_terminal_weight(ad, bd, config.q_track * np.eye(dim),
@@ -545,7 +547,7 @@ class ArmMPC:
 
     Usage::
 
-        mpc = ArmMPC(MPCConfig(), n_joints=3, dim=2, joint_low=lo, joint_high=hi, rate_limits=rl, pairs=9)
+        mpc = ArmMPC(ArmMPCConfig(), n_joints=3, dim=2, joint_low=lo, joint_high=hi, rate_limits=rl, pairs=9)
         result = mpc.solve(q, ee, J, goal, world.obstacles, world.link_distances)
         world.step(None, joint_rates=result.joint_rates)
 
@@ -554,9 +556,9 @@ class ArmMPC:
     ``steps``, ``fallbacks``, ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
     """
 
-    def __init__(self, config: MPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
+    def __init__(self, config: ArmMPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
                  pairs: int | None = None, track: str = "ee"):
-        self.config = cfg = config if config is not None else MPCConfig()
+        self.config = cfg = config if config is not None else ArmMPCConfig()
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         if track not in ("ee", "joints"):
@@ -608,7 +610,8 @@ class ArmMPC:
     # -- construction ------------------------------------------------------------------------
     def _problem_key(self) -> tuple:
         """Everything the problem and its OSQP settings are built from (the config, sizes, rate limits)."""
-        return (astuple(self.config), self.n, self.dim, self.track, self.pairs,
+        settings = tuple((f.name, getattr(self.config, f.name)) for f in fields(self.config) if f.name != "solver_options")
+        return (settings, tuple(sorted(self.config.solver_options.items())), self.n, self.dim, self.track, self.pairs,
                 self.rate_limits.tobytes(), self.speed_rows.tobytes(), self.terminal_weight)
 
     def _adopt_problem(self) -> None:
@@ -628,11 +631,7 @@ class ArmMPC:
             problem = self._build_problem()
             if not (problem.is_dpp() and problem.is_dpp("dcp", quad_form_dpp="qp")):
                 raise RuntimeError("the arm MPC problem is not DPP; every solve would re-canonicalise it")
-            fast = ParametricOSQP(
-                problem, eps_abs=cfg.eps_abs, eps_rel=cfg.eps_rel, max_iter=cfg.max_iter,
-                polishing=cfg.polishing, warm_starting=cfg.warm_start, check_dualgap=cfg.check_dualgap,
-                adaptive_rho_interval=cfg.adaptive_rho_interval,
-            )
+            fast = ParametricOSQP(problem, **cfg.solver_options)
             handles = {name: getattr(self, name) for name in _PROBLEM_HANDLES}
             if len(_PROBLEMS) >= _PROBLEM_CACHE_SIZE:
                 _PROBLEMS.pop(next(iter(_PROBLEMS)))
@@ -928,7 +927,7 @@ class ArmMPC:
             # the next steps may follow this plan (rates clipped as the first one is)
             self._free_plan = self._free_space_plan(rates_plan, joints, jacobian, target, obstacles)
         gap = (gradients * offsets[:, None, :]).sum(axis=2) + sigma[None] - rhs
-        tight = ((gap <= self.config.active_tol).any(axis=0)) & (owner > -2)
+        tight = ((gap <= ACTIVE_TOLERANCE).any(axis=0)) & (owner > -2)
         plan = np.zeros((self.horizon + 1, n))
         plan[1:] = offsets
         result = ArmMPCResult(

@@ -26,9 +26,24 @@ MPC_ROLES = ("filter", "switch")
 TRAIN_LOW_LEVELS = ("mpc", "option")
 
 
+#: OSQP's settings, one dict as do-mpc passes its solver's (``nlpsol_opts``); osqp >= 1.0 names
+OSQP_OPTIONS = {
+    "eps_abs": 1.0e-3,          # absolute tolerance (polishing then refines the active set)
+    "eps_rel": 1.0e-3,          # relative tolerance
+    "max_iter": 4000,           # hitting it counts as a failed solve
+    "polishing": True,          # accurate active sets
+    "warm_starting": True,      # reuse the previous solution
+    "check_dualgap": False,     # also waiting for a small duality gap needs far more iterations
+    "adaptive_rho_interval": 25,  # fixed, not timing-based, so runs are reproducible
+}
+
+
 @dataclass
 class MPCConfig:
-    """Receding-horizon MPC settings (eq. 7). The paper gives no values; these are ours."""
+    """What both MPC models share (eq. 7). The paper gives no values; these are ours.
+
+    A model's own settings are in :class:`ArmMPCConfig` (the default) and :class:`PointMPCConfig`.
+    """
 
     model: str = "arm"
     """"arm": joint rates of the whole arm with every link's distance constraints (shared/control/arm_mpc.py);
@@ -37,29 +52,12 @@ class MPCConfig:
     """prediction horizon H in control steps"""
     dt: float = 0.05
     """control period in seconds, the sampling time of the model (the env sets its own)"""
-    point_dynamics: str = "double_integrator"
-    """point model only: "double_integrator" (state [p, v], input accel.) or "single_integrator" (state p,
-    input v)"""
     speed_limit: float = 0.5
     """largest EE speed in m/s; the returned command never exceeds it (the env sets its own)"""
     speed_constraint: str = "polytope"
     """"polytope": ||v||_2 <= limit via an inscribed polytope (stays a QP); "box": per axis"""
-    accel_limit: float = 2.0
-    """point model only: largest EE acceleration per axis in m/s^2 (single integrator: input change / dt)"""
-    joint_rate_limit: float | None = None
-    """arm model only: cap (rad/s) on every joint rate, below the world's own limits; None: the world's"""
     q_track: float = 10.0
     """weight on squared distance of the EE from the reference, per m^2"""
-    r_effort: float = 0.01
-    """point model only: weight on the squared input (acceleration or velocity)"""
-    r_smooth: float = 0.01
-    """point model only: weight on the squared input change between steps, the last applied input included"""
-    joint_effort: float = 0.1
-    """arm model only: weight on the squared joint rates, per (rad/s)^2; it also keeps the arm's redundant
-    (null-space) motion well conditioned, which OSQP needs (0.01 took it 5x the iterations)"""
-    joint_smooth: float = 0.01
-    """arm model only: weight on the squared joint-rate change between steps, the last applied rates
-    included"""
     terminal_scale: float = 1.0
     """multiplier on the Riccati terminal weight P (1.0 = LQR cost-to-go)"""
     obstacle_margin: float = 0.03
@@ -69,68 +67,83 @@ class MPCConfig:
     """L1 penalty per metre of obstacle-constraint violation (large = nearly hard, an exact penalty)"""
     max_obstacles: int = 3
     """obstacles the MPC considers; beyond it the nearest are kept"""
+    solver_options: dict = field(default_factory=lambda: dict(OSQP_OPTIONS))
+    """OSQP's settings (``OSQP_OPTIONS``, osqp's own names); keys given replace the defaults"""
+
+    def __post_init__(self):
+        require(self.model in MODELS, "model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
+        require(self.horizon >= 1, "horizon", f"must be at least 1 control step, got {self.horizon}")
+        require(self.speed_constraint in SPEED_CONSTRAINTS, "speed_constraint",
+                f"must be one of {', '.join(SPEED_CONSTRAINTS)}, got {self.speed_constraint!r}")
+        require(self.max_obstacles >= 1, "max_obstacles", f"must be at least 1, got {self.max_obstacles}")
+        for name in ("dt", "speed_limit", "slack_penalty"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        for name in ("q_track", "terminal_scale", "obstacle_margin"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
+        unknown = sorted(set(self.solver_options) - set(OSQP_OPTIONS))
+        require(not unknown, "solver_options", f"has unknown OSQP settings {unknown}; known: {', '.join(OSQP_OPTIONS)}")
+        self.solver_options = {**OSQP_OPTIONS, **self.solver_options}
+        for name in ("eps_abs", "eps_rel"):
+            value = self.solver_options[name]
+            require(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, f"solver_options.{name}",
+                    f"must be a number > 0, got {value}")
+        for name in ("max_iter", "adaptive_rho_interval"):
+            value = self.solver_options[name]
+            require(isinstance(value, int) and value >= 1, f"solver_options.{name}", f"must be at least 1, got {value}")
+
+
+@dataclass
+class ArmMPCConfig(MPCConfig):
+    """The whole-arm MPC in joint space (:mod:`arl.shared.control.arm_mpc`), the default model."""
+
+    joint_rate_limit: float | None = None
+    """cap (rad/s) on every joint rate, below the world's own limits; None: the world's"""
+    joint_effort: float = 0.1
+    """weight on the squared joint rates, per (rad/s)^2; it also keeps the arm's redundant (null-space)
+    motion well conditioned, which OSQP needs (0.01 took it 5x the iterations)"""
+    joint_smooth: float = 0.01
+    """weight on the squared joint-rate change between steps, the last applied rates included"""
     link_pairs: int = 12
-    """arm model only: distance constraints per horizon step, the nearest link x obstacle (and floor)
-    pairs; a stage with fewer pairs uses all of them"""
+    """distance constraints per horizon step, the nearest link x obstacle (and floor) pairs; a stage with
+    fewer pairs uses all of them"""
     relinearise_every: int = 10
-    """arm model only: horizon steps between the world's distance queries against the predicted
-    obstacles (1: every step); in between d is moved by the obstacle's predicted motion along n
-    (1, 5 and 10 measured the same on the scene suites; 10 is one query per control step at H = 10)"""
+    """horizon steps between the world's distance queries against the predicted obstacles (1: every step);
+    in between d is moved by the obstacle's predicted motion along n"""
     joint_target_step: float = 0.4
-    """arm model, joint tracking (Move to Configuration) only: the reference is at most this far (rad, L2)
-    from the current joints, so the tracking cost of a far target never outweighs the exact penalty of
-    the distance constraints (measured: with the whole target as reference the links cut into a wall)"""
+    """joint tracking (Move to Configuration) only: the reference is at most this far (rad, L2) from the
+    current joints, so the tracking cost of a far target never outweighs the exact penalty of the distance
+    constraints (with the whole target as reference the links cut into a wall)"""
     influence_distance: float = 0.3
-    """arm model only: pairs farther apart than this (m) at the query get no constraint"""
+    """pairs farther apart than this (m) at the query get no constraint"""
     free_replan_every: int = 1
-    """arm model only: in free space -- no obstacle within ``influence_distance`` of any link along the
-    plan, nor at the current step -- solve only every this many control steps and execute the plan's
-    next joint rates in between (an event-triggered MPC: same target, the arm on its planned joints
-    within ``free_plan_tolerance``); near an obstacle, or as soon as any condition fails, it solves
-    every step. 1 (default) solves every step everywhere."""
+    """in free space -- no obstacle within ``influence_distance`` of any link along the plan, nor at the
+    current step -- solve only every this many control steps and execute the plan's next joint rates in
+    between (an event-triggered MPC: same target, the arm on its planned joints within
+    ``free_plan_tolerance``); near an obstacle, or as soon as any condition fails, it solves every step.
+    1 (default) solves every step everywhere."""
     follow_clearance: float | None = None
-    """arm model, ``free_replan_every`` > 1 only: a plan is followed without solving only while the measured
+    """``free_replan_every`` > 1 only: a plan is followed without solving only while the measured
     arm-obstacle clearance exceeds this (m), the obstacles keep the velocities the plan predicted them
     with and the plan needed no slack; None: ``influence_distance``, and no obstacle within it anywhere
     along the plan (free space only)"""
     free_plan_tolerance: float = 0.02
-    """arm model, ``free_replan_every`` > 1 only: largest deviation (rad) of a joint from the plan for
-    the plan to be followed without solving"""
-    solver: str = "OSQP"
-    """point model: the QP solver behind cvxpy, "OSQP" (warm-started) or "CLARABEL"; the arm model
-    always uses OSQP through its in-place update (the arm_mpc module docstring says why)"""
-    warm_start: bool = True
-    """reuse the previous OSQP solver and solution"""
-    polishing: bool = True
-    """OSQP solution polishing (osqp >= 1.0 name of `polish`) for accurate active sets"""
-    eps_abs: float = 1.0e-3
-    """OSQP absolute tolerance (polishing then refines the active set)"""
-    eps_rel: float = 1.0e-3
-    """OSQP relative tolerance"""
-    check_dualgap: bool = False
-    """OSQP >= 1.0 also waits for a small duality gap; off (0.6 rule) needs far fewer iterations"""
-    adaptive_rho_interval: int = 25
-    """OSQP iterations between rho updates; fixed (not timing-based) so runs are reproducible"""
-    max_iter: int = 4000
-    """OSQP iteration limit; hitting it counts as a failed solve"""
-    active_tol: float = 1.0e-3
-    """an obstacle constraint counts as active when within this many metres of tight"""
+    """``free_replan_every`` > 1 only: largest deviation (rad) of a joint from the plan for the plan to be
+    followed without solving"""
 
     def __post_init__(self):
-        if self.model in POINT_DYNAMICS:  # configs saved before the arm model: `model` was the integrator
-            self.model, self.point_dynamics = "point", self.model
-        require(self.model in MODELS, "model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
-        require(self.point_dynamics in POINT_DYNAMICS, "point_dynamics",
-                f"must be one of {', '.join(POINT_DYNAMICS)}, got {self.point_dynamics!r}")
-        require(self.speed_constraint in SPEED_CONSTRAINTS, "speed_constraint",
-                f"must be one of {', '.join(SPEED_CONSTRAINTS)}, got {self.speed_constraint!r}")
-        require(str(self.solver).upper() in SOLVERS, "solver",
-                f"must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
-        require(self.horizon >= 1, "horizon", f"must be at least 1 control step, got {self.horizon}")
-        for name in ("dt", "speed_limit", "accel_limit", "slack_penalty", "eps_abs", "eps_rel", "joint_target_step",
-                     "free_plan_tolerance"):
+        super().__post_init__()
+        require(self.model == "arm", "model", f"of the arm MPC's settings must be 'arm', got {self.model!r}")
+        for name in ("link_pairs", "relinearise_every", "free_replan_every"):
+            value = getattr(self, name)
+            require(value >= 1, name, f"must be at least 1, got {value}")
+        for name in ("joint_target_step", "free_plan_tolerance"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        for name in ("joint_effort", "joint_smooth", "influence_distance"):
+            value = getattr(self, name)
+            require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
         if self.follow_clearance is not None:
             require(math.isfinite(self.follow_clearance) and self.follow_clearance >= self.obstacle_margin,
                     "follow_clearance", f"must be >= obstacle_margin ({self.obstacle_margin} m) or null, "
@@ -138,26 +151,47 @@ class MPCConfig:
         if self.joint_rate_limit is not None:
             require(math.isfinite(self.joint_rate_limit) and self.joint_rate_limit > 0, "joint_rate_limit",
                     f"must be > 0 rad/s (or null for the world's limits), got {self.joint_rate_limit}")
-        for name in ("q_track", "r_effort", "r_smooth", "joint_effort", "joint_smooth", "terminal_scale", "obstacle_margin", "active_tol",
-                     "influence_distance"):
+
+
+@dataclass
+class PointMPCConfig(MPCConfig):
+    """The end-effector point model (:mod:`arl.shared.control.mpc`), kept to show why the links need the arm model."""
+
+    model: str = "point"
+    point_dynamics: str = "double_integrator"
+    """"double_integrator" (state [p, v], input acceleration) or "single_integrator" (state p, input v)"""
+    accel_limit: float = 2.0
+    """largest EE acceleration per axis in m/s^2 (single integrator: input change / dt)"""
+    r_effort: float = 0.01
+    """weight on the squared input (acceleration or velocity)"""
+    r_smooth: float = 0.01
+    """weight on the squared input change between steps, the last applied input included"""
+    solver: str = "OSQP"
+    """the QP solver behind cvxpy, "OSQP" (warm-started) or "CLARABEL" (the arm model always uses OSQP
+    through its in-place update)"""
+
+    def __post_init__(self):
+        super().__post_init__()
+        require(self.model == "point", "model", f"of the point MPC's settings must be 'point', got {self.model!r}")
+        require(self.point_dynamics in POINT_DYNAMICS, "point_dynamics",
+                f"must be one of {', '.join(POINT_DYNAMICS)}, got {self.point_dynamics!r}")
+        require(str(self.solver).upper() in SOLVERS, "solver",
+                f"must be one of {', '.join(SOLVERS)}, got {self.solver!r}")
+        require(math.isfinite(self.accel_limit) and self.accel_limit > 0, "accel_limit",
+                f"must be a number > 0, got {self.accel_limit}")
+        for name in ("r_effort", "r_smooth"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
-        for name in ("max_obstacles", "link_pairs", "relinearise_every", "max_iter", "adaptive_rho_interval",
-                     "free_replan_every"):
-            value = getattr(self, name)
-            require(value >= 1, name, f"must be at least 1, got {value}")
 
 
-def point_mpc_config() -> MPCConfig:
+def point_mpc_config() -> PointMPCConfig:
     """The point model set up for steering an arm's end effector: a wider obstacle margin (0.08 m).
 
-    The point model plans for the end-effector point only; the links trailing
-    behind it cut corners around an obstacle. Measured on the default 2D suite
-    and on an obstacle placed on the straight line to the goal, 0.03 m let the
-    wrist link clip the obstacle and 0.08 m did not (the arm model needs no
-    such allowance: it constrains every link).
+    The point model plans for the end-effector point only; the links trailing behind it cut corners
+    around an obstacle: 0.03 m let the 2D wrist link clip an obstacle on the straight line to the goal,
+    0.08 m did not (the arm model needs no such allowance: it constrains every link).
     """
-    return MPCConfig(model="point", obstacle_margin=0.08)
+    return PointMPCConfig(obstacle_margin=0.08)
 
 
 @dataclass
@@ -172,8 +206,8 @@ class HybridConfig:
     """Goal distance (m) below which the MPC tracks the goal."""
     obstacle_distance: float = 0.20
     """"switch" only: arm clearance (m) below which the MPC takes over, tracking the option's waypoint."""
-    mpc: MPCConfig = field(default_factory=MPCConfig)
-    """The MPC's own settings (model, horizon, weights, solver)."""
+    mpc: ArmMPCConfig | PointMPCConfig = field(default_factory=ArmMPCConfig)
+    """The MPC's own settings (model, horizon, weights, solver); ``{"model": "point"}`` for the point model."""
     train_low_level: str = "mpc"
     """What executes the options while the high level *trains*: "mpc", the hybrid itself (the MPC in the
     training loop); "option", the options' own P-control (the PPO+SMDP agent's low level), the MPC
@@ -183,7 +217,7 @@ class HybridConfig:
     change configuration (measured in ``checkpoints/README.md``)."""
 
     train_free_replan_every: int = 1
-    """``MPCConfig.free_replan_every`` of the MPC while the high level trains with it in the loop
+    """``ArmMPCConfig.free_replan_every`` of the MPC while the high level trains with it in the loop
     (``train_low_level = "mpc"``): a free-space plan is followed this many steps before the next solve;
     evaluation and use solve every step as ``mpc`` says. 1 solves every step in training too."""
 
@@ -198,4 +232,4 @@ class HybridConfig:
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
         if isinstance(self.mpc, dict):
-            self.mpc = MPCConfig(**self.mpc)
+            self.mpc = (PointMPCConfig if self.mpc.get("model") == "point" else ArmMPCConfig)(**self.mpc)

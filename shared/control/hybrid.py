@@ -60,11 +60,17 @@ the event is counted in ``mpc_fallbacks``, which evaluation results report.
 
 from __future__ import annotations
 
-from dataclasses import asdict
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
-from arl.shared.control.config import HybridConfig, MPCConfig, point_mpc_config  # noqa: F401  (re-exported)
+from arl.shared.control.config import (  # noqa: F401  (re-exported)
+    ArmMPCConfig,
+    HybridConfig,
+    MPCConfig,
+    PointMPCConfig,
+    point_mpc_config,
+)
 from arl.shared.control.options import JointTarget, proportional_low_level
 from arl.shared.world.contract import ObstacleState
 
@@ -103,8 +109,8 @@ class EnvMPC:
     the env's limits change.
     """
 
-    def __init__(self, config: MPCConfig | None = None, use_side_hint: bool = True):
-        self.base_config = config if config is not None else MPCConfig()
+    def __init__(self, config: ArmMPCConfig | PointMPCConfig | None = None, use_side_hint: bool = True):
+        self.base_config = config if config is not None else ArmMPCConfig()
         self.use_side_hint = use_side_hint
         self.mpc = None
         self.joint_mpc = None
@@ -135,8 +141,7 @@ class EnvMPC:
     def _controller_for(self, env):
         key = self._cached_env_key(env)
         if self.mpc is None or key != self._key:
-            cfg = MPCConfig(**{**asdict(self.base_config), "speed_limit": env.config.speed_limit,
-                               "dt": env.world.control_period})
+            cfg = replace(self.base_config, speed_limit=env.config.speed_limit, dt=env.world.control_period)
             if cfg.model == "arm":
                 from arl.shared.control.arm_mpc import ArmMPC
 
@@ -164,8 +169,7 @@ class EnvMPC:
             from arl.shared.control.arm_mpc import ArmMPC
 
             world = env.world
-            cfg = MPCConfig(**{**asdict(self.base_config), "model": "arm", "dt": world.control_period,
-                               "speed_limit": rate, "joint_rate_limit": rate})
+            cfg = self._arm_settings(dt=world.control_period, speed_limit=rate, joint_rate_limit=rate)
             low, high = world.joint_limits
             self.joint_mpc = ArmMPC(cfg, world.n_joints, env.dim, low, high, world.joint_rate_limits,
                                     pairs=min(cfg.link_pairs, _pair_count(world, cfg.max_obstacles, env.dim)),
@@ -173,6 +177,15 @@ class EnvMPC:
             self._joint_key = key
             self._last_joint_step = None
         return self.joint_mpc
+
+    def _arm_settings(self, **changes) -> ArmMPCConfig:
+        """The arm model's settings for joint tracking: the base config's, with ``changes`` (a point-model
+        base keeps its shared fields and the arm model's defaults for the rest)."""
+        base = self.base_config
+        if not isinstance(base, ArmMPCConfig):
+            shared = {f.name: getattr(base, f.name) for f in fields(MPCConfig) if f.name != "model"}
+            base = ArmMPCConfig(**shared)
+        return replace(base, **changes)
 
     def command_configuration(self, env, target: JointTarget) -> np.ndarray:
         """Eq. (7) tracking a joint target (the arm model with the identity as its map), every link kept clear.
@@ -187,7 +200,7 @@ class EnvMPC:
         q = np.asarray(world.joint_positions, dtype=float)
         error = np.asarray(target.joints, dtype=float) - q
         norm = float(np.linalg.norm(error))
-        step = self.base_config.joint_target_step
+        step = mpc.config.joint_target_step
         reference = q + (error * (step / norm) if norm > step else error)
         result = mpc.solve(q, q, np.eye(q.shape[0]), reference, world.obstacles, world.link_distances,
                            clearance=world.clearance(), target=target.joints)
@@ -255,7 +268,7 @@ class EnvMPC:
         out = {"mpc_steps": self.steps,
                "mpc_solve_ms_median": float(np.median(self.solve_ms)) if self.solve_ms else None,
                "mpc_fallbacks": self.fallbacks}
-        if self.base_config.free_replan_every > 1:
+        if getattr(self.base_config, "free_replan_every", 1) > 1:
             out["mpc_plan_steps"] = self.plan_steps
         return out
 
@@ -272,7 +285,7 @@ class MPCBaselineController:
 
     name = "mpc"
 
-    def __init__(self, dim: int, seed: int = 0, config: MPCConfig | None = None):
+    def __init__(self, dim: int, seed: int = 0, config: ArmMPCConfig | PointMPCConfig | None = None):
         self.dim = dim
         self.layer = MPC
         self.env_mpc = EnvMPC(config)

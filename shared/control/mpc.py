@@ -92,12 +92,14 @@ from dataclasses import dataclass
 import control
 import cvxpy as cp
 import numpy as np
-from arl.shared.control.config import POINT_DYNAMICS, SOLVERS, MPCConfig  # noqa: F401  (re-exported)
+from arl.shared.control.config import POINT_DYNAMICS, SOLVERS, PointMPCConfig  # noqa: F401  (re-exported)
 from arl.shared.world.kinematics import clip_speed
 
 # With a zero normal an unused obstacle row reads sigma >= rhs; any rhs <= 0
 # satisfies it with sigma = 0, and a moderate value keeps the QP data well scaled.
 _INACTIVE_RHS = -1.0
+#: an obstacle constraint counts as active when within this many metres of tight
+ACTIVE_TOLERANCE = 1.0e-3
 
 
 @dataclass
@@ -289,7 +291,7 @@ def linearised_obstacle_halfspaces(
     return normals, rhs
 
 
-def braking_command(velocity: np.ndarray, config: MPCConfig) -> np.ndarray:
+def braking_command(velocity: np.ndarray, config: PointMPCConfig) -> np.ndarray:
     """Safe fallback: slow the velocity by at most accel_limit * dt, capped at the speed limit."""
     if not np.all(np.isfinite(velocity)):
         return np.zeros_like(velocity, dtype=float)
@@ -308,7 +310,7 @@ def mpc_objective(
     previous_input: cp.Expression,
     terminal_weight: np.ndarray,
     dim: int,
-    config: MPCConfig,
+    config: PointMPCConfig,
 ) -> cp.Expression:
     """Finite-horizon cost of eq. (7): sum_{t=0}^{H-1} c(s_t, a_t) + c_f(s_H).
 
@@ -368,7 +370,7 @@ class MPCController:
 
     Usage::
 
-        mpc = MPCController(MPCConfig(), dim=2, workspace_low=lo, workspace_high=hi)
+        mpc = MPCController(PointMPCConfig(), dim=2, workspace_low=lo, workspace_high=hi)
         result = mpc.solve(ee_pos, ee_vel, goal, [(obs_pos, obs_vel, obs_radius), ...])
         ee_velocity_command = result.command
 
@@ -377,12 +379,12 @@ class MPCController:
 
     def __init__(
         self,
-        config: MPCConfig | None = None,
+        config: PointMPCConfig | None = None,
         dim: int = 2,
         workspace_low: Sequence[float] | np.ndarray | None = None,
         workspace_high: Sequence[float] | np.ndarray | None = None,
     ):
-        self.config = cfg = config if config is not None else MPCConfig()
+        self.config = cfg = config if config is not None else PointMPCConfig()
         if dim not in (2, 3):
             raise ValueError(f"dim must be 2 or 3, got {dim}")
         if cfg.solver.upper() not in SOLVERS:
@@ -418,15 +420,7 @@ class MPCController:
             raise RuntimeError("MPC problem is not DPP; every solve would re-canonicalise it")
         self._solver = cp.OSQP if cfg.solver.upper() == "OSQP" else cp.CLARABEL
         if self._solver == cp.OSQP:
-            self._solver_opts = {
-                "eps_abs": cfg.eps_abs,
-                "eps_rel": cfg.eps_rel,
-                "max_iter": cfg.max_iter,
-                "polishing": cfg.polishing,
-                "warm_starting": cfg.warm_start,
-                "check_dualgap": cfg.check_dualgap,
-                "adaptive_rho_interval": cfg.adaptive_rho_interval,
-            }
+            self._solver_opts = dict(cfg.solver_options)
         else:
             self._solver_opts = {}
 
@@ -582,7 +576,7 @@ class MPCController:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", UserWarning)
                 self.problem.solve(
-                    solver=self._solver, warm_start=cfg.warm_start, enforce_dpp=True,
+                    solver=self._solver, warm_start=cfg.solver_options["warm_starting"], enforce_dpp=True,
                     canon_backend=cp.SCIPY_CANON_BACKEND,  # used once, by the compiling solve
                     **self._solver_opts,
                 )
@@ -612,7 +606,7 @@ class MPCController:
             status=status,
             solve_ms=0.0,
             fallback=False,
-            active_obstacles=int((gap <= cfg.active_tol).any(axis=0).sum()),
+            active_obstacles=int((gap <= ACTIVE_TOLERANCE).any(axis=0).sum()),
             slack=float(sigma.sum()),
             predicted=self._plan.copy(),
         )
@@ -620,7 +614,7 @@ class MPCController:
 
 
 __all__ = [
-    "MPCConfig",
+    "PointMPCConfig",
     "MPCController",
     "MPCResult",
     "braking_command",

@@ -68,7 +68,7 @@ def options_for(config: TrainConfig, training: bool = False) -> OptionsConfig:
     if training and entry:
         if hybrid.train_low_level == "option":
             entry = None
-        elif hybrid.train_free_replan_every != hybrid.mpc.free_replan_every:
+        elif hybrid.train_free_replan_every != getattr(hybrid.mpc, "free_replan_every", 1):
             hybrid = replace(hybrid, mpc=replace(hybrid.mpc, free_replan_every=hybrid.train_free_replan_every))
     low_level = resolve(entry)(hybrid) if entry else None
     return replace(config.options, gamma=config.ppo.gamma, low_level=low_level)
