@@ -8,12 +8,7 @@ from dataclasses import replace
 import pytest
 from arl.shared.runs.agents import make_policy_controller
 from arl.shared.runs.checkpoints import read_checkpoint
-from arl.shared.runs.config import (
-    QUICK_3D_FOLLOW_CLEARANCE,
-    QUICK_3D_FREE_REPLAN_EVERY,
-    QUICK_3D_TIMESTEPS,
-    make_preset,
-)
+from arl.shared.runs.config import make_preset
 from arl.shared.runs.evaluation import evaluate
 from arl.shared.runs.hooks import validation_suite
 from arl.shared.runs.registry import make_controller
@@ -26,15 +21,14 @@ ARL = [sys.executable, "-m", "arl.shared.cli"]
 def test_3d_presets_keep_the_2d_settings_but_the_learning_rate_and_the_paper_budget():
     for algo in ("ppo", "ppo-smdp", "ppo-smdp-mpc"):
         quick2, quick3 = make_preset("quick", algo, "2d"), make_preset("quick", algo, "3d")
-        assert quick3.stage == "3d" and quick3.total_timesteps == QUICK_3D_TIMESTEPS
+        assert quick3.stage == "3d" and quick3.total_timesteps == 100_000
         assert quick2.total_timesteps == 100_000  # the 2D quick preset is unchanged
-        assert quick3.ppo.learning_rate == 3e-4 and quick2.ppo.learning_rate == 1e-3  # see quick_preset_3d
+        assert quick3.ppo.learning_rate == 3e-4 and quick2.ppo.learning_rate == 1e-3  # the 3D quick preset's learning rate
         assert replace(quick3, stage="2d", total_timesteps=quick2.total_timesteps, hybrid=quick2.hybrid,
                        ppo=replace(quick3.ppo, learning_rate=1e-3)).to_dict() == quick2.to_dict()
         if algo == "ppo-smdp-mpc":   # 2D trains the high level on P-control; 3D with the MPC, plans followed
             assert (quick2.hybrid.train_low_level, quick3.hybrid.train_low_level) == ("option", "mpc")
-            assert quick3.hybrid.train_free_replan_every == QUICK_3D_FREE_REPLAN_EVERY > 1
-            assert quick3.hybrid.mpc.follow_clearance == QUICK_3D_FOLLOW_CLEARANCE
+            assert quick3.hybrid.train_free_replan_every > 1 and quick3.hybrid.mpc.follow_clearance is not None
             assert replace(quick3.hybrid, train_low_level="option", train_free_replan_every=1,
                            mpc=replace(quick3.hybrid.mpc, follow_clearance=None)) == quick2.hybrid
         else:
@@ -44,7 +38,7 @@ def test_3d_presets_keep_the_2d_settings_but_the_learning_rate_and_the_paper_bud
 
 def test_short_3d_training_run_beats_random(tmp_path):
     # open reaching (level 0, no curriculum), flat PPO, 50k steps (~30 s alone on the machine); with
-    # the 2D preset's learning rate 1e-3, which learns this level fastest (quick_preset_3d's docstring)
+    # the 2D preset's learning rate 1e-3, which learns this level fastest
     cfg = make_preset("quick", "ppo", "3d")
     cfg = replace(cfg, total_timesteps=50_000, eval_every=0, eval_episodes=20, checkpoint_every=0,
                   curriculum=CurriculumConfig(enabled=False, levels=(0,)), ppo=replace(cfg.ppo, learning_rate=1e-3))

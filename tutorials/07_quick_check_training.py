@@ -29,7 +29,7 @@ from pathlib import Path
 
 from arl.shared.runs.agents import make_policy_controller
 from arl.shared.runs.checkpoints import read_checkpoint
-from arl.shared.runs.config import make_preset, paper_preset
+from arl.shared.runs.config import make_preset
 from arl.shared.runs.evaluation import evaluate, format_summary_table, outcome_of, run_episode
 from arl.shared.runs.registry import make_controller
 from arl.shared.runs.training import train
@@ -76,7 +76,7 @@ def main(argv=None):
 
     print("Step 1. The quick preset against the paper's configuration (section V).")
     config = make_preset("quick", args.algo, "2d")
-    paper = paper_preset(args.algo, "2d")
+    paper = make_preset("paper", args.algo, "2d")
     for name in ("learning_rate", "batch_size", "n_epochs", "gamma", "gae_lambda", "clip_coef", "ent_coef",
                  "normalize_reward"):
         print(f"  {name:<17} paper {str(getattr(paper.ppo, name)):<8} quick {getattr(config.ppo, name)}")
@@ -86,7 +86,7 @@ def main(argv=None):
     cur = config.curriculum
     print(f"  curriculum (section VII-A): levels {list(cur.levels)} (0 open, 1 static obstacles); "
           f"promote when {cur.window} episodes at a level succeed >= {cur.promote_at:.0%}")
-    print("  The docstring of arl.shared.runs.config.quick_preset gives the measurement behind every choice.")
+    print("  arl.shared.runs.config.PRESETS holds every preset as one literal per stage.")
 
     steps = 20_000 if args.quick else config.total_timesteps
     # evaluate every 5k steps so the short run still draws a validation curve

@@ -181,8 +181,7 @@ def main(argv=None):
         fail = trained["summary"]["goal_distance_unsuccessful"]
         print("  The stochastic policy improved, the deterministic one got worse: "
               f"{timeouts} timeout(s), failed episodes ending {fail:.2f} m from the goal on average")
-        print("  (the mean decision is not what the sampled ones were rewarded for; see the docstring of")
-        print("  arl.shared.runs.config.quick_preset_3d).")
+        print("  (the mean decision is not what the sampled ones were rewarded for).")
 
     see.check(f"the lifted network computes the 2D network's outputs on z = 0 states (largest gap "
               f"{max(gaps.values()):.1e} over {', '.join(gaps)})", max(gaps.values()) < 1e-5,

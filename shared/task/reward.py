@@ -185,6 +185,9 @@ current defaults but ``toolkit`` (and 200-step episodes), seed 0 reaches 2.5 % a
 SB3's PPO down most.
 """
 
+
+
+#: the weight sets by name (the presets name them: ``"env": {"reward": "toolkit"}``)
 REWARD_PRESETS = {"paper": PAPER, "toolkit": TOOLKIT, "shaped": SHAPED}
 
 
