@@ -121,7 +121,7 @@ class OptionsConfig(Section):
     configuration_time_share: float = 0.5
     """... and runs at most this share of the episode's steps left when it starts, leaving the rest for
     the reach."""
-    default_bias: float = 2.0
+    default_bias: float = 1.0
     """Logit of Move to Waypoint over the other options in the untrained selector; with the parameter
     heads' zero initial weights the untrained policy's decision is Move to Waypoint with parameter 0, the
     goal itself (under the hybrid's MPC: the MPC alone). 0: a uniform selector."""

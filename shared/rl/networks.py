@@ -244,7 +244,7 @@ class OptionsActorCritic(nn.Module):
 
         log pi(o, a, d | s) = log pi_o(o|s) + log pi_a(a|s,o) + log pi_d(d|s,o)
 
-    and the entropy is the sum of the three entropies at the chosen option.
+    and the entropy (the bonus's) is the sum of the option's and the duration's at the chosen option.
 
     The state value is the selector-weighted mean of the option critics,
     ``V(s) = sum_o pi_o(o|s) V_o(s)`` with the weights detached (the value
@@ -300,16 +300,19 @@ class OptionsActorCritic(nn.Module):
         return self._state_value(values, torch.log_softmax(option_logits, -1))
 
     def _decision_log_prob(self, means, option_logp, duration_logits, option, param, duration_index):
-        """Eq. (5) with the option choice; returns ``logp`` and the entropy, both ``(B,)``."""
+        """Eq. (5) with the option choice; returns ``logp`` and the entropy of the choices, both ``(B,)``.
+
+        The entropy (what PPO's entropy bonus raises) is the option's and the duration's, the two
+        categorical choices. The parameter's Gaussian is left out: its log-stds do not depend on the state
+        and the parameters are clipped to [-1, 1], so a bonus on it only widens it, at no cost.
+        """
         rows = torch.arange(option.shape[0])
         entropy = -(torch.exp(option_logp) * option_logp).sum(-1)
         d_logp = torch.log_softmax(duration_logits[rows, option], -1)                 # (B, D)
         entropy = entropy - (torch.exp(d_logp) * d_logp).sum(-1)
         param_logp = torch.zeros_like(entropy)
         if self.continuous:
-            log_std = self.log_stds[option]
-            param_logp = gaussian_log_prob(param, means[rows, option], log_std)
-            entropy = entropy + gaussian_entropy(log_std)
+            param_logp = gaussian_log_prob(param, means[rows, option], self.log_stds[option])
         return factorised_log_prob(option_logp[rows, option], param_logp, d_logp[rows, duration_index]), entropy
 
     def act(self, obs: torch.Tensor, deterministic: bool = False, generator: torch.Generator | None = None):
