@@ -3,9 +3,10 @@
 import cvxpy as cp
 import numpy as np
 import pytest
-from arl.shared.control.arm_mpc import ArmMPC, ParametricOSQP, braking_joint_rates
+from arl.shared.control.arm_mpc import ArmMPC, braking_joint_rates
 from arl.shared.control.config import ArmMPCConfig
 from arl.shared.control.hybrid import EnvMPC, _pair_count
+from arl.shared.control.osqp_layer import ParametricOSQP
 from arl.shared.errors import ToolkitError
 from arl.shared.task.env import ArmReachEnv
 from arl.shared.task.scenario import ObstacleSpec, Scenario

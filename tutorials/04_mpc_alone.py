@@ -21,7 +21,7 @@ Steps:
 1. the two models' settings;
 2. one scene with an obstacle flying at the resting arm's middle link: what
    each model does (pictures, with the planned horizon);
-3. greedy vs point model vs arm model on the scene kinds of issue 10, and for
+3. greedy vs point model vs arm model on every scene kind, and for
    the point model's collisions, how far the end effector itself was;
 4. the price: solve time per control step of both.
 

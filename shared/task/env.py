@@ -240,7 +240,7 @@ class ArmReachEnv(gym.Env):
     def close(self):
         self.world.close()
 
-    # -- helpers ---------------------------------------------------------------------------
+    # -- beyond the gymnasium API ---------------------------------------------------------------------
     def set_difficulty(self, level: int) -> None:
         """Generate the following episodes' scenarios at ``level`` (used by the curriculum)."""
         self.config.difficulty = int(level)

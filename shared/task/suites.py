@@ -141,7 +141,7 @@ def _check(kind: str, distribution: str) -> None:
         raise ToolkitError(f"unknown scene family {distribution!r}; known: {', '.join(DISTRIBUTIONS)}")
 
 
-# -- geometry helpers ------------------------------------------------------------------------
+# -- geometry --------------------------------------------------------------------------------
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
