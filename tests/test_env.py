@@ -104,3 +104,21 @@ def test_render_returns_an_rgb_image():
 def test_unknown_render_mode_is_refused():
     with pytest.raises(ValueError, match="render_mode"):
         ArmReachEnv("2d", render_mode="human")
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_the_observation_holds_the_joint_configuration_and_the_time_left(stage):
+    from arl.shared.task.observation import observation_slices
+
+    env = ArmReachEnv(stage, EnvConfig(max_steps=40))
+    obs, _ = env.reset(seed=5)
+    s = observation_slices(env.dim, True, env.world.n_joints)
+    assert obs[s["time_left"]][0] == 1.0
+    for k in range(1, 4):
+        obs, *_ = env.step(env.action_space.sample())
+        q = env.world.joint_positions
+        np.testing.assert_allclose(obs[s["joints_sin"]], np.sin(q), atol=1e-6)
+        np.testing.assert_allclose(obs[s["joints_cos"]], np.cos(q), atol=1e-6)
+        assert obs[s["time_left"]][0] == pytest.approx(1.0 - k / 40)
+    assert env.observation_space.contains(obs)
+    env.close()

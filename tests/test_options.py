@@ -255,3 +255,27 @@ def test_a_bad_options_config_is_refused_naming_the_field():
         OptionsConfig(configuration_steps=0)
     with pytest.raises(ToolkitError, match="configuration_rate"):
         OptionsConfig(configuration_rate=0.0)
+
+
+def test_move_to_configuration_ends_when_it_stops_getting_closer_and_leaves_time_for_the_reach():
+    """A static wall of discs across the arm's way in joint space: the configuration move is blocked, and the
+    option hands back after ``configuration_patience`` steps without progress instead of running the clock out;
+    and it never gets more than ``configuration_time_share`` of the steps left."""
+    from arl.shared.control.hybrid import HybridLowLevel
+    from arl.shared.control.options import MOVE_TO_CONFIGURATION
+
+    cfg = OptionsConfig(configuration_patience=10, low_level=HybridLowLevel())
+    env = OptionsWrapper(ArmReachEnv("2d"), cfg)
+    # the base must turn the long way, through discs placed all around the elbow's path
+    blocked = Scenario("blocked-01", "2d", (-0.3, 0.7), start_joints=(0.3, 1.0, 0.8), max_steps=400,
+                       obstacles=(ObstacleSpec((0.05, 0.62), 0.1, (0.0, 0.0)),
+                                  ObstacleSpec((0.62, -0.05), 0.1, (0.0, 0.0))))
+    env.reset(options={"scenario": blocked})
+    _, _, term, trunc, info = env.step(np.array([MOVE_TO_CONFIGURATION, -1.0, -1.0, 8.0]))
+    assert info["option"] == MOVE_TO_CONFIGURATION and not (term or trunc)
+    assert info["ended_by"] == "stalled" and info["duration"] < 8 * cfg.configuration_steps
+    short = Scenario("open-01", "2d", (-0.3, 0.7), start_joints=(0.3, 1.0, 0.8), max_steps=60)
+    env.reset(options={"scenario": short})
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
+    assert info["chosen_duration"] <= cfg.configuration_time_share * 60
+    env.close()

@@ -199,3 +199,32 @@ def test_arl_suite_writes_the_kinds_asked_for(tmp_path, capsys):
     assert load_suite(out) == kind_suite("2d", ["wall", "blocker"], per_kind=2, seed=4)
     assert main(["suite", "--kind", "ridge", "--out", str(out)]) == 2
     assert "unknown scene kind 'ridge'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_the_wide_family_draws_starts_over_the_joint_limits_and_goals_over_the_reachable_region(stage):
+    """Histograms of the wide family's start joints against the joint limits, and of its goals' distance
+    and bearing from the base: every bin is drawn, as uniform draws would be; the narrow family stays
+    within 0.3 rad of home."""
+    from arl.shared.task.suites import sample_kind
+
+    spec = get_stage(stage)
+    rng = np.random.default_rng(3)
+    scenes = [sample_kind(stage, "open", rng) for _ in range(150)]
+    q = np.array([s.start_joints for s in scenes])
+    low = np.where(np.isfinite(spec.joint_low), spec.joint_low, -np.pi)
+    high = np.where(np.isfinite(spec.joint_high), spec.joint_high, np.pi)
+    for j in range(spec.n_joints):
+        counts, _ = np.histogram(q[:, j], bins=4, range=(low[j], high[j]))
+        assert counts.min() >= 10, (j, counts)          # uniform: about 37 per bin
+    goals = np.array([s.goal for s in scenes]) - np.asarray(spec.base)
+    r_lo, r_hi = spec.reachable_radii
+    radius = np.linalg.norm(goals, axis=1)
+    assert r_lo <= radius.min() and radius.max() <= r_hi
+    counts, _ = np.histogram(radius ** spec.dim, bins=3, range=(r_lo ** spec.dim, r_hi ** spec.dim))
+    assert counts.min() >= 20, counts                   # uniform in area / volume
+    counts, _ = np.histogram(np.arctan2(goals[:, 1], goals[:, 0]), bins=4, range=(-np.pi, np.pi))
+    assert counts.min() >= 15, counts                   # every bearing round the base
+    narrow = [sample_kind(stage, "open", rng, distribution="narrow") for _ in range(20)]
+    home = np.asarray(spec.default_start_joints)
+    assert max(np.abs(np.subtract(s.start_joints, home)).max() for s in narrow) <= 0.3 + 1e-9
