@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import types
 import typing
 from pathlib import Path
@@ -61,10 +62,49 @@ def _hints(cls) -> dict[str, Any]:
         return {f.name: f.type for f in dataclasses.fields(cls)}
 
 
+#: the largest whole number a config field takes: numpy, torch and the seeders work in 64 bits
+INT_LIMIT = 2**63 - 1
+
+
+def _shown(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else f"{text[:40]}... ({len(text)} characters)"
+
+
+def _non_finite(value: Any) -> Any:
+    """The first number in ``value`` (a list or dict at any depth) that is NaN or infinite (as a string:
+    ``"nan"``, ``"inf"``) or a whole number beyond 64 bits (the number itself); None if there is none."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, float):
+        return None if math.isfinite(value) else repr(value)
+    if isinstance(value, int):
+        return None if abs(value) <= INT_LIMIT else value
+    items = value.values() if isinstance(value, dict) else value if isinstance(value, (list, tuple)) else ()
+    for item in items:
+        found = _non_finite(item)
+        if found is not None:
+            return found
+    return None
+
+
 def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
-    """``value`` (from JSON or the command line) as type ``hint``; dataclasses recurse."""
+    """``value`` (from JSON or the command line) as type ``hint``; dataclasses recurse.
+
+    Numbers must be finite (no NaN, Infinity or ``1e400``, which JSON reads as
+    infinity) and whole numbers within 64 bits, in every field, lists and
+    free-form sections included: a NaN weight would train silently on NaN.
+    """
     def bad(expected: str) -> ToolkitError:
-        return ToolkitError(f"{source}: field {key!r} expects {expected}, got {value!r}")
+        return ToolkitError(f"{source}: field {key!r} expects {expected}, got {_shown(value)}")
+
+    if not dataclasses.is_dataclass(hint):
+        found = _non_finite(value)
+        if found is not None:
+            if isinstance(found, str):
+                raise ToolkitError(f"{source}: field {key!r} takes finite numbers only, got {found}")
+            raise ToolkitError(f"{source}: field {key!r} takes whole numbers within +-(2^63 - 1), "
+                               f"got {_shown(found)}")
 
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
@@ -103,7 +143,7 @@ def _convert(value: Any, hint: Any, source: str, key: str) -> Any:
             return value
         raise bad("true or false")
     if hint is int:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or float(value) != int(value):
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value):
             raise bad("a whole number")
         return int(value)
     if hint is float:
@@ -149,7 +189,7 @@ def parse_value(text: str) -> Any:
     """A command-line value: JSON when it parses (numbers, true/false, null, lists), else the string."""
     try:
         return json.loads(text)
-    except json.JSONDecodeError:
+    except ValueError:   # not JSON, or a number of more than 4,300 digits (Python's int limit)
         return text
 
 
@@ -189,6 +229,8 @@ def load_config_file(cls: type[T], path: str | Path) -> T:
         raise ToolkitError(f"{path}: cannot read ({err})") from None
     except json.JSONDecodeError as err:
         raise ToolkitError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
+    except ValueError as err:   # e.g. an integer of more than 4,300 digits
+        raise ToolkitError(f"{path}: not usable JSON ({err})") from None
     return config_from_dict(cls, data, str(path))
 
 
