@@ -17,13 +17,13 @@ suite and seed give the same numbers.
 
 from __future__ import annotations
 
-import json
 from collections import defaultdict
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
+from arl.shared.files import safe_name, write_json
 from arl.shared.task.env import ArmReachEnv, EnvConfig
 from arl.shared.task.scenario import Scenario
 
@@ -213,6 +213,7 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
     """Run ``controller`` once on every scenario; returns ``{summary, groups, episodes}``.
 
     ``record_dir`` saves, per episode ``i``, the trajectory picture ``iii_<scenario>.png``
+    (the name made safe by :func:`arl.shared.files.safe_name`)
     and beside it its replay ``iii_<scenario>.gif`` (or ``.mp4``), drawn with ``replay``
     (:class:`arl.shared.viz.replay.ReplayOptions`; its ``format="none"`` keeps the PNGs only).
     ``render_mode="human"`` shows 3D episodes in PyBullet's GUI as they run.
@@ -235,13 +236,14 @@ def evaluate(controller, scenarios: list[Scenario], env_config: EnvConfig | None
             from arl.shared.viz.replay import ReplayOptions, save_replay
             from arl.shared.viz.scenes import plot_trajectory
 
-            stem = Path(record_dir) / f"{i:03d}_{scenario.name}"
-            plot_trajectory(trajectory, stem.with_suffix(".png"),
+            # the scenario's name made safe: "../../x" or 300 characters stay one file inside record_dir
+            stem = f"{i:03d}_{safe_name(scenario.name)}"
+            plot_trajectory(trajectory, Path(record_dir) / f"{stem}.png",
                             title=f"{name} on {scenario.name}: {trajectory['outcome']}, "
                                   f"{episode['steps']} steps, return {episode['return']:.1f}")
             options = replay or ReplayOptions()
             if options.format != "none":
-                save_replay(trajectory, stem.with_suffix("." + options.resolved_format()), options,
+                save_replay(trajectory, Path(record_dir) / f"{stem}.{options.resolved_format()}", options,
                             title=f"{name} on {scenario.name}")
         if progress:
             progress(i)
@@ -283,7 +285,5 @@ def format_summary_table(results: dict[str, Any], title: str = "") -> str:
 
 
 def save_results(results: dict[str, Any], path: str | Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(results, indent=1) + "\n")
-    return path
+    """Write ``results`` as JSON, atomically; a non-finite number is written ``null``, never a bare NaN."""
+    return write_json(path, results)

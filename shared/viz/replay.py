@@ -52,6 +52,7 @@ from typing import Any, Iterator
 
 import numpy as np
 from arl.shared.errors import ToolkitError
+from arl.shared.files import atomic_path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -483,14 +484,16 @@ def save_replay(trajectory: dict[str, Any], path: str | Path, options: ReplayOpt
     options = options or ReplayOptions()
     path = Path(path)
     suffix = replay_suffix(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     renderer = ReplayRenderer(trajectory, options, title)
     indices = frame_indices(renderer.n_states, options)
-    if suffix == ".gif":
-        _write_gif(renderer, indices, path, options)
-    else:
-        _write_mp4(renderer, indices, path, options)
-    renderer.close()
+    try:
+        with atomic_path(path) as tmp:   # written whole under a temporary name, then renamed
+            if suffix == ".gif":
+                _write_gif(renderer, indices, tmp, options)
+            else:
+                _write_mp4(renderer, indices, tmp, options)
+    finally:
+        renderer.close()
     return path
 
 
