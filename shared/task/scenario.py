@@ -10,7 +10,15 @@ A suite is a JSON list of scenarios (units: metres, radians, m/s)::
 
 Only ``name``, ``stage`` and ``goal`` are required. Every problem is reported
 as one line naming the file, the scenario (name and index) and the field, e.g.
-``suite.json: scenario 'open-01' (#0): field 'obstacles[0].radius': must be >= 0, got -0.1``.
+``suite.json: scenario 'open-01' (#0): field 'obstacles[0].radius': must be > 0, got -0.1``.
+
+Besides types and counts, values are checked against physical ranges: every
+number finite; the workspace within +-5 m; an obstacle's radius above 0 and at
+most half the workspace's smallest side, its speed at most 2 m/s; the seed
+0 to 2^32 - 1, ``max_steps`` 1 to 1,000,000; the goal within reach and the
+workspace; names unique within a suite. Whether the arm starts touching an
+obstacle, or the goal lies inside one, needs the stage's world:
+:mod:`arl.shared.task.checks`.
 """
 
 from __future__ import annotations
@@ -24,11 +32,20 @@ from typing import Any
 
 import numpy as np
 from arl.shared.errors import ScenarioError, ToolkitError
+from arl.shared.files import write_json
 from arl.shared.resources import packaged_suite, packaged_suite_names
 from arl.shared.world.stages import get_stage
 
 #: the observation holds this many obstacle slots (paper: "up to three dynamic obstacles")
 MAX_OBSTACLES = 3
+#: the physical ranges a scenario is checked against (the README's suite section states them):
+#: every workspace coordinate within +-WORKSPACE_LIMIT m (the observation's range of positions);
+WORKSPACE_LIMIT = 5.0
+#: an obstacle's speed at most this (m/s): 0.1 m a control step (0.05 s), about an obstacle's own size,
+#: four times the arm's top speed; a faster one would jump through a link between two steps
+MAX_OBSTACLE_SPEED = 2.0
+#: seeds are 32-bit (numpy's seeders), episodes at most a million control steps (about 14 simulated hours)
+MAX_SEED, MAX_EPISODE_STEPS = 2**32 - 1, 1_000_000
 
 _FIELDS = {"name", "stage", "seed", "goal", "start_joints", "workspace", "obstacles", "max_steps"}
 _OBSTACLE_FIELDS = {"position", "radius", "velocity"}
@@ -96,27 +113,38 @@ class _Where:
         return ScenarioError(f"{self.prefix}: field {fieldname!r}: {problem}")
 
 
+def _shown(value: Any) -> str:
+    text = json.dumps(value) if isinstance(value, (str, list, dict, bool, type(None))) else repr(value)
+    return text if len(text) <= 60 else f"{text[:40]}... ({len(text)} characters)"
+
+
 def _number(value: Any, where: _Where, fieldname: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise where.fail(fieldname, f"must be a number, got {json.dumps(value)}")
-    if not math.isfinite(value):
-        raise where.fail(fieldname, f"must be finite, got {value}")
-    return float(value)
+        raise where.fail(fieldname, f"must be a number, got {_shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        number = math.inf
+    if not math.isfinite(number):
+        raise where.fail(fieldname, f"must be finite, got {_shown(value)}")
+    return number
 
 
 def _vector(value: Any, length: int, where: _Where, fieldname: str) -> tuple[float, ...]:
     if not isinstance(value, list):
-        raise where.fail(fieldname, f"must be a list of {length} numbers, got {json.dumps(value)}")
+        raise where.fail(fieldname, f"must be a list of {length} numbers, got {_shown(value)}")
     if len(value) != length:
         raise where.fail(fieldname, f"must have {length} values, got {len(value)}")
     return tuple(_number(v, where, f"{fieldname}[{i}]") for i, v in enumerate(value))
 
 
-def _integer(value: Any, where: _Where, fieldname: str, minimum: int) -> int:
+def _integer(value: Any, where: _Where, fieldname: str, minimum: int, maximum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int):
-        raise where.fail(fieldname, f"must be an integer, got {json.dumps(value)}")
+        raise where.fail(fieldname, f"must be an integer, got {_shown(value)}")
     if value < minimum:
-        raise where.fail(fieldname, f"must be >= {minimum}, got {value}")
+        raise where.fail(fieldname, f"must be >= {minimum}, got {_shown(value)}")
+    if value > maximum:
+        raise where.fail(fieldname, f"must be <= {maximum:,}, got {_shown(value)}")
     return value
 
 
@@ -133,19 +161,19 @@ def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scen
         if key not in raw:
             raise where.fail(key, "missing (required: name, stage, goal)")
     if not isinstance(name, str) or not name:
-        raise where.fail("name", f"must be a non-empty string, got {json.dumps(name)}")
+        raise where.fail("name", f"must be a non-empty string, got {_shown(name)}")
     stage = raw["stage"]
     try:
         spec = get_stage(stage) if isinstance(stage, str) else None
     except ToolkitError as err:
         raise where.fail("stage", str(err)) from None
     if spec is None:
-        raise where.fail("stage", f"must be a string, got {json.dumps(stage)}")
+        raise where.fail("stage", f"must be a string, got {_shown(stage)}")
     dim = spec.dim
 
     goal = _vector(raw["goal"], dim, where, "goal")
-    seed = _integer(raw.get("seed", 0), where, "seed", 0)
-    max_steps = _integer(raw.get("max_steps", 400), where, "max_steps", 1)
+    seed = _integer(raw.get("seed", 0), where, "seed", 0, MAX_SEED)
+    max_steps = _integer(raw.get("max_steps", 400), where, "max_steps", 1, MAX_EPISODE_STEPS)
 
     start = None
     if "start_joints" in raw:
@@ -163,7 +191,13 @@ def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scen
         high = _vector(ws["high"], dim, where, "workspace.high")
         if any(lo >= hi for lo, hi in zip(low, high)):
             raise where.fail("workspace", "low must be below high on every axis")
+        for key, corner in (("low", low), ("high", high)):
+            if any(abs(v) > WORKSPACE_LIMIT for v in corner):
+                raise where.fail(f"workspace.{key}", f"{list(corner)} is outside +-{WORKSPACE_LIMIT} m on an "
+                                                     "axis (the range the observation holds)")
     workspace_given = "workspace" in raw
+    # an obstacle must fit in the workspace it bounces in
+    max_radius = min(hi - lo for lo, hi in zip(low, high)) / 2
 
     obstacles_raw = raw.get("obstacles", [])
     if not isinstance(obstacles_raw, list):
@@ -185,7 +219,14 @@ def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scen
         radius = _number(ob["radius"], where, f"{tag}.radius")
         if radius <= 0:
             raise where.fail(f"{tag}.radius", f"must be > 0, got {radius}")
+        if radius > max_radius:
+            raise where.fail(f"{tag}.radius", f"must be at most {max_radius:g} m (half the workspace's "
+                                              f"smallest side), got {radius:g}")
         velocity = _vector(ob.get("velocity", [0.0] * dim), dim, where, f"{tag}.velocity")
+        speed = math.hypot(*velocity)
+        if speed > MAX_OBSTACLE_SPEED:
+            raise where.fail(f"{tag}.velocity", f"speed {speed:g} m/s is above the {MAX_OBSTACLE_SPEED:g} m/s "
+                                                "an obstacle may move (0.1 m a control step)")
         if any(not lo <= p <= hi for p, lo, hi in zip(position, low, high)):
             raise where.fail(f"{tag}.position", f"{list(position)} is outside the workspace")
         obstacles.append(ObstacleSpec(position, radius, velocity))
@@ -215,7 +256,14 @@ def parse_suite(raw: Any, source: str = "<suite>") -> list[Scenario]:
         raise ScenarioError(f"{source}: a suite must be a JSON list of scenarios")
     if not raw:
         raise ScenarioError(f"{source}: the suite is empty; it needs at least one scenario")
-    return [parse_scenario(item, source, i) for i, item in enumerate(raw)]
+    suite = [parse_scenario(item, source, i) for i, item in enumerate(raw)]
+    first: dict[str, int] = {}
+    for i, scenario in enumerate(suite):
+        if scenario.name in first:   # results, replays and --scenario find a scenario by its name
+            raise _Where(source, i, scenario.name).fail(
+                "name", f"repeats the name of scenario #{first[scenario.name]}; names must be unique")
+        first[scenario.name] = i
+    return suite
 
 
 def resolve_suite_path(path: str | Path) -> Path:
@@ -236,15 +284,20 @@ def load_suite(path: str | Path) -> list[Scenario]:
     :class:`ScenarioError` line."""
     path = resolve_suite_path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except OSError as err:
         known = ", ".join(packaged_suite_names())
         raise ScenarioError(f"{path}: cannot read the suite file ({err.strerror}); the committed suites, by "
                             f"name: {known}") from None
+    except UnicodeDecodeError as err:
+        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {err.start}: {err.reason}); a suite is "
+                            "JSON text") from None
     try:
         raw = json.loads(text)
     except json.JSONDecodeError as err:
         raise ScenarioError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
+    except ValueError as err:   # an integer of more than 4,300 digits
+        raise ScenarioError(f"{path}: unusable JSON ({err})") from None
     return parse_suite(raw, str(path))
 
 
@@ -259,4 +312,5 @@ def load_suite_for_stage(path: str | Path, stage: str) -> list[Scenario]:
 
 
 def save_suite(scenarios: list[Scenario], path: str | Path) -> None:
-    Path(path).write_text(json.dumps([s.to_dict() for s in scenarios], indent=1) + "\n")
+    """Write ``scenarios`` as a suite file, atomically (a reader never sees half a suite)."""
+    write_json(path, [s.to_dict() for s in scenarios])
