@@ -15,15 +15,18 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from arl.shared.config import Section, require
+from arl.shared.errors import ToolkitError
 from arl.shared.task.observation import build_observation, observation_size
 from arl.shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
-from arl.shared.task.scenario import Scenario
+from arl.shared.task.scenario import Scenario, parse_scenario
 from arl.shared.task.suites import LEVELS, sample_scenario
 from arl.shared.world.kinematics import clip_speed
 from arl.shared.world.stages import get_stage
 from gymnasium import spaces
 
 REWARD_TERMS = ("r_dist", "r_prog", "r_goal", "r_time", "r_coll", "r_move", "r_expl")
+#: the keys ``reset(options=...)`` takes
+RESET_OPTIONS = ("scenario", "difficulty")
 
 
 @dataclass
@@ -135,6 +138,24 @@ class ArmReachEnv(gym.Env):
 
     ``gym.make("ARL/PlanarArmReach-v0", config=EnvConfig(...), scenarios=[...],
     render_mode="rgb_array")``; ``stage`` selects the world.
+
+    ``reset(options=...)`` takes two keys: ``"scenario"`` (a
+    :class:`~arl.shared.task.scenario.Scenario` of this stage, or a scenario dict as
+    in a suite file) and ``"difficulty"`` (a level ``0 .. len(LEVELS) - 1`` for
+    this episode's generated scene).
+
+    ## Errors
+
+    Both stages refuse what gymnasium's checkers (``OrderEnforcing``,
+    ``PassiveEnvChecker``) would, the same way:
+
+    * ``step`` before the first ``reset``, or after an episode ended (terminated
+      or truncated) without a new ``reset``: ``gymnasium.error.ResetNeeded``;
+    * an action with a NaN or infinite value, or of the wrong shape: ``ValueError``
+      (refused, not clipped: no end-effector command follows from NaN);
+    * an unknown ``reset`` option, a ``"scenario"`` that is not a scenario of
+      this stage (``"nope"``, ``5``, ``{}``) or a ``"difficulty"`` outside the
+      levels: ``ValueError`` naming the key.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
@@ -168,18 +189,17 @@ class ArmReachEnv(gym.Env):
         self.prev_action = np.zeros(self.dim)
         self.goal_distance = 0.0
         self._joint_rates: np.ndarray | None = None
+        self._needs_reset = True   # before the first reset and after an episode ends (OrderEnforcing's rule)
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        options = options or {}
-        scenario = options.get("scenario")
+        scenario, difficulty = self._reset_options(options)
         if scenario is None:
             if self.scenarios:
                 scenario = self.scenarios[int(self.np_random.integers(len(self.scenarios)))]
             else:
-                scenario = sample_scenario(self.stage.name, options.get("difficulty", self.config.difficulty),
-                                           self.np_random)
+                scenario = sample_scenario(self.stage.name, difficulty, self.np_random)
         self.scenario = scenario.resolved()
         self.goal = np.asarray(self.scenario.goal, dtype=float)
         self.max_steps = self.config.max_steps or self.scenario.max_steps
@@ -192,13 +212,54 @@ class ArmReachEnv(gym.Env):
         self.goal_distance = float(np.linalg.norm(self.world.ee_position - self.goal))
         info = {"goal_distance": self.goal_distance, "clearance": self.world.clearance(),
                 "is_success": False, "collision": False, "steps": 0}
+        self._needs_reset = False
         return self._observation(), info
+
+    def _reset_options(self, options: Any) -> tuple[Scenario | None, int]:
+        """The scenario (or None) and difficulty that ``reset(options=...)`` asks for; ValueError naming a bad key."""
+        if options is None:
+            return None, self.config.difficulty
+        if not isinstance(options, dict):
+            raise ValueError(f"reset(options=...) takes a dict with keys {', '.join(RESET_OPTIONS)}, "
+                             f"got {type(options).__name__}")
+        for key in options:
+            if key not in RESET_OPTIONS:
+                raise ValueError(f"reset(options=...): unknown key {key!r}; known: {', '.join(RESET_OPTIONS)}")
+        scenario = options.get("scenario")
+        if isinstance(scenario, dict):
+            try:
+                scenario = parse_scenario(scenario, "reset(options['scenario'])")
+            except ToolkitError as err:
+                raise ValueError(str(err)) from None
+        if scenario is not None and not isinstance(scenario, Scenario):
+            raise ValueError(f"reset(options=...): key 'scenario' must be a Scenario "
+                             f"(arl.shared.task.scenario) or a scenario dict, got {type(scenario).__name__} "
+                             f"{repr(scenario)[:40]}")
+        if scenario is not None and scenario.stage != self.stage.name:
+            raise ValueError(f"reset(options=...): key 'scenario': {scenario.name!r} is a stage-{scenario.stage} "
+                             f"scenario; this env is stage {self.stage.name}")
+        difficulty = options.get("difficulty", self.config.difficulty)
+        if isinstance(difficulty, bool) or not isinstance(difficulty, (int, np.integer)) \
+                or not 0 <= difficulty < len(LEVELS):
+            raise ValueError(f"reset(options=...): key 'difficulty' must be a level 0..{len(LEVELS) - 1}, "
+                             f"got {repr(difficulty)[:40]}")
+        return scenario, int(difficulty)
 
     def step(self, action):
         # the world is read once per step: end effector, clearance and collision feed reward, info and
         # observation alike; 2- and 3-vectors are plain floats here (numpy's per-call cost dominates them)
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("Cannot call env.step() before calling env.reset()" if self.scenario is None
+                                        else "the episode ended (terminated or truncated); call env.reset() "
+                                             "before env.step()")
         cfg, world = self.config, self.world
-        a = np.asarray(action, dtype=float).reshape(self.dim).tolist()
+        try:
+            a = np.asarray(action, dtype=float).reshape(self.dim).tolist()
+        except (TypeError, ValueError):
+            raise ValueError(f"action must be {self.dim} numbers (the action space's shape ({self.dim},)), "
+                             f"got {repr(action)[:60]}") from None
+        if not all(map(math.isfinite, a)):
+            raise ValueError(f"action must be finite, got {a}: a NaN or infinite action commands no velocity")
         a = [-1.0 if x < -1.0 else (1.0 if x > 1.0 else x) for x in a]  # np.clip(action, -1, 1)
         action = np.array(a)
         command = self.command_from_action(action)
@@ -221,6 +282,7 @@ class ArmReachEnv(gym.Env):
         self.prev_action = action
         terminated = success or (collided and cfg.terminate_on_collision)
         truncated = (not terminated) and self.steps >= self.max_steps
+        self._needs_reset = terminated or truncated
         info.update(is_success=success, collision=collided, clearance=world.clearance(), goal_distance=d_curr,
                     steps=self.steps)
         return self._observation(ee), reward, terminated, truncated, info
