@@ -137,13 +137,34 @@ def load_agent(path: str | Path):
         agent = build_agent(config, env.observation_space, env.action_space)
     finally:
         env.close()
+    check_agent_state(agent, state["agent"], state["path"])
     try:
         agent.load_state_dict(state["agent"])
-    except (RuntimeError, KeyError) as err:
+    except (RuntimeError, KeyError, TypeError, ValueError) as err:
         raise ToolkitError(f"checkpoint {state['path']} does not match its own config ({err.__class__.__name__}); "
                            "it may come from another toolkit version") from None
     agent.policy.eval()
     return agent, config
+
+
+def check_agent_state(agent: PPOAgent, saved: dict[str, Any], source: str) -> None:
+    """Refuse, naming the field, saved weights that do not fit ``agent`` (built from the checkpoint's own
+    config): a missing or extra policy tensor, one of another shape, a normaliser of another size."""
+    expected = agent.state_dict()
+    names, given = set(expected["policy"]), set(saved["policy"])
+    for name in sorted(names ^ given):
+        problem = "is missing" if name in names else "is not a tensor of this agent"
+        raise ToolkitError(f"checkpoint {source}: field 'agent.policy.{name}' {problem}; the checkpoint does not "
+                           "match its own config (another toolkit version?)")
+    for name, tensor in expected["policy"].items():
+        if tuple(saved["policy"][name].shape) != tuple(tensor.shape):
+            raise ToolkitError(f"checkpoint {source}: field 'agent.policy.{name}' has shape "
+                               f"{tuple(saved['policy'][name].shape)}, the agent's config needs {tuple(tensor.shape)}")
+    rms, saved_rms = expected["obs_rms"], saved["obs_rms"]
+    if rms and (not saved_rms or tuple(np.shape(saved_rms.get("mean"))) != tuple(np.shape(rms["mean"]))):
+        shape = tuple(np.shape(saved_rms.get("mean"))) if saved_rms else None
+        raise ToolkitError(f"checkpoint {source}: field 'agent.obs_rms.mean' has shape {shape}, the agent "
+                           f"observes {agent.obs_dim} values")
 
 
 def make_policy_controller(path: str | Path, algo: str | None = None):

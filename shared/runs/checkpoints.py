@@ -3,11 +3,20 @@
 A checkpoint holds the agent's tensors (policy, optimizer), and as plain
 Python data (numbers, strings, lists, dicts, tensors) the config, counters,
 RNG states and normaliser statistics. Loading a file never runs code from it:
-a checkpoint with a pickled object in it is refused.
+a checkpoint with a pickled object in it is refused, and so is one whose
+config names a module for gymnasium to import (:mod:`arl.shared.runs.env_ids`).
+
+What a loaded checkpoint holds is checked before anything uses it
+(:func:`check_checkpoint`): the agent a dict of weights, every number and
+tensor finite (a NaN weight evaluates to NaN rewards), the counters whole
+numbers >= 0, the observation normaliser's statistics of the size the run's
+observation has, the RNG states ones the generators accept. Each problem is one
+line naming the file and the field.
 """
 
 from __future__ import annotations
 
+import math
 import pickle
 import random
 from pathlib import Path
@@ -17,8 +26,10 @@ import numpy as np
 import torch
 
 from arl.shared.errors import ToolkitError
+from arl.shared.files import atomic_path
 from arl.shared.rl.ppo import PPOAgent
 from arl.shared.runs.config import TrainConfig
+from arl.shared.runs.env_ids import check_env_id
 
 
 def plain_data(value: Any) -> Any:
@@ -59,10 +70,8 @@ def save_checkpoint(path: Path, agent: PPOAgent, config: TrainConfig, counters: 
     """Write weights, optimizer, normaliser statistics, RNG states, counters and config to ``path``."""
     state = plain_data({"format": CHECKPOINT_FORMAT, "algo": config.algo, "config": config.to_dict(),
                         "agent": agent.state_dict(), **counters, "rng": rng_state(), **(extra or {})})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    torch.save(state, tmp)
-    tmp.replace(path)  # atomic: an interrupted save never leaves a half-written latest.pt
+    with atomic_path(path) as tmp:   # an interrupted save never leaves a half-written latest.pt
+        torch.save(state, tmp)
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:
@@ -92,7 +101,134 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if not isinstance(state.get("config"), dict):
         raise ToolkitError(f"checkpoint {path} has no config; it cannot be rebuilt (use a checkpoint written "
                            "by `arl train`)")
+    check_env_id(state["config"].get("env_id"), f"checkpoint {path}: field 'config.env_id'")
+    check_checkpoint(state, str(path))
     state["path"] = str(path)
     return state
 
 
+#: the counters every checkpoint holds
+COUNTERS = ("timesteps", "episodes", "updates")
+
+
+def _first_non_finite(value: Any, key: str) -> str | None:
+    """The dotted name of the first NaN or infinite number or tensor entry in ``value``, else None."""
+    if isinstance(value, torch.Tensor):
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            return key
+        return None
+    if isinstance(value, float):
+        return None if math.isfinite(value) else key
+    if isinstance(value, dict):
+        items = value.items()
+    elif isinstance(value, (list, tuple)):
+        items = ((f"[{i}]", v) for i, v in enumerate(value))
+    else:
+        return None
+    for name, item in items:
+        found = _first_non_finite(item, f"{key}{name}" if str(name).startswith("[") else f"{key}.{name}")
+        if found is not None:
+            return found
+    return None
+
+
+def _shape(value: Any) -> tuple[int, ...] | None:
+    return tuple(value.shape) if isinstance(value, (torch.Tensor, np.ndarray)) else None
+
+
+def check_checkpoint(state: dict[str, Any], source: str) -> None:
+    """Refuse, in one line naming ``source`` and the field, a checkpoint whose contents cannot be used."""
+    def fail(fieldname: str, problem: str) -> ToolkitError:
+        return ToolkitError(f"checkpoint {source}: field {fieldname!r}: {problem}; use another checkpoint of "
+                            "the run (checkpoints/) or one written by `arl train`")
+
+    for name in COUNTERS:
+        value = state.get(name)
+        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 2**63 - 1:
+            raise fail(name, f"must be a whole number >= 0, got {repr(value)[:40]}")
+    agent = state.get("agent")
+    if not isinstance(agent, dict):
+        raise fail("agent", f"must be the agent's weights (a dict), got {type(agent).__name__}")
+    for part in ("policy", "optimizer", "obs_rms"):
+        if not isinstance(agent.get(part), dict):
+            raise fail(f"agent.{part}", f"must be a dict, got {type(agent.get(part)).__name__}")
+    for part, value in agent["policy"].items():
+        if not isinstance(value, torch.Tensor):
+            raise fail(f"agent.policy.{part}", f"must be a tensor, got {type(value).__name__}")
+    bad = _first_non_finite({k: v for k, v in state.items() if k != "config"}, "")
+    if bad is not None:
+        raise fail(bad.lstrip("."), "holds NaN or infinite values")
+    rms = agent["obs_rms"]
+    if rms:   # empty when the run does not normalise observations
+        mean, var = _shape(rms.get("mean")), _shape(rms.get("var"))
+        if mean is None or len(mean) != 1 or var != mean:
+            raise fail("agent.obs_rms", f"mean and var must be vectors of one size, got shapes {mean} and {var}")
+        expected = _observation_size(state["config"])
+        if expected is not None and mean != (expected,):
+            raise fail("agent.obs_rms.mean", f"has {mean[0]} values; the run's observation has {expected}")
+        if bool((torch.as_tensor(rms["var"]) < 0).any()):
+            raise fail("agent.obs_rms.var", "holds negative variances")
+        count = rms.get("count")
+        if isinstance(count, bool) or not isinstance(count, (int, float)) or count < 0:
+            raise fail("agent.obs_rms.count", f"must be a number >= 0, got {repr(count)[:40]}")
+    _check_rng(state.get("rng"), fail)
+
+
+def _observation_size(config: dict[str, Any]) -> int | None:
+    """The observation size of a stage run's config (None for a gymnasium env or a config that is not one)."""
+    from arl.shared.task.observation import observation_size
+    from arl.shared.world.stages import get_stage
+
+    if config.get("env_id") is not None:
+        return None
+    env = config.get("env") if isinstance(config.get("env"), dict) else {}
+    try:
+        return observation_size(get_stage(config.get("stage", "2d")).dim, bool(env.get("extended_obs", True)))
+    except (ToolkitError, TypeError):
+        return None   # the config's own check (TrainConfig.from_dict) names what is wrong
+
+
+def _check_rng(rng: Any, fail) -> None:
+    """The saved RNG states are ones torch, numpy and Python accept (tried on fresh generators)."""
+    if not isinstance(rng, dict):
+        raise fail("rng", f"must be the RNG states (a dict), got {type(rng).__name__}")
+    try:
+        torch.Generator().set_state(rng["torch"])
+    except Exception:  # noqa: BLE001 - torch raises several types for a foreign state
+        raise fail("rng.torch", "is not a torch RNG state") from None
+    try:
+        name, keys, pos, has_gauss, cached = rng["numpy"]
+        np.random.RandomState().set_state((name, np.asarray(keys, dtype=np.uint32), int(pos), int(has_gauss),
+                                           float(cached)))
+    except Exception:  # noqa: BLE001
+        raise fail("rng.numpy", "is not a numpy RNG state") from None
+    try:
+        version, internal, gauss = rng["python"]
+        random.Random().setstate((version, tuple(internal), gauss))
+    except Exception:  # noqa: BLE001
+        raise fail("rng.python", "is not a Python RNG state") from None
+
+
+#: the files of a run folder that only `arl train` writes (a run cannot make them again)
+RUN_FILES = ("config.json", "progress.csv", "eval.json", "promotion.json")
+
+
+def is_run_folder(folder: Path) -> bool:
+    """A training run's folder: ``config.json`` beside ``progress.csv`` or ``checkpoints/``."""
+    return (folder / "config.json").is_file() and ((folder / "progress.csv").is_file()
+                                                   or (folder / "checkpoints").is_dir())
+
+
+def run_file_owner(path: str | Path) -> Path | None:
+    """The run folder whose own file ``path`` would be (``config.json``, ``progress.csv``, ``eval.json``,
+    ``promotion.json``, anything under ``checkpoints/`` or ``tensorboard/``), else None.
+
+    Another command writing there would overwrite what only training can make.
+    """
+    path = Path(path).resolve()
+    for folder in path.parents:
+        if is_run_folder(folder):
+            inside = path.relative_to(folder).parts
+            owned = (len(inside) == 1 and inside[0] in RUN_FILES) or inside[0] in ("checkpoints", "tensorboard")
+            return folder if owned else None
+    return None

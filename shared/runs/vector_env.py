@@ -23,6 +23,7 @@ import numpy as np
 from arl.shared.control.options import OptionsConfig, OptionsWrapper
 from arl.shared.errors import ToolkitError
 from arl.shared.runs.config import TrainConfig
+from arl.shared.runs.env_ids import check_env_id
 from arl.shared.runs.registry import resolve
 from arl.shared.task.env import ArmReachEnv
 
@@ -43,10 +44,12 @@ def make_env(config: TrainConfig, scenarios=None) -> gym.Env:
         if config.smdp:
             raise ToolkitError(f"{config.algo} needs the reaching env (its options steer an end effector); "
                                "use --stage instead of --env, or --algo ppo")
+        check_env_id(config.env_id, "the run's config")   # before gymnasium imports any module it names
         try:
             env = gym.make(config.env_id)
-        except gym.error.Error as err:
-            raise ToolkitError(f"cannot make env {config.env_id!r}: {err}") from None
+        except Exception as err:  # noqa: BLE001 - a trusted module's own error (ImportError, ...) on one line
+            message = str(err).strip().splitlines()[0] if str(err).strip() else ""
+            raise ToolkitError(f"cannot make env {config.env_id!r}: {type(err).__name__}: {message}") from None
         if not isinstance(env.action_space, gym.spaces.Box):
             raise ToolkitError(f"{config.env_id} has a {type(env.action_space).__name__} action space; "
                                "this PPO needs a Box (continuous) action space")
