@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from arl.shared.errors import ToolkitError
+from arl.shared.runs.processes import die_with_parent
 
 
 def collect(env, obs: np.ndarray, request: RolloutRequest) -> tuple[list[tuple], np.ndarray]:
@@ -98,6 +99,7 @@ def _worker(conn, factory) -> None:
     """One env copy: reset, rollout, set_difficulty, fallbacks, close."""
     env = None
     obs = None
+    die_with_parent()   # a killed `arl train` leaves no copy behind, blocked on its pipe
     try:
         env = factory()
         while True:
@@ -146,18 +148,31 @@ class CopyWorkers:
             self.processes.append(process)
         self.num_envs = len(factories)
 
+    def _died(self, i: int) -> ToolkitError:
+        """The one line that says copy ``i``'s process is gone (killed, or crashed in native code)."""
+        process = self.processes[i]
+        process.join(timeout=1.0)
+        code = process.exitcode
+        how = ("is still running but closed its pipe" if code is None
+               else f"was killed by signal {-code}" if code < 0 else f"exited with status {code}")
+        return ToolkitError(f"env copy {i} (process {process.pid}) {how}; the run stopped. Resume it with "
+                            "--resume, or run with --vector serial to see why")
+
     def _reply(self, i: int):
         try:
             status, payload = self.pipes[i].recv()
-        except EOFError:
-            raise ToolkitError(f"env copy {i} (a subprocess) died; run with --vector serial to see why") from None
+        except (EOFError, OSError):   # BrokenPipeError, ConnectionResetError: the copy is gone
+            raise self._died(i) from None
         if status == "error":
             raise RuntimeError(f"env copy {i} failed:\n{payload}")
         return payload
 
     def call_all(self, command: str, payloads: list) -> list:
-        for pipe, payload in zip(self.pipes, payloads):
-            pipe.send((command, payload))
+        for i, (pipe, payload) in enumerate(zip(self.pipes, payloads)):
+            try:
+                pipe.send((command, payload))
+            except OSError:   # BrokenPipeError, ConnectionResetError
+                raise self._died(i) from None
         return [self._reply(i) for i in range(self.num_envs)]
 
     def reset(self, seed: int) -> np.ndarray:
