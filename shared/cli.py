@@ -1,8 +1,18 @@
 """The ``arl`` command line: train, evaluate, plot, compare, promote, bench, suite and demo.
 
 Every user mistake (a bad suite file, a missing checkpoint, an unknown
-controller) ends in one line ``arl: error: ...`` and exit status 2, never a
-traceback. Only this module and the tutorials print.
+controller, a bad option, an output path that cannot be written) ends in one
+line ``arl: error: ...`` and exit status 2, never a traceback. Only this module
+and the tutorials print.
+
+Every destination is checked before any work starts (:mod:`arl.shared.files`):
+a file where a folder is expected and the reverse, a path under a file, a
+folder that cannot be written in, and for ``arl evaluate --out`` (and every
+other file output) a run's own files (``RUN/config.json``, ``progress.csv``,
+``eval.json``, checkpoints). Nothing a file names is imported: a checkpoint's
+or ``--config`` file's ``env_id`` must be a registered gymnasium id unless the
+user allows it with ``--allow-env ID`` (:mod:`arl.shared.runs.env_ids`); an id
+typed as ``arl train --env ID`` is the user's own choice and is allowed.
 """
 
 from __future__ import annotations
@@ -18,6 +28,57 @@ from arl.shared.errors import ToolkitError
 from arl.shared.runs.registry import LEARNED, PRESET_NAMES
 
 EXIT_USAGE = 2
+#: seeds go to numpy's seeders, which take 0 .. 2^32 - 1
+MAX_SEED = 2**32 - 1
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with the toolkit's one-line errors: ``arl: error: ...`` and exit status 2, no usage block."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"arl: error: {self.prog}: {message} (see {self.prog} --help)\n")
+
+
+def _check_seed(name: str, value: int | None) -> None:
+    if value is not None and not 0 <= value <= MAX_SEED:
+        raise ToolkitError(f"{name} must be 0 to {MAX_SEED} (numpy's seed range), got {value}")
+
+
+def _check_count(name: str, value: int | None) -> None:
+    if value is not None and value < 1:
+        raise ToolkitError(f"{name} must be >= 1, got {value}")
+
+
+def _check_out_file(path, what: str = "--out", suffixes: tuple[str, ...] | None = None,
+                    inputs: tuple = ()) -> Path:
+    """An output file that may be written: a good destination, not a run's own file, not an input."""
+    from arl.shared.files import check_file_target
+    from arl.shared.runs.checkpoints import run_file_owner
+
+    path = check_file_target(path, what, suffixes)
+    owner = run_file_owner(path)
+    if owner is not None:
+        raise ToolkitError(f"{what} {path} is a file of the training run {owner}; write elsewhere (a run's "
+                           "config, progress, evaluation and checkpoints are training's own)")
+    for given, name in inputs:
+        if given and Path(given).resolve() == path.resolve():
+            raise ToolkitError(f"{what} {path} is the {name} file read by this command; write elsewhere")
+    return path
+
+
+def _check_out_folder(path, what: str = "--out") -> Path:
+    from arl.shared.files import check_folder_target
+
+    return check_folder_target(path, what)
+
+
+def _contact_checked(suite: list, source: str, args) -> list:
+    """``suite`` refused if a scenario starts in contact, or with ``--allow-contact`` a warning per scenario."""
+    from arl.shared.task.checks import check_contact
+
+    for line in check_contact(suite, source, allow=getattr(args, "allow_contact", False)):
+        print(f"arl: warning: {line} (run anyway: --allow-contact)", file=sys.stderr)
+    return suite
 
 
 def _set_threads() -> None:
@@ -31,7 +92,7 @@ def _suite_from_args(args) -> list:
     from arl.shared.task.suites import default_suite
 
     if args.suite:
-        return load_suite_for_stage(args.suite, args.stage)
+        return _contact_checked(load_suite_for_stage(args.suite, args.stage), str(args.suite), args)
     per_level = max(1, -(-args.episodes // 4))
     return default_suite(args.stage, per_level=per_level, seed=args.seed)[: args.episodes]
 
@@ -46,6 +107,11 @@ def cmd_evaluate(args) -> int:
     _check_record_and_render(args)
     if args.episodes < 1:
         raise ToolkitError(f"--episodes must be >= 1, got {args.episodes}")
+    _check_seed("--seed", args.seed)
+    if args.out:
+        _check_out_file(args.out, inputs=((args.suite, "--suite"), (args.checkpoint, "--checkpoint")))
+    if args.record:
+        _check_out_folder(args.record, "--record")
     from arl.shared.runs.evaluation import evaluate, format_summary_table, save_results
     from arl.shared.runs.registry import controller_names, make_controller
     from arl.shared.task.env import EnvConfig
@@ -94,6 +160,9 @@ def cmd_suite(args) -> int:
 
     if args.kind and args.level is not None:
         raise ToolkitError("give --kind or --level, not both")
+    _check_count("-n", args.n)
+    _check_seed("--seed", args.seed)
+    _check_out_file(args.out)
     if args.kind:
         kinds = "all" if "all" in args.kind else args.kind
         suite = kind_suite(args.stage, kinds, per_kind=args.n, seed=args.seed)
@@ -101,7 +170,6 @@ def cmd_suite(args) -> int:
         suite = default_suite(args.stage, per_level=args.n, seed=args.seed)
     else:
         suite = generate_suite(args.stage, args.level, args.n, seed=args.seed)
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     save_suite(suite, args.out)
     print(f"wrote {len(suite)} scenarios to {args.out}")
     return 0
@@ -111,12 +179,15 @@ def _train_config(args):
     """The run's TrainConfig: --config FILE or the preset, then the named options, then --set KEY=VALUE."""
     from arl.shared.config import apply_overrides, load_config_file
     from arl.shared.runs.config import TrainConfig, default_vector, make_preset
+    from arl.shared.runs.env_ids import check_env_id
 
     for name, value in (("--timesteps", args.timesteps), ("--num-envs", args.num_envs)):
         if value is not None and value < 1:
             raise ToolkitError(f"{name} must be >= 1, got {value}")
+    _check_seed("--seed", args.seed)
     if args.config:
         config = load_config_file(TrainConfig, args.config)
+        check_env_id(config.env_id, f"{args.config}: field 'env_id'")   # a file names it: not imported
     elif args.env:
         if args.algo != "ppo":
             raise ToolkitError(f"--env trains flat PPO only; {args.algo} needs a reaching stage (--stage)")
@@ -138,12 +209,20 @@ def _train_config(args):
 
 
 def cmd_train(args) -> int:
+    from arl.shared.files import safe_name
     from arl.shared.runs.training import train
 
-    out = Path(args.out or f"runs/{args.env.replace('/', '_') if args.env else args.stage or '2d'}_{args.algo}_s{args.seed or 0}")
+    name = safe_name(args.env) if args.env else args.stage or "2d"
+    out = _check_out_folder(args.out or f"runs/{name}_{args.algo}_s{args.seed or 0}")
+    if args.tensorboard:
+        _check_out_folder(args.tensorboard, "--tensorboard")
     fresh = args.timesteps is not None or args.env or args.set or args.config
     given_stage, args.stage = args.stage, args.stage or "2d"
     config = _train_config(args) if (not args.resume or fresh) else None
+    if config is not None and config.env_id is not None:
+        from arl.shared.runs.vector_env import make_env
+
+        make_env(config).close()   # an env that cannot be made fails here, before the run folder exists
     tensorboard = None if args.tensorboard is None else (args.tensorboard or out / "tensorboard")
     run = train(config, out, resume=args.resume, progress=True, tensorboard=tensorboard,
                 stage=given_stage if args.resume else None)
@@ -159,7 +238,12 @@ def _report_run(run: Path) -> None:
     print(f"learning curve: {curve}")
     eval_file = run / "eval.json"
     if eval_file.exists():
-        summary = json.loads(eval_file.read_text()).get("summary", {})
+        try:
+            data = json.loads(eval_file.read_text())
+        except (OSError, ValueError) as err:
+            raise ToolkitError(f"{eval_file}: cannot read the final evaluation ({err})") from None
+        summary = data.get("summary", {}) if isinstance(data, dict) else {}
+        summary = summary if isinstance(summary, dict) else {}
         keys = ("success_rate", "average_reward", "return_mean", "episode_length", "collision_rate")
         shown = [f"{k} {summary[k]:.3g}" for k in keys
                  if isinstance(summary.get(k), (int, float)) and summary[k] == summary[k]]  # drop NaN
@@ -167,8 +251,10 @@ def _report_run(run: Path) -> None:
 
 
 def cmd_plot(args) -> int:
+    from arl.shared.viz import FIGURE_SUFFIXES
     from arl.shared.viz.curves import plot_learning_curves
 
+    _check_out_file(args.out, suffixes=FIGURE_SUFFIXES)
     if args.options:
         return _plot_options(args)
     path = plot_learning_curves(args.runs, args.out, labels=args.labels, column=args.column)
@@ -191,6 +277,7 @@ def _plot_options(args) -> int:
 
     if len(args.runs) != 1:
         raise ToolkitError(f"--options draws one run; got {len(args.runs)}")
+    _check_count("--episodes", args.episodes)
     run = Path(args.runs[0])
     progress = read_progress(run)
     config = TrainConfig.from_dict(read_checkpoint(run)["config"], f"{run}/checkpoints/latest.pt (config)")
@@ -212,7 +299,17 @@ def cmd_compare(args) -> int:
     if args.override:
         print("arl: warning: --override is deprecated; use --set KEY=VALUE ... (the syntax of arl train)",
               file=sys.stderr)
-    out = Path(args.out)
+    for seed in args.seeds:
+        _check_seed("--seeds", seed)
+    _check_seed("--suite-seed", args.suite_seed)
+    for name, value in (("--per-level", args.per_level), ("--workers", args.workers),
+                        ("--timesteps", args.timesteps)):
+        _check_count(name, value)
+    out = _check_out_folder(args.out)
+    if args.suite:
+        from arl.shared.task.scenario import load_suite_for_stage
+
+        _contact_checked(load_suite_for_stage(args.suite, args.stage), str(args.suite), args)
     results = run_compare(args)
     print((out / "table.md").read_text())
     print(f"jobs run {results['jobs_run']} on the {results['backend']} backend, reused {results['jobs_reused']}; "
@@ -234,6 +331,7 @@ def _add_compare_parser(sub) -> None:
     co.add_argument("--methods", nargs="+", metavar="NAME",
                     help="rows to run (default: ppo ppo-smdp ppo-smdp-mpc and every registered baseline)")
     co.add_argument("--suite", help="JSON suite file to evaluate on (default: the built-in seeded suite)")
+    _add_allow_contact(co)
     co.add_argument("--per-level", type=int, default=10, help="scenarios per level of the built-in suite")
     co.add_argument("--suite-seed", type=int, default=0, help="seed of the built-in suite")
     co.add_argument("--timesteps", type=int, help="override the preset's training steps")
@@ -256,6 +354,8 @@ def cmd_promote(args) -> int:
     from arl.shared.experiments.promotion import start_promoted_run
     from arl.shared.runs.training import train
 
+    _check_count("--timesteps", args.timesteps)
+    _check_out_folder(args.out)
     run, info = start_promoted_run(args.run_2d, args.out, timesteps=args.timesteps,
                                    from_scratch=args.from_scratch)
     config = json.loads((run / "config.json").read_text())
@@ -335,6 +435,7 @@ def _run_env_config(config):
 
 
 def _replay_from_run(path: Path, args):
+    from arl.shared.files import safe_name
     from arl.shared.runs.agents import controller_for_agent, load_agent
     from arl.shared.runs.training import validation_suite
     from arl.shared.task.scenario import load_suite_for_stage
@@ -346,22 +447,24 @@ def _replay_from_run(path: Path, args):
     controller = controller_for_agent(agent, config)
     if args.suite:
         scenarios, where = load_suite_for_stage(args.suite, config.stage), args.suite
+        _contact_checked(scenarios, str(args.suite), args)
     else:
         scenarios, where = validation_suite(config), f"the validation suite of {path}"
-    out = (path / "replays" / f"{args.scenario}.gif" if path.is_dir()
-           else path.parent / f"{path.stem}_{args.scenario}.gif")
+    name = safe_name(args.scenario)   # the default file stays beside its source, whatever the name
+    out = path / "replays" / f"{name}.gif" if path.is_dir() else path.parent / f"{path.stem}_{name}.gif"
     return controller, _run_env_config(config), config.stage, scenarios, where, out
 
 
 def _replay_from_results(path: Path, args):
+    from arl.shared.files import safe_name
     from arl.shared.runs.agents import make_policy_controller
     from arl.shared.runs.registry import make_controller
     from arl.shared.task.env import EnvConfig
     from arl.shared.task.scenario import parse_suite
 
     try:
-        results = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        results = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:   # ValueError: not UTF-8, not JSON, a 5,000-digit number
         raise ToolkitError(f"cannot read {path} as results JSON ({err.__class__.__name__}: {err})") from None
     source = results.get("source") if isinstance(results, dict) else None
     if not isinstance(source, dict) or "scenarios" not in source:
@@ -369,15 +472,35 @@ def _replay_from_results(path: Path, args):
                            "exist); evaluate again with --out, or replay the run directory")
     if args.suite:
         raise ToolkitError("--suite applies to a run directory; a results JSON replays its own scenarios")
-    stage = source.get("stage", "2d")
-    if source.get("checkpoint"):
-        controller = make_policy_controller(source["checkpoint"], algo=source.get("controller"))
-    else:
-        controller = make_controller(source["controller"], _dim(stage), seed=source.get("seed", 0))
-    env_config = EnvConfig.from_dict(source["env_config"]) if source.get("env_config") else EnvConfig()
+    stage = _source_field(source, "stage", str, path, "2d")
+    _dim(stage)   # an unknown stage is one line naming it
     scenarios = parse_suite(source["scenarios"], f"{path} (source.scenarios)")
-    out = path.parent / f"{path.stem}_{args.scenario}.gif"
+    others = sorted({s.stage for s in scenarios} - {stage})
+    if others:
+        raise ToolkitError(f"{path}: field 'source.stage' is {stage!r} but its scenarios are for stage "
+                           f"{', '.join(others)}; the file was edited or mixed up, evaluate again with --out")
+    name = _source_field(source, "controller", str, path)
+    seed = _source_field(source, "seed", int, path, 0)
+    _check_seed(f"{path}: field 'source.seed'", seed)
+    env_data = _source_field(source, "env_config", dict, path, None)
+    env_config = EnvConfig.from_dict(env_data, f"{path} (source.env_config)") if env_data else EnvConfig()
+    checkpoint = _source_field(source, "checkpoint", str, path, None)
+    if checkpoint:
+        controller = make_policy_controller(checkpoint, algo=name)
+    else:
+        controller = make_controller(name, _dim(stage), seed=seed)
+    out = path.parent / f"{path.stem}_{safe_name(args.scenario)}.gif"
     return controller, env_config, stage, scenarios, str(path), out
+
+
+def _source_field(source: dict, key: str, kind: type, path: Path, default=...):
+    """``source[key]`` of a results file, of type ``kind``; a missing key takes ``default`` if one is given."""
+    value = source.get(key, None if default is ... else default)
+    if value is None and default is not ...:
+        return default
+    if isinstance(value, bool) or not isinstance(value, kind):
+        raise ToolkitError(f"{path}: field 'source.{key}' must be a {kind.__name__}, got {repr(value)[:40]}")
+    return value
 
 
 def cmd_replay(args) -> int:
@@ -388,6 +511,7 @@ def cmd_replay(args) -> int:
     options = _replay_options(args)
     if args.out:
         replay_suffix(args.out)  # a bad file name fails now, not after the episode
+        _check_out_file(args.out, suffixes=(".gif", ".mp4"))
     path = Path(args.source)
     if not path.exists():
         raise ToolkitError(f"{path} does not exist; pass a run directory, a checkpoint .pt or a results "
@@ -400,13 +524,16 @@ def cmd_replay(args) -> int:
         shown = ", ".join(names[:12]) + (f", ... ({len(names)} in all)" if len(names) > 12 else "")
         raise ToolkitError(f"no scenario {args.scenario!r} in {where}; its scenarios: {shown}")
     scenario = by_name[args.scenario]
+    out = args.out or default_out
+    if not args.out:
+        _check_out_file(out, "the replay")
     env = ArmReachEnv(stage, env_config)
     try:
         episode, trajectory = run_episode(env, controller, scenario, record=True)
     finally:
         env.close()
     name = getattr(controller, "name", "controller")
-    out = save_replay(trajectory, args.out or default_out, options, title=f"{name} on {scenario.name}")
+    out = save_replay(trajectory, out, options, title=f"{name} on {scenario.name}")
     print(f"{name} on {scenario.name}: {trajectory['outcome']} after {episode['steps']} steps; "
           f"replay written to {out}")
     return 0
@@ -424,6 +551,8 @@ def _add_replay_parser(sub) -> None:
     re_.add_argument("--scenario", required=True, help="scenario name, e.g. blocker-01")
     re_.add_argument("--out", help="the .gif or .mp4 to write (default: RUN/replays/NAME.gif or beside the JSON)")
     re_.add_argument("--suite", help="with a run: take the scenario from this suite file instead")
+    _add_allow_contact(re_)
+    _add_allow_env(re_)
     _add_replay_options(re_)
     re_.set_defaults(func=cmd_replay)
 # == end arl replay ===========================================================================
@@ -459,6 +588,7 @@ def cmd_demo(args) -> int:
     high level trains on the options' P-control; ``--vector`` the faster mode), then evaluates it beside the ``greedy`` and
     ``mpc`` baselines on the default seeded 2D suite, with pictures.
     """
+    from arl.shared.files import write_json
     from arl.shared.runs.agents import make_policy_controller
     from arl.shared.runs.config import default_vector, make_preset
     from arl.shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
@@ -469,7 +599,8 @@ def cmd_demo(args) -> int:
     from arl.shared.viz.curves import plot_learning_curves
     from arl.shared.viz.scenes import plot_trajectory
 
-    out = Path(args.out)
+    _check_count("--timesteps", args.timesteps)
+    out = _check_out_folder(args.out)
     run = out / "run_ppo-smdp-mpc"
     config = make_preset("quick", "ppo-smdp-mpc", "2d", total_timesteps=args.timesteps)
     config = replace(config, vector=default_vector(config))
@@ -497,13 +628,26 @@ def cmd_demo(args) -> int:
             _, trajectory = run_episode(env, controller, scenario, record=True)
             plot_trajectory(trajectory, out / f"trajectory_{scenario.name}_{name}.png",
                             title=f"{name} on {scenario.name}")
-    (out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    write_json(out / "summary.json", summary)
     print(f"\noutputs: {out}/ (learning_curve.png, eval_*.json, summary.json, trajectory_*.png, run_ppo-smdp-mpc/)")
     return 0
 
 
+def _add_allow_env(parser) -> None:
+    parser.add_argument("--allow-env", action="append", default=[], metavar="ID",
+                        help="open this gymnasium id even when a checkpoint or config file names it with a "
+                             "module to import (module:Env-v0); repeat for several. Without it only "
+                             "registered ids are opened from a file")
+
+
+def _add_allow_contact(parser) -> None:
+    parser.add_argument("--allow-contact", action="store_true",
+                        help="run --suite scenarios whose arm starts touching an obstacle or whose goal lies "
+                             "inside one (a warning each) instead of refusing the suite")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="arl", description="ARL Toolkit: PPO + SMDP + MPC arm reaching.")
+    parser = _Parser(prog="arl", description="ARL Toolkit: PPO + SMDP + MPC arm reaching.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     ev = sub.add_parser("evaluate", help="evaluate a controller on a scenario suite")
@@ -519,6 +663,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="write per episode a trajectory PNG and its replay animation into this directory")
     ev.add_argument("--render", choices=("human",),
                     help="human: watch the 3D episodes in PyBullet's GUI (needs a display)")
+    _add_allow_contact(ev)
+    _add_allow_env(ev)
     _add_replay_options(ev, record=True)
     ev.set_defaults(func=cmd_evaluate)
 
@@ -542,6 +688,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="override any config field, dotted, e.g. --set ppo.learning_rate=1e-3 env.difficulty=2")
     tr.add_argument("--tensorboard", nargs="?", const="", metavar="DIR",
                     help="also log the progress.csv scalars to TensorBoard (default DIR: <run>/tensorboard)")
+    _add_allow_env(tr)
     tr.set_defaults(func=cmd_train)
 
     pl = sub.add_parser("plot", help="learning curves of one or more runs")
@@ -553,6 +700,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="an options run: option shares, durations and MPC share over training, where each "
                          "option is chosen and the duration histogram (from evaluation episodes)")
     pl.add_argument("--episodes", type=int, default=8, help="with --options: validation episodes to map")
+    _add_allow_env(pl)
     pl.set_defaults(func=cmd_plot)
 
     _add_compare_parser(sub)
@@ -585,19 +733,35 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = build_parser()
-    args, rest = parser.parse_known_args(argv)
-    if rest and not getattr(args, "passthrough", False):
-        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    try:
+        args, rest = parser.parse_known_args(argv)
+        if rest and not getattr(args, "passthrough", False):
+            parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    except SystemExit as done:   # --help (0) or a usage error (2, already printed on one line)
+        return done.code if isinstance(done.code, int) else EXIT_USAGE
     _set_threads()
+    from arl.shared.runs.env_ids import trust_env_ids
+
+    # ids the user typed are theirs to open; ids read from files must be registered (or allowed here)
+    trust_env_ids([*getattr(args, "allow_env", ()), *([args.env] if getattr(args, "env", None) else [])])
     try:
         code = args.func(args, rest) if getattr(args, "passthrough", False) else args.func(args)
     except ToolkitError as err:
-        print(f"arl: error: {err}", file=sys.stderr)
+        print(f"arl: error: {_one_line(str(err))}", file=sys.stderr)
+        return EXIT_USAGE
+    except OSError as err:   # a file or folder that cannot be read or written, wherever it was met
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"arl: error: {where}{_one_line(err.strerror or str(err))} ({type(err).__name__})", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("arl: interrupted", file=sys.stderr)
         return 130
     return code
+
+
+def _one_line(message: str) -> str:
+    """An error message on one line (a file's content can put a line break into it)."""
+    return " ".join(message.split("\n")).strip()
 
 
 if __name__ == "__main__":

@@ -53,6 +53,8 @@ def read_run_config(run_dir: str | Path) -> dict:
         raise ToolkitError(f"{path}: cannot read it ({err})") from None
     except json.JSONDecodeError as err:
         raise ToolkitError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
+    except ValueError as err:   # an integer of more than 4,300 digits
+        raise ToolkitError(f"{path}: not usable JSON ({err})") from None
     if not isinstance(data, dict):
         raise ToolkitError(f"{path}: expected a JSON object (a TrainConfig), got {type(data).__name__}")
     return data
