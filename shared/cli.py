@@ -44,9 +44,15 @@ def _check_seed(name: str, value: int | None) -> None:
         raise ToolkitError(f"{name} must be 0 to {MAX_SEED} (numpy's seed range), got {value}")
 
 
-def _check_count(name: str, value: int | None) -> None:
+#: the most scenarios a command generates or runs at once (a suite of this many takes hours to evaluate)
+MAX_SCENARIOS = 10_000
+
+
+def _check_count(name: str, value: int | None, most: int | None = None) -> None:
     if value is not None and value < 1:
         raise ToolkitError(f"{name} must be >= 1, got {value}")
+    if value is not None and most is not None and value > most:
+        raise ToolkitError(f"{name} must be at most {most:,}, got {value}")
 
 
 def _check_out_file(path, what: str = "--out", suffixes: tuple[str, ...] | None = None,
@@ -107,6 +113,7 @@ def cmd_evaluate(args) -> int:
     _check_record_and_render(args)
     if args.episodes < 1:
         raise ToolkitError(f"--episodes must be >= 1, got {args.episodes}")
+    _check_count("--episodes", args.episodes, MAX_SCENARIOS)
     _check_seed("--seed", args.seed)
     if args.out:
         _check_out_file(args.out, inputs=((args.suite, "--suite"), (args.checkpoint, "--checkpoint")))
@@ -160,8 +167,12 @@ def cmd_suite(args) -> int:
 
     if args.kind and args.level is not None:
         raise ToolkitError("give --kind or --level, not both")
-    _check_count("-n", args.n)
+    from arl.shared.task.suites import LEVELS
+
+    _check_count("-n", args.n, MAX_SCENARIOS)
     _check_seed("--seed", args.seed)
+    if args.level is not None and not 0 <= args.level < len(LEVELS):
+        raise ToolkitError(f"--level must be 0..{len(LEVELS) - 1} (arl.shared.task.suites.LEVELS), got {args.level}")
     _check_out_file(args.out)
     if args.kind:
         kinds = "all" if "all" in args.kind else args.kind
@@ -177,7 +188,12 @@ def cmd_suite(args) -> int:
 
 def _train_config(args):
     """The run's TrainConfig: --config FILE or the preset, then the named options, then --set KEY=VALUE."""
-    from arl.shared.config import apply_overrides, load_config_file
+    from arl.shared.config import (
+        apply_overrides,
+        config_from_dict,
+        config_to_dict,
+        load_config_file,
+    )
     from arl.shared.runs.config import TrainConfig, default_vector, make_preset
     from arl.shared.runs.env_ids import check_env_id
 
@@ -188,7 +204,9 @@ def _train_config(args):
     if args.config:
         config = load_config_file(TrainConfig, args.config)
         check_env_id(config.env_id, f"{args.config}: field 'env_id'")   # a file names it: not imported
-    elif args.env:
+    elif args.env is not None:
+        if not args.env.strip():
+            raise ToolkitError("--env needs a gymnasium id, e.g. --env Pendulum-v1")
         if args.algo != "ppo":
             raise ToolkitError(f"--env trains flat PPO only; {args.algo} needs a reaching stage (--stage)")
         base = make_preset(args.preset, "ppo", "2d")
@@ -205,7 +223,9 @@ def _train_config(args):
         config = replace(config, vector=default_vector(config))
     if args.no_curriculum:
         config = replace(config, curriculum=replace(config.curriculum, enabled=False))
-    return apply_overrides(config, args.set)
+    config = apply_overrides(config, args.set)
+    # the options above bypass the conversion (dataclasses.replace): one round trip checks them like --set
+    return config_from_dict(TrainConfig, config_to_dict(config), "the command line")
 
 
 def cmd_train(args) -> int:
@@ -238,10 +258,9 @@ def _report_run(run: Path) -> None:
     print(f"learning curve: {curve}")
     eval_file = run / "eval.json"
     if eval_file.exists():
-        try:
-            data = json.loads(eval_file.read_text())
-        except (OSError, ValueError) as err:
-            raise ToolkitError(f"{eval_file}: cannot read the final evaluation ({err})") from None
+        from arl.shared.files import parse_json, read_text
+
+        data = parse_json(read_text(eval_file), str(eval_file))
         summary = data.get("summary", {}) if isinstance(data, dict) else {}
         summary = summary if isinstance(summary, dict) else {}
         keys = ("success_rate", "average_reward", "return_mean", "episode_length", "collision_rate")
@@ -277,7 +296,7 @@ def _plot_options(args) -> int:
 
     if len(args.runs) != 1:
         raise ToolkitError(f"--options draws one run; got {len(args.runs)}")
-    _check_count("--episodes", args.episodes)
+    _check_count("--episodes", args.episodes, MAX_SCENARIOS)
     run = Path(args.runs[0])
     progress = read_progress(run)
     config = TrainConfig.from_dict(read_checkpoint(run)["config"], f"{run}/checkpoints/latest.pt (config)")
@@ -302,9 +321,9 @@ def cmd_compare(args) -> int:
     for seed in args.seeds:
         _check_seed("--seeds", seed)
     _check_seed("--suite-seed", args.suite_seed)
-    for name, value in (("--per-level", args.per_level), ("--workers", args.workers),
-                        ("--timesteps", args.timesteps)):
-        _check_count(name, value)
+    for name, value, most in (("--per-level", args.per_level, MAX_SCENARIOS), ("--workers", args.workers, None),
+                              ("--timesteps", args.timesteps, None)):
+        _check_count(name, value, most)
     out = _check_out_folder(args.out)
     if args.suite:
         from arl.shared.task.scenario import load_suite_for_stage
@@ -456,16 +475,18 @@ def _replay_from_run(path: Path, args):
 
 
 def _replay_from_results(path: Path, args):
-    from arl.shared.files import safe_name
+    from arl.shared.files import parse_json, read_text, safe_name
     from arl.shared.runs.agents import make_policy_controller
     from arl.shared.runs.registry import make_controller
     from arl.shared.task.env import EnvConfig
     from arl.shared.task.scenario import parse_suite
 
     try:
-        results = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as err:   # ValueError: not UTF-8, not JSON, a 5,000-digit number
+        results = parse_json(read_text(path), str(path))
+    except OSError as err:
         raise ToolkitError(f"cannot read {path} as results JSON ({err.__class__.__name__}: {err})") from None
+    except ToolkitError as err:   # not UTF-8, not JSON, a 5,000-digit number, a device
+        raise ToolkitError(f"cannot read results JSON: {err}") from None
     source = results.get("source") if isinstance(results, dict) else None
     if not isinstance(source, dict) or "scenarios" not in source:
         raise ToolkitError(f"{path} has no 'source' section (what arl evaluate --out writes since replays "

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from arl.shared.errors import ToolkitError
+from arl.shared.files import read_text
 
 T = TypeVar("T")
 
@@ -222,15 +223,17 @@ def load_config_file(cls: type[T], path: str | Path) -> T:
     """A config saved as JSON (e.g. a run's ``config.json``); one-line errors name the file and key."""
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
+        text = read_text(path)   # a device, an oversized or non-UTF-8 file: one line
     except FileNotFoundError:
         raise ToolkitError(f"{path}: no such config file") from None
-    except (OSError, UnicodeDecodeError) as err:
+    except OSError as err:
         raise ToolkitError(f"{path}: cannot read ({err})") from None
+    try:
+        data = json.loads(text)
     except json.JSONDecodeError as err:
         raise ToolkitError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
-    except ValueError as err:   # e.g. an integer of more than 4,300 digits
-        raise ToolkitError(f"{path}: not usable JSON ({err})") from None
+    except (ValueError, RecursionError) as err:   # an integer of more than 4,300 digits, deep nesting
+        raise ToolkitError(f"{path}: not usable JSON ({type(err).__name__})") from None
     return config_from_dict(cls, data, str(path))
 
 

@@ -36,6 +36,8 @@ from arl.shared.errors import ToolkitError
 
 #: the longest file-name stem :func:`safe_name` returns (file systems allow 255 bytes a name)
 MAX_NAME = 120
+#: the largest text file a command reads (a suite, a config, results): far above any real one
+MAX_TEXT_BYTES = 256 * 2**20
 _UNSAFE = re.compile(r"[^A-Za-z0-9._-]+")
 
 
@@ -104,6 +106,38 @@ def check_folder_target(path: str | Path, what: str = "--out") -> Path:
         raise ToolkitError(f"{what} {path} is a file, not a folder; give a folder")
     _check_folder_writable(path if path.is_dir() else _nearest_existing(path), what, path)
     return path
+
+
+def read_text(path: str | Path) -> str:
+    """The text of ``path``, a regular UTF-8 file of at most :data:`MAX_TEXT_BYTES`.
+
+    A :class:`ToolkitError` naming the file for a device or pipe (``/dev/zero``
+    would be read forever), an oversized file or one that is not UTF-8; an
+    ``OSError`` (missing, unreadable) is left for the caller to word.
+    """
+    path = Path(path)
+    if path.exists() and not path.is_file() and not path.is_dir():
+        raise ToolkitError(f"{path}: not a regular file; give a file")
+    if path.is_file() and path.stat().st_size > MAX_TEXT_BYTES:
+        raise ToolkitError(f"{path}: {path.stat().st_size:,} bytes, more than the {MAX_TEXT_BYTES:,} a text file "
+                           "may have here")
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as err:
+        raise ToolkitError(f"{path}: not a UTF-8 text file (byte {err.start}: {err.reason})") from None
+
+
+def parse_json(text: str, source: str) -> Any:
+    """``json.loads(text)``; a :class:`ToolkitError` naming ``source`` for anything JSON cannot hold here:
+    bad syntax, an integer of more than 4,300 digits, nesting deeper than Python's recursion limit."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as err:
+        raise ToolkitError(f"{source}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
+    except ValueError as err:
+        raise ToolkitError(f"{source}: unusable JSON ({err})") from None
+    except RecursionError:
+        raise ToolkitError(f"{source}: unusable JSON (nested too deeply)") from None
 
 
 @contextmanager

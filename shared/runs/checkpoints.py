@@ -85,6 +85,8 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         path = candidate
     if not path.exists():
         raise ToolkitError(f"checkpoint {path} does not exist; pass a .pt file or a run directory")
+    if not path.is_file():
+        raise ToolkitError(f"checkpoint {path} is not a regular file; pass a .pt file or a run directory")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as err:
@@ -144,7 +146,7 @@ def check_checkpoint(state: dict[str, Any], source: str) -> None:
 
     for name in COUNTERS:
         value = state.get(name)
-        if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= 2**63 - 1:
+        if not _whole(value):
             raise fail(name, f"must be a whole number >= 0, got {repr(value)[:40]}")
     agent = state.get("agent")
     if not isinstance(agent, dict):
@@ -172,6 +174,7 @@ def check_checkpoint(state: dict[str, Any], source: str) -> None:
         if isinstance(count, bool) or not isinstance(count, (int, float)) or count < 0:
             raise fail("agent.obs_rms.count", f"must be a number >= 0, got {repr(count)[:40]}")
     _check_rng(state.get("rng"), fail)
+    _check_extras(state, fail)
 
 
 def _observation_size(config: dict[str, Any]) -> int | None:
@@ -186,6 +189,39 @@ def _observation_size(config: dict[str, Any]) -> int | None:
         return observation_size(get_stage(config.get("stage", "2d")).dim, bool(env.get("extended_obs", True)))
     except (ToolkitError, TypeError):
         return None   # the config's own check (TrainConfig.from_dict) names what is wrong
+
+
+def _whole(value: Any, low: int = 0, high: int = 2**63 - 1) -> bool:
+    return not isinstance(value, bool) and isinstance(value, int) and low <= value <= high
+
+
+def _check_extras(state: dict[str, Any], fail) -> None:
+    """The reward scaler's statistics and the curriculum's position, when the run has them."""
+    scaler = state.get("reward_scaler")
+    if scaler is not None:
+        if not isinstance(scaler, dict):
+            raise fail("reward_scaler", f"must be a dict, got {type(scaler).__name__}")
+        for key in ("mean", "var", "count"):
+            value = scaler.get(key)
+            if isinstance(value, bool) or not isinstance(value, (int, float, torch.Tensor)):
+                raise fail(f"reward_scaler.{key}", f"must be a number, got {repr(value)[:40]}")
+            if key != "mean" and bool(torch.as_tensor(value).lt(0).any()):
+                raise fail(f"reward_scaler.{key}", "must be >= 0")
+    curriculum = state.get("curriculum")
+    if curriculum is not None:
+        levels = (state["config"].get("curriculum") or {}).get("levels") if isinstance(
+            state["config"].get("curriculum"), dict) else None
+        top = len(levels) - 1 if isinstance(levels, list) and levels else 2**31
+        if not isinstance(curriculum, dict):
+            raise fail("curriculum", f"must be a dict, got {type(curriculum).__name__}")
+        if not _whole(curriculum.get("stage_index"), 0, top):
+            raise fail("curriculum.stage_index", f"must be a level index 0..{top}, got "
+                                                 f"{repr(curriculum.get('stage_index'))[:40]}")
+        if not _whole(curriculum.get("episodes_at_level")):
+            raise fail("curriculum.episodes_at_level", "must be a whole number >= 0")
+        recent = curriculum.get("recent")
+        if not isinstance(recent, list) or not all(isinstance(x, bool) for x in recent):
+            raise fail("curriculum.recent", "must be a list of true/false episode outcomes")
 
 
 def _check_rng(rng: Any, fail) -> None:

@@ -78,6 +78,9 @@ class TrainConfig(Section):
         require(self.vector in VECTOR_MODES, "vector", f"must be one of {', '.join(VECTOR_MODES)}, got {self.vector!r}")
         require(self.eval_episodes >= 0, "eval_episodes", f"must be >= 0, got {self.eval_episodes}")
         require(self.stats_window >= 1, "stats_window", f"must be >= 1, got {self.stats_window}")
+        for name in ("seed", "eval_seed"):   # numpy's seeders take 0 .. 2^32 - 1
+            value = getattr(self, name)
+            require(0 <= value <= 2**32 - 1, name, f"must be 0 to {2**32 - 1}, got {value}")
 
     @property
     def smdp(self) -> bool:

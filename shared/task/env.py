@@ -54,9 +54,11 @@ class EnvConfig(Section):
     """Keyword arguments for the stage's world (physics settings; stage-specific, checked by the world)."""
 
     def __post_init__(self):
-        for name in ("speed_limit", "delta_goal"):
+        # physical ranges: the observation holds velocities within +-5 m/s; a success radius above half a
+        # metre would count most of the workspace as the goal
+        for name, top in (("speed_limit", 5.0), ("delta_goal", 0.5)):
             value = getattr(self, name)
-            require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+            require(math.isfinite(value) and 0 < value <= top, name, f"must be a number > 0 and <= {top}, got {value}")
         require(self.max_steps is None or self.max_steps >= 1, "max_steps",
                 f"must be null (each scenario's own) or >= 1 control step, got {self.max_steps}")
         require(0 <= self.difficulty < len(LEVELS), "difficulty",

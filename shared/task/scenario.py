@@ -32,7 +32,7 @@ from typing import Any
 
 import numpy as np
 from arl.shared.errors import ScenarioError, ToolkitError
-from arl.shared.files import write_json
+from arl.shared.files import parse_json, read_text, write_json
 from arl.shared.resources import packaged_suite, packaged_suite_names
 from arl.shared.world.stages import get_stage
 
@@ -162,6 +162,8 @@ def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scen
             raise where.fail(key, "missing (required: name, stage, goal)")
     if not isinstance(name, str) or not name:
         raise where.fail("name", f"must be a non-empty string, got {_shown(name)}")
+    if not name.isprintable():   # names are shown in tables and one-line errors, and named on the command line
+        raise where.fail("name", f"must be printable (no line breaks or control characters), got {_shown(name)}")
     stage = raw["stage"]
     try:
         spec = get_stage(stage) if isinstance(stage, str) else None
@@ -284,20 +286,13 @@ def load_suite(path: str | Path) -> list[Scenario]:
     :class:`ScenarioError` line."""
     path = resolve_suite_path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        raw = parse_json(read_text(path), str(path))   # a device, not UTF-8, 5,000 digits: one line
     except OSError as err:
         known = ", ".join(packaged_suite_names())
         raise ScenarioError(f"{path}: cannot read the suite file ({err.strerror}); the committed suites, by "
                             f"name: {known}") from None
-    except UnicodeDecodeError as err:
-        raise ScenarioError(f"{path}: not a UTF-8 text file (byte {err.start}: {err.reason}); a suite is "
-                            "JSON text") from None
-    try:
-        raw = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ScenarioError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
-    except ValueError as err:   # an integer of more than 4,300 digits
-        raise ScenarioError(f"{path}: unusable JSON ({err})") from None
+    except ToolkitError as err:
+        raise ScenarioError(str(err)) from None
     return parse_suite(raw, str(path))
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 from arl.shared.errors import ToolkitError
+from arl.shared.files import read_text
 from arl.shared.viz import save_figure
 
 
@@ -48,13 +49,13 @@ def read_run_config(run_dir: str | Path) -> dict:
     """A run's ``config.json`` as a dict; a one-line error names the file when it is not valid JSON."""
     path = Path(run_dir) / "config.json"
     try:
-        data = json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError) as err:
+        data = json.loads(read_text(path))
+    except OSError as err:
         raise ToolkitError(f"{path}: cannot read it ({err})") from None
     except json.JSONDecodeError as err:
         raise ToolkitError(f"{path}: not valid JSON (line {err.lineno}: {err.msg})") from None
-    except ValueError as err:   # an integer of more than 4,300 digits
-        raise ToolkitError(f"{path}: not usable JSON ({err})") from None
+    except (ValueError, RecursionError) as err:   # an integer of more than 4,300 digits, deep nesting
+        raise ToolkitError(f"{path}: not usable JSON ({type(err).__name__})") from None
     if not isinstance(data, dict):
         raise ToolkitError(f"{path}: expected a JSON object (a TrainConfig), got {type(data).__name__}")
     return data
@@ -123,5 +124,6 @@ def plot_learning_curves(run_dirs, out_png: str | Path, labels=None, column: str
     ax.set_ylabel(column.replace("_", " "))
     ax.set_title(title or f"{column.replace('_', ' ')} during training")
     ax.grid(alpha=0.3)
-    ax.legend(loc="best", fontsize=9)
+    if ax.get_legend_handles_labels()[0]:   # a run with no finite values yet draws no line to label
+        ax.legend(loc="best", fontsize=9)
     return save_figure(fig, out_png, dpi=120)

@@ -103,9 +103,9 @@ class ReplayOptions:
             raise ToolkitError(f"replay fps must be 1 to 100, got {self.fps}")
         if self.stride < 1:
             raise ToolkitError(f"replay stride must be >= 1, got {self.stride}")
-        if self.length is not None and self.length <= 0:
-            raise ToolkitError(f"replay length must be > 0 seconds, got {self.length}")
-        if self.hold < 0 or self.trail < 0:
+        if self.length is not None and not (math.isfinite(self.length) and self.length > 0):
+            raise ToolkitError(f"replay length must be a finite number > 0 of seconds, got {self.length}")
+        if not (math.isfinite(self.hold) and self.hold >= 0) or self.trail < 0:
             raise ToolkitError(f"replay hold and trail must be >= 0, got {self.hold} and {self.trail}")
         if self.format not in FORMATS:
             raise ToolkitError(f"unknown replay format {self.format!r}; known: {', '.join(FORMATS)}")
