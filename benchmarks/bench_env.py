@@ -60,6 +60,13 @@ def bench_scenario(stage: str) -> Scenario:
 BARS = {"2d": (12_000, 20_000), "3d": (3_000, 4_000)}
 
 
+def _endless(env: ArmReachEnv) -> None:
+    """One episode for the whole timing: no collision or arrival ends it (the env refuses a step after the
+    end), and the drive moves the goal on before the arm settles."""
+    env.config.terminate_on_collision = False
+    env.config.delta_goal = 1e-9
+
+
 def time_env_steps(env: ArmReachEnv, steps: int) -> float:
     """Seconds per control step (wall clock) of env.step driven by greedy, goal moved to keep the arm busy."""
     return time_env_steps_cpu(env, steps)[0]
@@ -71,7 +78,7 @@ def time_env_steps_cpu(env: ArmReachEnv, steps: int) -> tuple[float, float]:
     controller = make_controller("greedy", env.dim)
     obs, info = env.reset(seed=0, options={"scenario": scenario})
     controller.reset(env)
-    env.config.terminate_on_collision = False
+    _endless(env)
     rng = np.random.default_rng(0)
     t0, c0 = time.perf_counter(), time.process_time()
     for i in range(steps):
@@ -124,7 +131,7 @@ def time_raw_3d(env: ArmReachEnv, steps: int) -> tuple[float, float]:
     controller = make_controller("greedy", env.dim)
     obs, info = env.reset(seed=0, options={"scenario": bench_scenario(env.stage.name)})
     controller.reset(env)
-    env.config.terminate_on_collision = False
+    _endless(env)
     rng = np.random.default_rng(0)
     record = []
     for i in range(steps):

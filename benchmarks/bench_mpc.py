@@ -433,6 +433,9 @@ def run_arm_case(stage: str, horizon: int, steps: int = 200, seed: int = 0, **ov
     rng = np.random.default_rng(seed)
     env = ArmReachEnv(stage)
     env.reset(options={"scenario": _three_moving(stage, rng)})
+    # one episode for the whole timing (the env refuses a step after the end): collisions are counted,
+    # and arriving moves the goal on instead of ending it
+    env.config.terminate_on_collision, env.config.delta_goal = False, 1e-9
     env_mpc = EnvMPC(Config(horizon=horizon, **overrides))
     goal = _random_goal(stage, rng)
     env_mpc.command(env, goal)  # compiles the problem (not timed)
