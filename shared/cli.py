@@ -30,6 +30,8 @@ from arl.shared.runs.registry import LEARNED, PRESET_NAMES
 EXIT_USAGE = 2
 #: seeds go to numpy's seeders, which take 0 .. 2^32 - 1
 MAX_SEED = 2**32 - 1
+#: the most scenarios a command generates or runs at once (a suite of this many takes hours to evaluate)
+MAX_SCENARIOS = 10_000
 
 
 class _Parser(argparse.ArgumentParser):
@@ -42,10 +44,6 @@ class _Parser(argparse.ArgumentParser):
 def _check_seed(name: str, value: int | None) -> None:
     if value is not None and not 0 <= value <= MAX_SEED:
         raise ToolkitError(f"{name} must be 0 to {MAX_SEED} (numpy's seed range), got {value}")
-
-
-#: the most scenarios a command generates or runs at once (a suite of this many takes hours to evaluate)
-MAX_SCENARIOS = 10_000
 
 
 def _check_count(name: str, value: int | None, most: int | None = None) -> None:
@@ -111,8 +109,6 @@ def _progress_bar(total: int, desc: str):
 
 def cmd_evaluate(args) -> int:
     _check_record_and_render(args)
-    if args.episodes < 1:
-        raise ToolkitError(f"--episodes must be >= 1, got {args.episodes}")
     _check_count("--episodes", args.episodes, MAX_SCENARIOS)
     _check_seed("--seed", args.seed)
     if args.out:

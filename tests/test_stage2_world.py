@@ -176,7 +176,9 @@ def test_clearance_is_the_exact_minimum_over_links_and_spheres(exact_spheres):
 def test_floor_contact_is_a_collision_unless_switched_off():
     scenario = Scenario("floor", "3d", (0.6, 0.0, 0.2), start_joints=HOME)
     for floor_collision in (True, False):
-        env = ArmReachEnv("3d", EnvConfig(world={"floor_collision": floor_collision}, terminate_on_collision=False))
+        # the hand passes the goal on its way down: a success radius of 1 um keeps the episode going
+        env = ArmReachEnv("3d", EnvConfig(world={"floor_collision": floor_collision}, terminate_on_collision=False,
+                                          delta_goal=1e-6))
         env.reset(seed=0, options={"scenario": scenario})
         touched = False
         for _ in range(60):  # the hand goes straight down into the floor
