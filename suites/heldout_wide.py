@@ -37,7 +37,6 @@ import json
 from pathlib import Path
 
 import numpy as np
-
 from arl.shared.task.feasibility import rejection_reason
 from arl.shared.task.scenario import ObstacleSpec, Scenario, save_suite
 from arl.shared.world.stages import get_stage

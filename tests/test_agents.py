@@ -17,8 +17,9 @@ def test_a_checkpoint_of_the_earlier_observation_size_is_refused_naming_both_siz
     state = torch.load(latest, weights_only=True)
     assert state["agent"]["obs_rms"]["mean"].shape == (39,)
     load_agent(run)                                            # today's size loads
-    state["agent"]["obs_rms"]["mean"] = state["agent"]["obs_rms"]["mean"][:32]   # the size before the joints
+    for key in ("mean", "var"):   # the size before the joint configuration and the time left
+        state["agent"]["obs_rms"][key] = state["agent"]["obs_rms"][key][:32]
     torch.save(state, latest)
-    with pytest.raises(ToolkitError, match=r"observations of size 32; the env of its config gives 39") as err:
+    with pytest.raises(ToolkitError, match=r"trained on observations of size 32, the env of its config gives 39") as err:
         load_agent(run)
     assert "\n" not in str(err.value)

@@ -148,7 +148,7 @@ class NumpyOptionsActorCritic:
     """:meth:`OptionsActorCritic.act` in numpy: the same decision distribution, logp (eq. 5) and V(s).
 
     For the async env copies, which sample one decision at a time in their own
-    processes (``arl.shared.runs.async_copies``): a batch-1 forward of the options
+    processes (``arl.shared.runs.copies``): a batch-1 forward of the options
     network costs a few hundred us in torch (five heads) and a few tens in numpy,
     and it pickles without torch. It samples from a numpy Generator (inverse CDF
     for the option and the duration), so its draws differ from torch's for the

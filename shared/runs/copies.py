@@ -32,6 +32,7 @@ import numpy as np
 
 from arl.shared.errors import ToolkitError
 from arl.shared.runs.config import TrainConfig
+from arl.shared.runs.processes import die_with_parent
 from arl.shared.runs.vector_env import EnvFactory, make_env
 
 
@@ -149,6 +150,7 @@ class InProcessCopies(_Spaces):
 
 def _worker(conn, factory) -> None:
     """One env copy in its own process: reset, rollout, set_difficulty, fallbacks, close."""
+    die_with_parent()   # a killed `arl train` leaves no copy behind, blocked on its pipe
     env = None
     obs = None
     try:
@@ -197,16 +199,29 @@ class ProcessCopies(_Spaces):
             self.pipes.append(parent)
             self.processes.append(process)
 
+    def _died(self, i: int) -> ToolkitError:
+        """The one line that says copy ``i``'s process is gone (killed, or crashed in native code)."""
+        process = self.processes[i]
+        process.join(timeout=1.0)
+        code = process.exitcode
+        how = ("is still running but closed its pipe" if code is None
+               else f"was killed by signal {-code}" if code < 0 else f"exited with status {code}")
+        return ToolkitError(f"env copy {i} (process {process.pid}) {how}; the run stopped. Resume it with "
+                            "--resume, or run with --vector serial to see why")
+
     def _call_all(self, command: str, payloads: list) -> list:
-        for pipe, payload in zip(self.pipes, payloads):
-            pipe.send((command, payload))
+        for i, (pipe, payload) in enumerate(zip(self.pipes, payloads)):
+            try:
+                pipe.send((command, payload))
+            except OSError:   # BrokenPipeError, ConnectionResetError: the copy is gone
+                raise self._died(i) from None
         return [self._reply(i) for i in range(self.num_envs)]
 
     def _reply(self, i: int):
         try:
             status, payload = self.pipes[i].recv()
-        except EOFError:
-            raise ToolkitError(f"env copy {i} (a subprocess) died; run with --vector serial to see why") from None
+        except (EOFError, OSError):   # BrokenPipeError, ConnectionResetError: the copy is gone
+            raise self._died(i) from None
         if status == "error":
             raise RuntimeError(f"env copy {i} failed:\n{payload}")
         return payload

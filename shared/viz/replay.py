@@ -52,6 +52,7 @@ from typing import Any, Iterator
 
 import numpy as np
 from arl.shared.errors import ToolkitError
+from arl.shared.files import atomic_path
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
@@ -102,9 +103,9 @@ class ReplayOptions:
             raise ToolkitError(f"replay fps must be 1 to 100, got {self.fps}")
         if self.stride < 1:
             raise ToolkitError(f"replay stride must be >= 1, got {self.stride}")
-        if self.length is not None and self.length <= 0:
-            raise ToolkitError(f"replay length must be > 0 seconds, got {self.length}")
-        if self.hold < 0 or self.trail < 0:
+        if self.length is not None and not (math.isfinite(self.length) and self.length > 0):
+            raise ToolkitError(f"replay length must be a finite number > 0 of seconds, got {self.length}")
+        if not (math.isfinite(self.hold) and self.hold >= 0) or self.trail < 0:
             raise ToolkitError(f"replay hold and trail must be >= 0, got {self.hold} and {self.trail}")
         if self.format not in FORMATS:
             raise ToolkitError(f"unknown replay format {self.format!r}; known: {', '.join(FORMATS)}")
@@ -483,14 +484,16 @@ def save_replay(trajectory: dict[str, Any], path: str | Path, options: ReplayOpt
     options = options or ReplayOptions()
     path = Path(path)
     suffix = replay_suffix(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     renderer = ReplayRenderer(trajectory, options, title)
     indices = frame_indices(renderer.n_states, options)
-    if suffix == ".gif":
-        _write_gif(renderer, indices, path, options)
-    else:
-        _write_mp4(renderer, indices, path, options)
-    renderer.close()
+    try:
+        with atomic_path(path) as tmp:   # written whole under a temporary name, then renamed
+            if suffix == ".gif":
+                _write_gif(renderer, indices, tmp, options)
+            else:
+                _write_mp4(renderer, indices, tmp, options)
+    finally:
+        renderer.close()
     return path
 
 
