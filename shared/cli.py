@@ -197,6 +197,7 @@ def _train_config(args):
         if value is not None and value < 1:
             raise ToolkitError(f"{name} must be >= 1, got {value}")
     _check_seed("--seed", args.seed)
+    args.algo, args.preset = args.algo or "ppo", args.preset or "quick"
     if args.config:
         config = load_config_file(TrainConfig, args.config)
         check_env_id(config.env_id, f"{args.config}: field 'env_id'")   # a file names it: not imported
@@ -229,21 +230,47 @@ def cmd_train(args) -> int:
     from arl.shared.runs.training import train
 
     name = safe_name(args.env) if args.env else args.stage or "2d"
-    out = _check_out_folder(args.out or f"runs/{name}_{args.algo}_s{args.seed or 0}")
+    out = _check_out_folder(args.out or f"runs/{name}_{args.algo or 'ppo'}_s{args.seed or 0}")
     if args.tensorboard:
         _check_out_folder(args.tensorboard, "--tensorboard")
-    fresh = args.timesteps is not None or args.env or args.set or args.config
     given_stage, args.stage = args.stage, args.stage or "2d"
-    config = _train_config(args) if (not args.resume or fresh) else None
+    config = _resume_config(args, out) if args.resume else _train_config(args)
     if config is not None and config.env_id is not None:
         from arl.shared.runs.vector_env import make_env
 
         make_env(config).close()   # an env that cannot be made fails here, before the run folder exists
     tensorboard = None if args.tensorboard is None else (args.tensorboard or out / "tensorboard")
     run = train(config, out, resume=args.resume, progress=True, tensorboard=tensorboard,
-                stage=given_stage if args.resume else None)
+                stage=given_stage if args.resume else None, notify=_note)
     _report_run(run)
     return 0
+
+
+def _note(message: str) -> None:
+    print(f"arl: {message}", file=sys.stderr)
+
+
+def _resume_config(args, out: Path):
+    """On ``--resume``: the run's saved config with what the command line asks to change, or None.
+
+    Only what is given counts (``--timesteps``, ``--set``, ``--algo``, ``--seed``, ...); the training
+    loop refuses any change but a longer run, naming the fields (:func:`arl.shared.runs.training.train`).
+    """
+    from arl.shared.config import apply_overrides, load_config_file
+    from arl.shared.runs.config import TrainConfig
+
+    if args.config:
+        return _train_config(args)
+    saved_file = out / "config.json"
+    if not saved_file.is_file():
+        return None   # the training loop says what is missing
+    config = load_config_file(TrainConfig, saved_file)
+    given = {"algo": args.algo, "preset": args.preset, "seed": args.seed, "total_timesteps": args.timesteps,
+             "num_envs": args.num_envs, "vector": args.vector}
+    config = replace(config, **{k: v for k, v in given.items() if v is not None})
+    if args.no_curriculum:
+        config = replace(config, curriculum=replace(config.curriculum, enabled=False))
+    return apply_overrides(config, args.set)
 
 
 def _report_run(run: Path) -> None:
@@ -688,8 +715,8 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train PPO, PPO+SMDP or PPO+SMDP+MPC")
     tr.add_argument("--stage", default=None, help="2d (default) or 3d")
     tr.add_argument("--env", help="train flat PPO on any gymnasium env with a Box action space instead")
-    tr.add_argument("--algo", default="ppo", choices=LEARNED)
-    tr.add_argument("--preset", default="quick", choices=tuple(PRESET_NAMES))
+    tr.add_argument("--algo", choices=LEARNED, help="ppo (default), ppo-smdp or ppo-smdp-mpc")
+    tr.add_argument("--preset", choices=tuple(PRESET_NAMES), help="quick (default), standard or paper")
     tr.add_argument("--seed", type=int)
     tr.add_argument("--timesteps", type=int, help="override the preset's total timesteps")
     tr.add_argument("--num-envs", type=int, help="env copies stepped together")

@@ -234,7 +234,7 @@ def test_move_to_configuration_ends_at_its_target_and_runs_longer_than_other_opt
     _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
     assert info["option"] == MOVE_TO_CONFIGURATION
     assert info["ended_by"] in ("configuration", "success")
-    assert info["duration"] > cfg.max_duration                  # d * configuration_steps, not d
+    assert info["duration"] > cfg.max_duration                  # its own termination, not d
     target = env.executor.joint_target.joints
     if info["ended_by"] == "configuration":
         assert np.linalg.norm(env.unwrapped.world.joint_positions - target) < cfg.configuration_reached
@@ -251,8 +251,8 @@ def test_the_paper_preset_keeps_the_papers_two_options():
 def test_a_bad_options_config_is_refused_naming_the_field():
     from arl.shared.errors import ToolkitError
 
-    with pytest.raises(ToolkitError, match="configuration_steps"):
-        OptionsConfig(configuration_steps=0)
+    with pytest.raises(ToolkitError, match="configuration_patience"):
+        OptionsConfig(configuration_patience=0)
     with pytest.raises(ToolkitError, match="configuration_rate"):
         OptionsConfig(configuration_rate=0.0)
 
@@ -273,7 +273,7 @@ def test_move_to_configuration_ends_when_it_stops_getting_closer_and_leaves_time
     env.reset(options={"scenario": blocked})
     _, _, term, trunc, info = env.step(np.array([MOVE_TO_CONFIGURATION, -1.0, -1.0, 8.0]))
     assert info["option"] == MOVE_TO_CONFIGURATION and not (term or trunc)
-    assert info["ended_by"] == "stalled" and info["duration"] < 8 * cfg.configuration_steps
+    assert info["ended_by"] == "stalled" and info["duration"] < cfg.configuration_time_share * 400
     short = Scenario("open-01", "2d", (-0.3, 0.7), start_joints=(0.3, 1.0, 0.8), max_steps=60)
     env.reset(options={"scenario": short})
     _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))

@@ -168,13 +168,15 @@ def test_every_learner_trains_exactly_its_step_budget(tmp_path, algo):
 def test_option_columns_sum_to_one_for_smdp_runs_and_are_empty_for_flat_ppo(tmp_path, tiny_run):
     for row in rows(tiny_run):
         assert all(row[c] == "" for c in OPTION_COLUMNS)
-    run = train(tiny("ppo-smdp", eval_episodes=0), tmp_path / "smdp", progress=False)
+    run_config = tiny("ppo-smdp", eval_episodes=0)
+    run = train(run_config, tmp_path / "smdp", progress=False)
     for row in rows(run):
         shares = [float(row[c]) for c in OPTION_COLUMNS if c.startswith("option_share_")]
         assert sum(shares) == pytest.approx(1.0, abs=1e-5)   # each share is written with 6 digits
-        cfg = OptionsConfig()   # a decision allows d steps, Move to Configuration d * configuration_steps
+        cfg = OptionsConfig()   # a decision allows d steps, Move to Configuration a share of the steps left
+        episode = run_config.env.max_steps or 400
         assert 1 <= float(row["duration_run_mean"]) <= float(row["duration_chosen_mean"]) \
-            <= cfg.max_duration * cfg.configuration_steps
+            <= max(cfg.max_duration, cfg.configuration_time_share * episode)
         assert float(row["mpc_step_share"]) == 0.0  # ppo-smdp has no MPC layer
 
 
@@ -206,3 +208,98 @@ def test_arl_plot_options_draws_an_smdp_run_and_refuses_flat_ppo(tmp_path, tiny_
     proc = subprocess.run([sys.executable, "-m", "arl.shared.cli", "plot", str(tiny_run), "--options",
                            "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "needs ppo-smdp or ppo-smdp-mpc" in proc.stderr
+
+
+# -- one run folder, one writer; faults end cleanly --------------------------------------------------
+def _short(**over):
+    from arl.shared.runs.config import make_preset
+
+    settings = {"total_timesteps": 512, "n_steps": 64, "eval_episodes": 0, "checkpoint_every": 256,
+                "vector": "serial", **over}
+    return replace(make_preset("quick", "ppo", "2d"), **settings)
+
+
+def test_a_run_folder_has_one_writer_at_a_time(tmp_path):
+    import fcntl
+
+    from arl.shared.errors import ToolkitError
+
+    out = tmp_path / "run"
+    out.mkdir()
+    holder = (out / "train.lock").open("a+")
+    fcntl.flock(holder, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    holder.write("4242\n")
+    holder.flush()
+    with pytest.raises(ToolkitError, match=r"another process \(pid 4242\)"):
+        train(_short(), out, progress=False)
+    holder.close()
+    train(_short(), out, progress=False)   # released: it trains
+    assert (out / "checkpoints" / "latest.pt").exists()
+
+
+def test_a_run_killed_before_its_first_checkpoint_starts_again_from_zero_on_resume(tmp_path):
+    from arl.shared.errors import ToolkitError
+
+    out = tmp_path / "run"
+    train(_short(), out, progress=False)
+    (out / "checkpoints" / "latest.pt").unlink()
+    for step in (out / "checkpoints").glob("step_*.pt"):
+        step.unlink()
+    with pytest.raises(ToolkitError, match=r"pass --resume to continue it \(from step 0"):
+        train(_short(), out, progress=False)
+    notes = []
+    train(None, out, resume=True, progress=False, notify=notes.append)
+    assert any("starting it again from step 0" in n for n in notes)
+    assert int(rows(out)[-1]["timesteps"]) == 512 and len(rows(out)) == 4
+
+
+def test_a_resume_cuts_a_partial_or_later_tail_of_progress_csv_and_says_so(tmp_path):
+    out = tmp_path / "run"
+    train(_short(total_timesteps=256), out, progress=False)
+    csv_path = out / "progress.csv"
+    lines = csv_path.read_text().splitlines()
+    csv_path.write_text("\n".join(lines + [lines[-1].replace("256", "9999", 1), "300,1,2"]) + "\n")
+    notes = []
+    train(_short(), out, resume=True, progress=False, notify=notes.append)
+    assert any("cut 2 row(s)" in n for n in notes)
+    steps = [int(r["timesteps"]) for r in rows(out)]
+    assert steps == sorted(steps) and steps[-1] == 512 and 9999 not in steps
+
+
+def test_a_resume_with_other_settings_is_refused_naming_them_and_a_longer_run_is_not(tmp_path):
+    from arl.shared.errors import ToolkitError
+
+    out = tmp_path / "run"
+    train(_short(total_timesteps=256), out, progress=False)
+    with pytest.raises(ToolkitError, match=r"other settings: algo \('ppo' -> 'ppo-smdp'\).*ppo.learning_rate"):
+        bad = _short(algo="ppo-smdp")
+        train(replace(bad, ppo=replace(bad.ppo, learning_rate=1e-2)), out, resume=True, progress=False)
+    with pytest.raises(ToolkitError, match=r"--timesteps 100: it has trained 256 steps"):
+        train(_short(total_timesteps=100), out, resume=True, progress=False)
+    train(_short(total_timesteps=512, vector="async"), out, resume=True, progress=False)
+    assert int(rows(out)[-1]["timesteps"]) == 512
+
+
+def test_a_dead_env_copy_ends_the_run_in_one_line_with_a_usable_checkpoint(tmp_path, monkeypatch):
+    from arl.shared.errors import ToolkitError
+    from arl.shared.runs import copies
+
+    calls = {"n": 0}
+    real = copies.InProcessCopies.rollouts
+
+    def dies_on_the_third(self, requests):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            raise ToolkitError("env copy 1 (process 7) was killed by signal 9; the run stopped")
+        return real(self, requests)
+
+    monkeypatch.setattr(copies.InProcessCopies, "rollouts", dies_on_the_third)
+    out = tmp_path / "run"
+    with pytest.raises(ToolkitError, match="env copy 1"):
+        train(_short(checkpoint_every=10**9), out, progress=False)
+    from arl.shared.runs.checkpoints import read_checkpoint
+
+    assert read_checkpoint(out)["timesteps"] == 256        # the two updates before it, kept
+    monkeypatch.undo()
+    train(None, out, resume=True, progress=False)
+    assert int(rows(out)[-1]["timesteps"]) == 512

@@ -30,12 +30,12 @@ index   name              waypoint the low level steers the end effector to
         Configuration     the goal on the side the parameter picks (sign of param[1]:
                           which way the elbow bends; sign of param[0]: which way the
                           base turns, the long way round included, where joint 1 turns
-                          freely); fixed when the option starts; it runs up to
-                          ``d * configuration_steps`` steps (at most
-                          ``configuration_time_share`` of the steps left) and ends
-                          when the joints are within ``configuration_reached`` of
-                          the target, or when they stop getting closer to it
-                          (``configuration_patience``)
+                          freely); fixed when the option starts; it runs to its
+                          own termination, whatever ``d``: when the joints are
+                          within ``configuration_reached`` of the target, when
+                          they stop getting closer to it
+                          (``configuration_patience``), or after
+                          ``configuration_time_share`` of the steps left
 ======  ================  ===========================================================
 
 Why a configuration option: a wall of static obstacles across the straight
@@ -107,11 +107,6 @@ class OptionsConfig(Section):
     """Offer the third macro-action, Move to Configuration (ours; the paper has the first two)."""
     configuration_reached: float = 0.1
     """Move to Configuration ends when the joints are this close (rad, L2 norm) to its target."""
-    configuration_steps: int = 25
-    """Move to Configuration runs up to ``d`` times this many primitive steps (it usually ends sooner, at
-    its target): a change of configuration round a wall takes 80-250 control steps, and an option cut
-    short hands the arm back to a high level that must choose the same side again to finish it (measured:
-    with 5, trained policies gave the option up, 16 % -> 1 % of decisions within 200k steps)."""
     configuration_rate: float = 0.8
     """Largest joint-rate norm (rad/s) of a configuration move: 1 rad/s of the base joint moves the 2D
     arm's tip at 1.2 m/s, more than twice the end-effector speed limit, so it is capped."""
@@ -134,8 +129,6 @@ class OptionsConfig(Section):
 
     def __post_init__(self):
         require(self.max_duration >= 1, "max_duration", f"must be at least 1, got {self.max_duration}")
-        require(self.configuration_steps >= 1, "configuration_steps",
-                f"must be at least 1, got {self.configuration_steps}")
         require(self.configuration_patience >= 1, "configuration_patience",
                 f"must be at least 1, got {self.configuration_patience}")
         require(0.0 < self.configuration_time_share <= 1.0, "configuration_time_share",
@@ -321,6 +314,9 @@ class OptionExecutor:
     def decode(self, decision) -> tuple[int, np.ndarray, int]:
         """``decision`` vector -> (option index, parameter, duration), rounded and clipped."""
         decision = np.asarray(decision, dtype=float).ravel()
+        if decision.shape != self.action_space().shape or not np.all(np.isfinite(decision)):
+            raise ValueError(f"a decision is {self.action_space().shape[0]} finite numbers [o, param..., d], "
+                             f"got {decision.tolist()}")
         option = int(np.clip(np.rint(decision[0]), 0, self.config.num_options - 1))
         duration = int(np.clip(np.rint(decision[-1]), 1, self.config.max_duration))
         if self.config.mode == "continuous":
@@ -343,8 +339,9 @@ class OptionExecutor:
         if self.option == MOVE_TO_CONFIGURATION:
             cfg = self.config
             self.joint_target = JointTarget(configuration_target(env, self.param), cfg.configuration_rate)
-            left = max(env.max_steps - env.steps, 1)
-            self.duration = max(1, min(self.duration * cfg.configuration_steps, int(cfg.configuration_time_share * left)))
+            # its own termination decides, not d: a change of configuration cut short leaves the arm between
+            # two sides, and the high level would have to choose the same side again to finish it
+            self.duration = max(1, int(cfg.configuration_time_share * max(env.max_steps - env.steps, 1)))
             self.waypoint = np.asarray(env.goal, dtype=float).copy()   # where the configuration puts the EE
             self._best_distance, self._best_at = self._configuration_distance(), 0
         else:
@@ -429,8 +426,8 @@ class OptionsWrapper(gym.Wrapper):
     are rounded to integers. A Box keeps vector envs and PPO's buffer unchanged.
 
     ``step`` returns the eq. (6) reward and adds to ``info``: ``duration`` (steps
-    run), ``chosen_duration`` (the steps the decision allowed: d, or d * configuration_steps for Move to
-    Configuration), ``primitive_steps`` (env steps so far this episode),
+    run), ``chosen_duration`` (the steps the decision allowed: d, or for Move to
+    Configuration its share of the steps left), ``primitive_steps`` (env steps so far this episode),
     ``undiscounted_reward`` (plain sum, for episode returns), ``option``,
     ``waypoint``, ``ended_by`` and ``layers`` (which layer acted at each
     primitive step; ``layer`` is the last one).

@@ -9,21 +9,20 @@ the run's fixed validation suite through the same controllers as ``arl evaluate`
 from __future__ import annotations
 
 import csv
-import json
 import math
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import gymnasium as gym
 import numpy as np
-
 from arl.shared.control.options import OPTION_NAMES
 from arl.shared.errors import ToolkitError
+from arl.shared.files import write_json
 from arl.shared.rl.ppo import PPOAgent
 from arl.shared.runs.agents import controller_for_agent
 from arl.shared.runs.checkpoints import save_checkpoint
 from arl.shared.runs.config import TrainConfig, training_levels
+from arl.shared.runs.vector_env import make_env
 
 if TYPE_CHECKING:
     from arl.shared.runs.training import RunState
@@ -76,7 +75,7 @@ def evaluate_agent(agent: PPOAgent, config: TrainConfig, scenarios=None) -> dict
 def _gym_episodes(agent: PPOAgent, config: TrainConfig) -> tuple[list, list, list]:
     """``eval_episodes`` seeded deterministic episodes of a generic gymnasium env."""
     returns, successes, lengths = [], [], []
-    env = gym.make(config.env_id)
+    env = make_env(config)
     for k in range(config.eval_episodes):
         obs, _ = env.reset(seed=config.eval_seed + k)
         done, ret, n, info = False, 0.0, 0, {}
@@ -102,7 +101,7 @@ def write_eval_summary(out: Path, agent: PPOAgent, config: TrainConfig) -> dict[
         summary = {"summary": evaluate_agent(agent, config)}
     summary = {"algo": config.algo, "env": config.env_id or config.stage, "suite_seed": config.eval_seed,
                **summary}
-    (out / "eval.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    write_json(out / "eval.json", summary, indent=2)
     return summary
 
 
@@ -134,19 +133,35 @@ class EvaluationHook:
                        eval_episode_length=ev["episode_length"])
 
 
-def read_progress_rows(path: Path, up_to: int) -> list[dict[str, str]]:
+def read_progress_rows(path: Path, up_to: int) -> tuple[list[dict[str, str]], int]:
+    """The rows of ``progress.csv`` a resume at step ``up_to`` keeps, and how many it cuts.
+
+    Kept: whole rows (every column, the counters numbers) in increasing steps up to ``up_to``; the first
+    row that is not is where the file is cut (a partial last row, rows after the checkpoint).
+    """
     if not path.exists():
-        return []
-    with path.open() as f:
-        return [row for row in csv.DictReader(f) if int(float(row["timesteps"])) <= up_to]
+        return [], 0
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    kept: list[dict[str, str]] = []
+    for row in rows:
+        try:
+            step = int(float(row["timesteps"]))
+            whole = None not in row and all(row.get(c) is not None for c in PROGRESS_COLUMNS)
+        except (KeyError, TypeError, ValueError):
+            break
+        if not whole or step > up_to or (kept and step <= int(float(kept[-1]["timesteps"]))):
+            break
+        kept.append(row)
+    return kept, len(rows) - len(kept)
 
 
 class ProgressCsvHook:
-    """Appends the update's row to ``progress.csv`` (on resume, rows after the checkpoint are dropped)."""
+    """Appends the update's row to ``progress.csv`` (on resume, the rows after the checkpoint are cut)."""
 
     def __init__(self, out: Path, resumed_at: int | None):
         path = out / "progress.csv"
-        rows = read_progress_rows(path, resumed_at) if resumed_at is not None else []
+        rows, self.cut = read_progress_rows(path, resumed_at) if resumed_at is not None else ([], 0)
         self.file = path.open("w", newline="")
         self.writer = csv.DictWriter(self.file, fieldnames=PROGRESS_COLUMNS, extrasaction="ignore")
         self.writer.writeheader()

@@ -25,11 +25,18 @@ A run directory holds::
     checkpoints/step_XXXXXXXX.pt checkpoints (weights and plain data: config, counters, RNG, normaliser)
     checkpoints/latest.pt        the newest checkpoint (what --resume and `arl evaluate` load)
     eval.json                    final evaluation summary
+    train.lock                   held while a process trains into the folder (one writer at a time)
+
+A run killed before its first checkpoint starts again from step 0 with
+``--resume``; a resumed run keeps the progress rows up to its checkpoint (a
+partial or out-of-order tail is cut, and said); it may run longer, nothing
+else may change (the differing fields are named).
 """
 
 from __future__ import annotations
 
-import json
+import fcntl
+import os
 import random
 import time
 from dataclasses import dataclass, field, replace
@@ -38,10 +45,11 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
-
+from arl.shared.config import config_to_dict
 from arl.shared.errors import ToolkitError
+from arl.shared.files import write_json
 from arl.shared.rl.ppo import PPOAgent, RewardScaler, RolloutBuffer
-from arl.shared.runs.agents import build_agent
+from arl.shared.runs.agents import build_agent, check_agent_state
 from arl.shared.runs.checkpoints import read_checkpoint, restore_rng
 from arl.shared.runs.config import TrainConfig
 from arl.shared.runs.copies import make_copies
@@ -51,6 +59,7 @@ from arl.shared.runs.hooks import (
     ProgressBarHook,
     ProgressCsvHook,
     TensorBoardHook,
+    write_checkpoint,
     write_eval_summary,
 )
 from arl.shared.runs.rollout import EpisodeStats, collect_rollout, copy_budgets
@@ -86,6 +95,8 @@ class RunState:
     extra: dict[str, Any] = field(default_factory=dict)
     """Plain data saved in checkpoints beside the agent (reward scaler, curriculum)."""
     started: float = field(default_factory=time.perf_counter)
+    lock: Any = None
+    """the open ``train.lock`` this process holds while it trains into ``out``"""
 
     def last_values(self) -> np.ndarray:
         """V(s_T) of every copy's next observation, what GAE bootstraps the rollout's end with."""
@@ -99,10 +110,13 @@ class RunState:
             if hasattr(hook, "close"):
                 hook.close()
         self.copies.close()
+        if self.lock is not None:
+            self.lock.close()   # releases the lock
 
 
 def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False, progress: bool = True,
-          tensorboard: str | Path | None = None, stage: str | None = None) -> Path:
+          tensorboard: str | Path | None = None, stage: str | None = None,
+          notify: Callable[[str], None] | None = None) -> Path:
     """Train ``config`` into run directory ``out_dir`` (or continue it with ``resume``); returns the dir.
 
     With ``resume`` the run's ``checkpoints/latest.pt`` supplies weights,
@@ -110,13 +124,18 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
     saved config is used) or give a larger ``total_timesteps`` to extend the run;
     ``stage``, when given, must match the run's. Env episodes restart at the
     resume point, so a resumed run is a faithful continuation but not
-    bit-identical to an uninterrupted one.
+    bit-identical to an uninterrupted one. ``notify(message)`` hears what the
+    loop decided on the way (a restart from step 0, rows cut on resume).
     """
-    run = start_run(config, Path(out_dir), resume, stage, progress, tensorboard)
+    run = start_run(config, Path(out_dir), resume, stage, progress, tensorboard, notify or (lambda message: None))
     try:
         while run.timesteps < run.config.total_timesteps:
             t0, run.steps_before = time.perf_counter(), run.timesteps
-            collect_rollout(run)                                            # the copies' decisions -> buffer
+            try:
+                collect_rollout(run)                                        # the copies' decisions -> buffer
+            except ToolkitError:   # an env copy died: keep what the last update made, then say why
+                write_checkpoint(run)
+                raise
             run.agent.advantages(run.buffer, run.last_values())             # GAE / SMDP GAE, eqs. (3)-(4)
             losses = run.agent.update(run.buffer, run.progress_remaining())  # PPO, eq. (2)
             run.updates += 1
@@ -142,20 +161,22 @@ def _progress_row(run: RunState, losses: dict[str, float], elapsed: float) -> di
 
 # -- setting a run up ------------------------------------------------------------------------
 def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | None, progress: bool,
-              tensorboard: str | Path | None) -> RunState:
+              tensorboard: str | Path | None, notify: Callable[[str], None]) -> RunState:
     """A fresh run of ``config`` in ``out``, or the run there continued from its latest checkpoint."""
     torch.set_num_threads(1)
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out)
     state = None
     if resume:
-        config, state = _resume(out, config, stage)
+        config, state = _resume(out, config, stage, notify)
     elif config is None:
         raise ToolkitError("train() needs a TrainConfig unless resume=True")
-    elif (out / "progress.csv").exists():
-        raise ToolkitError(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+    elif (out / "progress.csv").exists() or (out / "config.json").exists():
+        again = "" if (out / "checkpoints" / "latest.pt").exists() else " (from step 0: it has no checkpoint yet)"
+        raise ToolkitError(f"{out} already holds a run; pass --resume to continue it{again} or choose another --out")
     if config.env_id is None:
         get_stage(config.stage)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    write_json(out / "config.json", config.to_dict(), indent=2)
 
     random.seed(config.seed)
     np.random.seed(config.seed)
@@ -168,7 +189,8 @@ def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | 
                                  int(np.prod(box.shape))),
                    obs=np.zeros((config.num_envs, *copies.single_observation_space.shape), dtype=np.float32),
                    budgets=copy_budgets(config.total_timesteps, config.num_envs),
-                   used=np.zeros(config.num_envs, dtype=np.int64), stats=EpisodeStats(config.num_envs, config.stats_window))
+                   used=np.zeros(config.num_envs, dtype=np.int64), stats=EpisodeStats(config.num_envs, config.stats_window),
+                   lock=lock)
     if config.ppo.normalize_reward:
         run.scaler = RewardScaler(config.num_envs, config.ppo.gamma)
         run.extra["reward_scaler"] = run.scaler.rms
@@ -180,8 +202,11 @@ def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | 
         copies.set_difficulty(run.curriculum.difficulty)
     # steps each copy has trained so far; on resume the counters are split the same way
     run.used = copy_budgets(min(run.timesteps, config.total_timesteps), config.num_envs)
-    run.hooks = [EvaluationHook(), ProgressCsvHook(out, run.timesteps if state is not None else None),
-                 CheckpointHook()]
+    csv_hook = ProgressCsvHook(out, run.timesteps if state is not None else None)
+    if csv_hook.cut:
+        notify(f"note: {out}/progress.csv: cut {csv_hook.cut} row(s) after the checkpoint at step "
+               f"{run.timesteps:,} (partial, out of order or later than it)")
+    run.hooks = [EvaluationHook(), csv_hook, CheckpointHook()]
     if tensorboard is not None:
         run.hooks.append(TensorBoardHook(Path(tensorboard)))
     if progress:
@@ -192,8 +217,27 @@ def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | 
     return run
 
 
+def _lock(out: Path):
+    """Hold ``out/train.lock`` for this process (one writer per run folder); refuse if another holds it."""
+    handle = (out / "train.lock").open("a+")
+    try:
+        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        handle.seek(0)
+        holder = handle.read().strip() or "unknown"
+        handle.close()
+        raise ToolkitError(f"{out} is being trained into by another process (pid {holder}); wait for it to end "
+                           "or choose another --out") from None
+    handle.seek(0)
+    handle.truncate()
+    handle.write(f"{os.getpid()}\n")
+    handle.flush()
+    return handle
+
+
 def _restore(run: RunState, state: dict[str, Any]) -> None:
     """Weights, optimizer, normaliser, counters, RNG states and the extras from a checkpoint."""
+    check_agent_state(run.agent, state["agent"], state["path"])
     run.agent.load_state_dict(state["agent"])
     run.timesteps, run.episodes, run.updates = state["timesteps"], state["episodes"], state["updates"]
     restore_rng(state["rng"])
@@ -202,17 +246,56 @@ def _restore(run: RunState, state: dict[str, Any]) -> None:
             obj.load_state_dict(state[key])
 
 
-def _resume(out: Path, config: TrainConfig | None, stage: str | None) -> tuple[TrainConfig, dict[str, Any]]:
-    """The saved config (with a larger ``total_timesteps`` if asked) and the latest checkpoint of run ``out``."""
+#: what a resumed run may change: its length (longer only) and how its copies run (the same numbers)
+RESUMABLE_CHANGES = ("total_timesteps", "vector")
+
+
+def _resume(out: Path, config: TrainConfig | None, stage: str | None,
+            notify: Callable[[str], None]) -> tuple[TrainConfig, dict[str, Any] | None]:
+    """The run's config (``config`` where it may differ) and its latest checkpoint, or None to start again."""
     latest = out / "checkpoints" / "latest.pt"
-    if not (out / "config.json").exists() or not latest.exists():
-        raise ToolkitError(f"cannot resume: {out} is not a training run with checkpoints "
-                           "(config.json and checkpoints/latest.pt); drop --resume to start a new run")
+    if not (out / "config.json").exists():
+        raise ToolkitError(f"cannot resume: {out} is not a training run (no config.json); drop --resume to start "
+                           "a new run")
+    if not latest.exists():   # killed before its first checkpoint: nothing to lose, start it again
+        from arl.shared.config import load_config_file
+
+        saved = load_config_file(TrainConfig, out / "config.json")
+        notify(f"note: {out} has no checkpoint yet; starting it again from step 0")
+        for stale in ("progress.csv", "eval.json"):
+            (out / stale).unlink(missing_ok=True)
+        return _allowed(saved, config, out, 0), None
     state = read_checkpoint(latest)
     saved = TrainConfig.from_dict(state["config"], f"{latest} (config)")
     if stage is not None and saved.env_id is None and stage != saved.stage:
         raise ToolkitError(f"cannot resume {out} with --stage {stage}: it is a stage-{saved.stage} run "
                            f"(use --stage {saved.stage}, or `arl promote` to move a 2D run to 3D)")
-    if config is not None and config.total_timesteps > saved.total_timesteps:
-        saved = replace(saved, total_timesteps=config.total_timesteps)
-    return saved, state
+    return _allowed(saved, config, out, int(state["timesteps"])), state
+
+
+def _allowed(saved: TrainConfig, asked: TrainConfig | None, out: Path, done: int) -> TrainConfig:
+    """``saved`` with the changes a resume may make; any other difference is refused, naming the fields."""
+    if asked is None:
+        return saved
+    before, after = _flat(config_to_dict(saved)), _flat(config_to_dict(asked))
+    changed = sorted(k for k in set(before) | set(after) if before.get(k) != after.get(k)
+                     and k not in RESUMABLE_CHANGES)
+    if changed:
+        shown = ", ".join(f"{k} ({before.get(k)!r} -> {after.get(k)!r})" for k in changed[:4])
+        raise ToolkitError(f"cannot resume {out} with other settings: {shown}"
+                           f"{' and more' if len(changed) > 4 else ''}; only a longer --timesteps may change "
+                           "(start a new run with --out for the rest)")
+    if asked.total_timesteps < done:
+        raise ToolkitError(f"cannot resume {out} with --timesteps {asked.total_timesteps:,}: it has trained "
+                           f"{done:,} steps already")
+    return replace(saved, total_timesteps=max(saved.total_timesteps, asked.total_timesteps), vector=asked.vector)
+
+
+def _flat(data: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
