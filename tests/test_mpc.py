@@ -7,14 +7,8 @@ p <- p + v_cmd * dt, and the next measured velocity is v_cmd.
 import cvxpy as cp
 import numpy as np
 import pytest
-from arl.shared.control.mpc import (
-    MPCController,
-    PointMPCConfig,
-    mpc_step_diagnostics,
-    point_model,
-    riccati_terminal_weight,
-    speed_polytope,
-)
+from arl.shared.control.mpc import MPCController, PointMPCConfig, mpc_step_diagnostics
+from arl.shared.control.mpc_model import point_model, riccati_terminal_weight, speed_polytope
 
 LOW2, HIGH2 = np.array([-1.0, -1.0]), np.array([1.0, 1.0])
 SPEED_TOL = 1e-6

@@ -38,9 +38,9 @@ Eq. (7), ``arm_mpc_objective``:
           d_ks + n_ks^T J_ks dq_k + sigma_s >= margin,  sigma_s >= 0     every pair s, step k
 
 The EE speed limit holds on the executed step; later steps are bounded by the
-joint rates only (on every step the saturated speed rows took OSQP 5-10x the
-iterations, for no gain measured on the scene suites). One slack per pair
-covers the whole horizon, so its penalty prices the pair's largest violation.
+joint rates only (saturated speed rows on every step cost OSQP many times the
+iterations). One slack per pair covers the whole horizon, so its penalty prices
+the pair's largest violation.
 
 P_H is the Riccati cost-to-go of the end effector moving as a single
 integrator with the same weights (``riccati_terminal_weight`` of the point
@@ -49,9 +49,7 @@ model): what the arm is to first order where J has full row rank.
 Each obstacle is predicted at constant velocity, o_k = o + k dt v_o, and the
 world measures the links against the predicted positions
 (``world.link_distances(predicted)``, same joints q_0). That query runs once
-every ``relinearise_every`` horizon steps, at the middle step of each block
-(default once per control step: 1, 5 and 10 gave the same success and
-collisions on the scene suites of both stages);
+every ``relinearise_every`` horizon steps, at the middle step of each block;
 within a block the distance follows the obstacle's predicted motion to first
 order, d_k = d_a - n^T (o_k - o_a). Only the ``link_pairs`` pairs nearest
 somewhere along the horizon, within ``influence_distance``, hold a constraint
@@ -81,9 +79,7 @@ QP bounds it on the executed step only), for as long as the target is the
 same, the measured clearance stays beyond ``influence_distance`` and every
 joint is within ``free_plan_tolerance`` of where the plan put it; any
 failure, a reseed or a fallback solves again. Near an obstacle it solves every
-step. Measured in training (``arl bench hybrid``): about 70 % of the hybrid's
-MPC steps are in free space early in a quick run, and k = 10 solves on about a
-third of the steps.
+step.
 
 Building a controller canonicalises its problem (0.2-0.3 s); a controller
 built with the same config, sizes and limits as one before shares that work
@@ -125,7 +121,7 @@ from dataclasses import dataclass, fields
 import cvxpy as cp
 import numpy as np
 from arl.shared.control.config import ArmMPCConfig
-from arl.shared.control.mpc import point_model, riccati_terminal_weight, speed_polytope
+from arl.shared.control.mpc_model import point_model, riccati_terminal_weight, speed_polytope
 from arl.shared.control.osqp_layer import ParametricOSQP
 from arl.shared.world.contract import LinkDistances, ObstacleState
 
@@ -666,13 +662,3 @@ class ArmMPC:
             qp_ms=fast.update_ms + fast.solve_ms,
         )
         return self._finish(result, start)
-
-
-__all__ = [
-    "ArmMPC",
-    "ArmMPCResult",
-    "arm_mpc_objective",
-    "arm_terminal_weight",
-    "braking_joint_rates",
-    "predicted_obstacles",
-]

@@ -529,7 +529,3 @@ class PlannerController:
             rates *= env.config.speed_limit / speed
         env.command_joint_rates(rates)
         return env.action_from_command(jacobian @ rates).astype(np.float32)
-
-
-__all__ = ["ArmGeometry", "PlannerConfig", "PlannerController", "arm_geometry", "densify", "edge_is_valid",
-           "inverse_kinematics"]
