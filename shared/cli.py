@@ -248,6 +248,8 @@ def _add_compare_parser(sub) -> None:
                                       "or auto; default: start a local Ray instance)")
     co.add_argument("--workers", type=int, default=2,
                     help="jobs at once: local processes, or the CPUs of a local Ray instance (default 2)")
+    co.add_argument("--reuse-stale", action="store_true",
+                    help="reuse finished rows made by other code (marked stale in table.md) instead of redoing them")
     co.add_argument("--out", required=True)
     co.set_defaults(func=cmd_compare)
 

@@ -7,6 +7,7 @@ import shutil
 import socket
 import subprocess
 import sys
+from dataclasses import replace
 
 import pytest
 import torch
@@ -20,7 +21,9 @@ from arl.shared.experiments.compare import (
     run_comparison,
     train_config,
 )
+from arl.shared.experiments.report import compare_intervals, interval_cell
 from arl.shared.experiments.scheduler import Job, run_local
+from arl.shared.runs.provenance import RUN_PROVENANCE, code_fingerprint
 from arl.shared.task.scenario import save_suite
 from arl.shared.task.suites import default_suite
 
@@ -102,7 +105,21 @@ def test_compare_writes_every_file_with_every_row_and_interval(tiny):
         assert heading in text and heading in proc.stdout
     for paper_value in ("| 42 |", "| 61 |", "| 83 |", "| 67.2 |", "| 98.7 |", "| 156.3 |", "| 312 |", "| 258 |"):
         assert paper_value in text
-    assert "not distinguishable" in text or "better" in text
+    # the verdict printed is the one computed, and every pair in it follows from the success intervals
+    assert text.split("## Verdict\n\n", 1)[1].split("\n\n", 1)[0] == results["verdict"]["text"]
+    ci = {m: methods[m]["estimates"]["success_rate"]["mean_ci"] for m in rows}
+    for a in rows:
+        for b in (b for b in rows if b != a):
+            assert results["verdict"]["pairs"][a][b] == compare_intervals(ci[a], ci[b]), (a, b)
+            assert results["verdict"]["pairs"][b][a] == compare_intervals(ci[b], ci[a]), (b, a)
+    for m in rows:  # the verdict's figures are the table's
+        assert interval_cell(methods[m]["estimates"]["success_rate"], "mean", 100.0, 1) in results["verdict"]["text"]
+    # every row made by this code, none resumed: the provenance section says so and no runs cell is marked
+    assert "Every row was made by this code." in text and "Resumed from a checkpoint" not in text
+    assert not any(methods[m]["stale_seeds"] or methods[m]["resumed_seeds"] for m in rows)
+    assert results["code"] == code_fingerprint()
+    assert json.loads((out / "evals" / "ppo_s0.json").read_text())["code"] == code_fingerprint()
+    assert json.loads((out / "runs" / "ppo_s0" / RUN_PROVENANCE).read_text())["sessions"][0]["code"] == code_fingerprint()
 
 
 def test_all_learners_trained_the_same_number_of_steps(tiny):
@@ -189,6 +206,15 @@ def test_second_invocation_reuses_finished_runs_and_resumes_an_interrupted_one(t
     with (run / "progress.csv").open() as f:
         steps = [int(r["timesteps"]) for r in csv.DictReader(f)]
     assert steps == sorted(set(steps)) and steps[-1] == TIMESTEPS
+    # the table says which row was resumed, and where: a resumed run is not bit-identical to an uninterrupted one
+    resumed_at = int(first.stem.split("_")[1])
+    results = json.loads((out / "results.json").read_text())
+    assert results["methods"]["ppo"]["resumed_seeds"] == [1]
+    assert [r["resumed_at"] for r in results["methods"]["ppo"]["runs"]] == [[], [resumed_at]]
+    assert all(not results["methods"][m]["resumed_seeds"] for m in ROWS if m != "ppo")
+    text = (out / "table.md").read_text()
+    assert "| PPO | 2; 1 resumed |" in text
+    assert f"* PPO seed 1: at step {resumed_at:,}" in text.split("## Provenance", 1)[1]
 
 
 #: a real job function with a payload it cannot use: it raises KeyError inside the worker
@@ -323,3 +349,110 @@ def test_a_finished_run_saved_before_a_config_field_existed_is_reused_a_changed_
             compare_module._run_status(run, cfg)
     finally:
         (run / "config.json").write_text(json.dumps(saved))
+
+
+# -- results tied to the code that made them ---------------------------------------------------------------
+OTHER_CODE = {"toolkit_version": "0.0.9", "sources_sha256": "0" * 64}
+
+
+def _made_by_other_code(out, key, learned):
+    """Make the evaluation of ``key`` (and, if learned, its run) look as if other code had made it."""
+    path = out / ("evals" if learned else "baselines") / f"{key}.json"
+    record = json.loads(path.read_text())
+    path.write_text(json.dumps({**record, "code": OTHER_CODE}))
+    if learned:
+        provenance = out / "runs" / key / RUN_PROVENANCE
+        data = json.loads(provenance.read_text())
+        for session in data["sessions"]:
+            session["code"] = OTHER_CODE
+        provenance.write_text(json.dumps(data))
+
+
+def test_a_row_made_by_other_code_is_run_again_or_with_reuse_stale_reused_and_marked(tiny, tmp_path):
+    root, _ = tiny
+    out = tmp_path / "out"
+    shutil.copytree(root / "out", out)
+    config = CompareConfig(suite_file=str(root / "suite4.json"), **{**TINY_CONFIG, "methods": ("ppo", "greedy")})
+    suite_path, digest = out / "suite.json", compare_module.suite_hash(compare_module.comparison_suite(config))
+    assert plan_jobs(config, out, suite_path, digest) == ([], 3)  # all made by this code: nothing to do
+    _made_by_other_code(out, "ppo_s0", learned=True)
+    _made_by_other_code(out, "greedy_s0", learned=False)
+
+    # with --reuse-stale: nothing is run, both rows are marked in table.md and results.json
+    reused = run_comparison(replace(config, reuse_stale=True), out, progress=False)
+    assert (reused["jobs_run"], reused["jobs_reused"]) == (0, 3)
+    assert reused["methods"]["ppo"]["stale_seeds"] == [0] and reused["methods"]["greedy"]["stale_seeds"] == [0]
+    assert [r["stale"] for r in reused["methods"]["ppo"]["runs"]] == [True, False]
+    text = (out / "table.md").read_text()
+    assert "| PPO | 2; 1 stale" in text and "| greedy | 1 (deterministic); 1 stale |" in text
+    provenance = text.split("## Provenance", 1)[1]
+    assert "* PPO seed 0: arl-toolkit 0.0.9, sources 000000000000" in provenance
+    assert "* greedy seed 0: arl-toolkit 0.0.9" in provenance and "Every row was made by this code" not in provenance
+
+    # without it: the stale run is trained again from the start and both rows are evaluated again
+    jobs, skipped = plan_jobs(config, out, suite_path, digest)
+    assert sorted(j.key for j in jobs) == ["greedy_s0", "ppo_s0"] and skipped == 1
+    assert next(j for j in jobs if j.key == "ppo_s0").payload["status"] == "new"
+    redone = run_comparison(config, out, progress=False)
+    assert (redone["jobs_run"], redone["jobs_reused"]) == (2, 1)
+    assert not redone["methods"]["ppo"]["stale_seeds"] and not redone["methods"]["greedy"]["stale_seeds"]
+    sessions = json.loads((out / "runs" / "ppo_s0" / RUN_PROVENANCE).read_text())["sessions"]
+    assert [s["code"] for s in sessions] == [code_fingerprint()] and sessions[0]["start_timesteps"] == 0
+    assert "Every row was made by this code." in (out / "table.md").read_text()
+    # the same numbers as before: the code did not really change
+    assert redone["methods"]["ppo"]["runs"][0]["summary"] == reused["methods"]["ppo"]["runs"][0]["summary"]
+
+
+def test_a_run_made_before_runs_recorded_their_code_is_stale(tiny, tmp_path):
+    root, _ = tiny
+    out = tmp_path / "out"
+    shutil.copytree(root / "out", out)
+    (out / "runs" / "ppo_s1" / RUN_PROVENANCE).unlink()
+    config = CompareConfig(suite_file=str(root / "suite4.json"), **{**TINY_CONFIG, "methods": ("ppo",)})
+    digest = compare_module.suite_hash(compare_module.comparison_suite(config))
+    jobs, skipped = plan_jobs(config, out, out / "suite.json", digest)
+    assert [(j.key, j.payload["status"]) for j in jobs] == [("ppo_s1", "new")] and skipped == 1
+    assert plan_jobs(replace(config, reuse_stale=True), out, out / "suite.json", digest) == ([], 2)
+
+
+# -- a killed arl compare leaves nothing behind ------------------------------------------------------------
+def test_sigkill_of_arl_compare_leaves_no_worker_or_resource_tracker_alive(tmp_path):
+    import os
+    import signal
+    import time
+
+    psutil = pytest.importorskip("psutil")
+    tiny_suite(tmp_path / "suite4.json")
+    parent = subprocess.Popen([sys.executable, "-m", "arl.shared.cli", "compare", "--suite", str(tmp_path / "suite4.json"),
+                               "--out", str(tmp_path / "out"), "--methods", "ppo", "ppo-smdp", "--seeds", "0",
+                               "--timesteps", "1000000", "--workers", "2", "--set", "eval_episodes=0"],
+                              cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    tree: list = []
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:  # wait for both workers to be training
+            tree = psutil.Process(parent.pid).children(recursive=True)
+            if len(tree) >= 3 and any((tmp_path / "out" / "runs").glob("*/progress.csv")):
+                break
+            time.sleep(0.5)
+        assert len(tree) >= 3, f"expected two workers and a resource tracker, found {tree}"
+        os.kill(parent.pid, signal.SIGKILL)
+        parent.wait(timeout=10)
+        time.sleep(5)
+
+        def alive(p):
+            try:
+                return p.status() != psutil.STATUS_ZOMBIE
+            except psutil.NoSuchProcess:
+                return False
+
+        left = [p for p in tree if alive(p)]
+        assert not left, f"alive 5 s after the parent was killed: {[(p.pid, p.cmdline()[:3]) for p in left]}"
+    finally:  # whatever the test found, end only the processes it started
+        if parent.poll() is None:
+            parent.kill()
+        for p in tree:
+            try:
+                p.kill()
+            except psutil.NoSuchProcess:
+                pass

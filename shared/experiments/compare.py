@@ -63,6 +63,21 @@ is reused; one with a checkpoint short of it is resumed
 (``train(..., resume=True)``); one interrupted before its first checkpoint is
 started again. Evaluations are cached with the suite's hash, the env settings
 and the checkpoint's step count, so they are redone only when one changes.
+A resumed run continues its checkpoint's weights, optimiser and RNG state but
+restarts its env episodes there, so it is not bit-identical to an
+uninterrupted run: ``table.md`` marks it (``resumed`` in the runs column, and
+the step in its Provenance section) and ``results.json`` lists the steps
+(``resumed_at``).
+
+Results tied to the code that made them
+---------------------------------------
+Every evaluation records the code fingerprint of the worker that made it,
+and every run directory the code of each training session
+(:mod:`arl.shared.runs.provenance`). A finished row made by other code (other
+sources, or a run made before fingerprints existed) is never reused
+silently: it is trained and evaluated again, or, with ``reuse_stale``
+(``arl compare --reuse-stale``), reused and marked ``stale`` in ``table.md``
+and ``results.json``.
 This state lives in ``DIR``, so a sweep interrupted on one backend resumes on
 either. Jobs are sorted longest first, so the slow PPO+SMDP+MPC runs (its MPC
 solves ~3 ms per step) start at once and the short ones fill the gaps.
@@ -90,6 +105,13 @@ from arl.shared.config import apply_overrides, config_from_dict, config_to_dict,
 from arl.shared.errors import ToolkitError
 from arl.shared.experiments import report
 from arl.shared.experiments.scheduler import BACKENDS, Job, RaySession, emit, run_jobs
+from arl.shared.runs.provenance import (
+    code_fingerprint,
+    machine_fingerprint,
+    read_run_provenance,
+    resumed_at,
+    same_code,
+)
 
 LEARNED = ("ppo", "ppo-smdp", "ppo-smdp-mpc")
 #: baseline rows in table order; a row appears when the controller registry has the name
@@ -151,6 +173,8 @@ class CompareConfig:
     """Coverage of the intervals."""
     bootstrap_seed: int = 0
     """Seed of the bootstrap (each method's stream is fixed by its name and this seed)."""
+    reuse_stale: bool = False
+    """Reuse finished rows made by other code (marked ``stale``) instead of running them again."""
 
     def __post_init__(self):
         self.seeds = tuple(int(s) for s in self.seeds)
@@ -247,7 +271,8 @@ def _evaluate_into(controller, payload: dict[str, Any], key: str, extra: dict[st
     results = evaluate(controller, suite, config_from_dict(EnvConfig, payload["env"], f"compare job {key}"),
                        payload["stage"], progress=lambda i: emit(key, "eval", i + 1, n))
     record = {"key": key, "suite_sha256": payload["suite_sha256"], "env": payload["env"],
-              "eval_time_s": time.perf_counter() - t0, **extra, **results}
+              "eval_time_s": time.perf_counter() - t0, "code": code_fingerprint(),
+              "machine": machine_fingerprint(), **extra, **results}
     path = Path(payload["eval_path"])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
@@ -328,11 +353,23 @@ def _baseline_seeds(config: CompareConfig, name: str) -> tuple[int, ...]:
     return (0,) if name in DETERMINISTIC else config.seeds
 
 
+def run_made_by_this_code(run: Path, current: dict[str, Any] | None = None) -> bool:
+    """True when every training session of ``run`` ran this code (a run without provenance.json never did)."""
+    current = current or code_fingerprint()
+    sessions = (read_run_provenance(run) or {}).get("sessions") or []
+    return bool(sessions) and all(same_code(s.get("code"), current) for s in sessions)
+
+
 def plan_jobs(config: CompareConfig, out: Path, suite_path: Path, digest: str) -> tuple[list[Job], int]:
-    """Every job still to do, longest first; also how many were skipped (finished and cached)."""
+    """Every job still to do, longest first; also how many were skipped (finished and cached).
+
+    A finished row made by other code is a job again (its run trained from the
+    start), unless ``config.reuse_stale``.
+    """
     env = _plain(config_to_dict(evaluation_env_config(config)))
     n_scenarios = len(json.loads(suite_path.read_text()))
     common = {"suite_path": str(suite_path), "suite_sha256": digest, "env": env, "stage": config.stage}
+    current = code_fingerprint()
     jobs, skipped = [], 0
     for name in config.rows():
         learned = name in LEARNED
@@ -341,9 +378,10 @@ def plan_jobs(config: CompareConfig, out: Path, suite_path: Path, digest: str) -
             eval_path = out / ("evals" if learned else "baselines") / f"{key}.json"
             cached = _read_json(eval_path)
             fresh = cached is not None and cached.get("suite_sha256") == digest and cached.get("env") == env
+            same = fresh and same_code(cached.get("code"), current)
             eval_s = n_scenarios * _EVAL_S_PER_EPISODE.get(name, 0.1)
             if not learned:
-                if fresh:
+                if same or (fresh and config.reuse_stale):
                     skipped += 1
                     continue
                 jobs.append(Job(key, name, seed, evaluate_baseline, 0.0, eval_s,
@@ -352,7 +390,10 @@ def plan_jobs(config: CompareConfig, out: Path, suite_path: Path, digest: str) -
             run = out / "runs" / key
             train_cfg = train_config(config, name, seed)
             status, steps = _run_status(run, train_cfg)
-            if status == "done" and fresh and cached.get("checkpoint_timesteps") == steps:
+            if status != "new" and not config.reuse_stale and not run_made_by_this_code(run, current):
+                status, steps = "new", 0  # trained (in part) by other code: train it again from the start
+            finished = status == "done" and fresh and cached.get("checkpoint_timesteps") == steps
+            if finished and (same or config.reuse_stale):
                 skipped += 1
                 continue
             start = steps if status != "new" else 0
@@ -377,6 +418,7 @@ def _run_budget(run_dir: Path) -> dict[str, Any]:
 def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) -> dict[str, Any]:
     """Read every cached evaluation and training run into the ``results.json`` structure."""
     methods: dict[str, Any] = {}
+    current = code_fingerprint()
     for name in config.rows():
         learned = name in LEARNED
         records, runs = [], []
@@ -389,16 +431,22 @@ def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) 
             records.append(record)
             run: dict[str, Any] = {"seed": seed, "summary": record["summary"], "groups": record["groups"],
                                    "eval_time_s": record.get("eval_time_s"),
-                                   **{k: record["summary"].get(k) for k in report.TIMING_KEYS}}
+                                   **{k: record["summary"].get(k) for k in report.TIMING_KEYS},
+                                   "code": record.get("code"), "stale": not same_code(record.get("code"), current)}
             if learned:
                 run_dir = out / "runs" / key
+                provenance = read_run_provenance(run_dir)
                 run.update(run_dir=str(run_dir.relative_to(out)), checkpoint_timesteps=record["checkpoint_timesteps"],
-                           **_run_budget(run_dir))
+                           **_run_budget(run_dir), trained_by=[s.get("code") for s in (provenance or {}).get("sessions", [])],
+                           resumed_at=resumed_at(provenance))
+                run["stale"] = run["stale"] or not run_made_by_this_code(run_dir, current)
             runs.append(run)
         estimates = report.interval_estimates(records, name, config.bootstrap_reps, config.confidence,
                                               config.bootstrap_seed)
         methods[name] = {"label": LABELS.get(name, name), "kind": "learned" if learned else "baseline",
                          "n": len(runs), "deterministic": name in DETERMINISTIC, "runs": runs,
+                         "stale_seeds": [r["seed"] for r in runs if r["stale"]],
+                         "resumed_seeds": [r["seed"] for r in runs if r.get("resumed_at")],
                          "estimates": estimates["overall"], "kinds": estimates["kinds"]}
     first = train_config(config, "ppo", config.seeds[0])
     return {
@@ -418,6 +466,9 @@ def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) 
         "methods": methods,
         "paper_table_1": report.PAPER_TABLE_1,
         "verdict": report.verdict(methods),
+        "code": current,
+        "machine": machine_fingerprint(),
+        "reuse_stale": config.reuse_stale,
     }
 
 
@@ -488,7 +539,7 @@ def config_from_args(args) -> CompareConfig:
                          suite_file=args.suite, per_level=args.per_level, suite_seed=args.suite_seed,
                          curriculum=not args.no_curriculum, methods=tuple(args.methods or ()),
                          overrides=tuple(assignments), backend=args.backend, address=args.address,
-                         workers=args.workers)
+                         workers=args.workers, reuse_stale=bool(getattr(args, "reuse_stale", False)))
 
 
 def run_compare(args) -> dict[str, Any]:

@@ -47,6 +47,7 @@ from pathlib import Path
 from typing import Any, Callable, Sequence
 
 import numpy as np
+from arl.shared.runs.provenance import describe_code, describe_machine
 
 #: paper Table I (3D PyBullet KUKA, 10M steps, the paper's reward weights)
 PAPER_TABLE_1 = {
@@ -331,11 +332,16 @@ def interval_cell(est: dict[str, Any] | None, stat: str, scale: float, digits: i
 
 
 def _runs_cell(m: dict[str, Any]) -> str:
+    """How many runs, and of them how many are stale (made by other code) or resumed from a checkpoint."""
     if m["deterministic"]:
-        return "1 (deterministic)"
-    if m["kind"] == "baseline":
-        return f"{m['n']} (controller seeds)"
-    return str(m["n"])
+        text = "1 (deterministic)"
+    elif m["kind"] == "baseline":
+        text = f"{m['n']} (controller seeds)"
+    else:
+        text = str(m["n"])
+    marks = [f"{len(m[key])} {word}" for key, word in (("stale_seeds", "stale"), ("resumed_seeds", "resumed"))
+             if m.get(key)]
+    return text + (f"; {', '.join(marks)}" if marks else "")
 
 
 def _steps_cell(steps: list[int | None]) -> str:
@@ -451,9 +457,36 @@ def format_budget_section(results: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def format_provenance_section(results: dict[str, Any]) -> str:
+    """Which code and machine made the table, and which rows are stale (other code) or resumed."""
+    lines = ["## Provenance", "",
+             f"Tabulated by {describe_code(results.get('code'))} on {describe_machine(results.get('machine'))}.", ""]
+    stale = [(m, r) for m in results["methods"].values() for r in m["runs"] if r.get("stale")]
+    if stale:
+        lines += ["Stale (made by other code and reused with `--reuse-stale`; run `arl compare` without it to "
+                  "redo them):", ""]
+        for m, r in stale:
+            codes = [r.get("code"), *(r.get("trained_by") or [])]
+            made = "; ".join(dict.fromkeys(describe_code(c) for c in codes if c is not None)) or describe_code(None)
+            lines.append(f"* {m['label']} seed {r['seed']}: {made}")
+        lines.append("")
+    else:
+        lines += ["Every row was made by this code.", ""]
+    resumed = [(m, r) for m in results["methods"].values() for r in m["runs"] if r.get("resumed_at")]
+    if resumed:
+        lines += ["Resumed from a checkpoint (a resumed run continues its checkpoint's weights, optimiser and "
+                  "random state, but its env episodes restart there, so it is not bit-identical to an "
+                  "uninterrupted run):", ""]
+        lines += [f"* {m['label']} seed {r['seed']}: at step{'s' if len(r['resumed_at']) > 1 else ''} "
+                  + ", ".join(f"{s:,}" for s in r["resumed_at"]) for m, r in resumed]
+        lines.append("")
+    return "\n".join(lines)
+
+
 def format_table_md(results: dict[str, Any]) -> str:
-    """``table.md``: intervals, verdict, per-kind success, IQM, the paper's Table I, then the budget table."""
-    return format_results_section(results) + "\n" + format_budget_section(results)
+    """``table.md``: intervals, verdict, per-kind success, IQM, the paper's Table I, the budget, the provenance."""
+    return (format_results_section(results) + "\n" + format_budget_section(results) + "\n"
+            + format_provenance_section(results))
 
 
 def write_table_csv(results: dict[str, Any], path: Path) -> Path:

@@ -8,7 +8,12 @@ which is what makes a sweep resumable on either backend: the next ``arl
 compare`` plans only the jobs whose outputs are missing.
 
 * ``local``: ``workers`` spawned processes (one: a thread in this process),
-  longest job first.
+  longest job first. A worker dies with the process that spawned it (on
+  Linux the kernel sends it SIGKILL, ``prctl(PR_SET_PDEATHSIG)``; elsewhere a
+  watcher thread notices the new parent), so a killed ``arl compare`` leaves
+  no workers behind, and with them gone multiprocessing's resource tracker
+  reads end-of-file and exits too. The killed jobs resume from their last
+  checkpoint on the next ``arl compare``.
 * ``ray``: one Ray task per job (``num_cpus=1``) on a local Ray instance of
   ``workers`` CPUs, or on the cluster at ``address``. The output directory must
   be on a file system every node sees (see docs/compare.md).
@@ -19,9 +24,14 @@ the job; the other jobs are stopped and nothing is tabulated.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import queue as queue_module
+import signal
 import socket
+import sys
+import threading
+import time
 from concurrent.futures import (
     FIRST_COMPLETED,
     Executor,
@@ -65,10 +75,41 @@ class Job:
 _EVENTS = None  # the worker's queue of progress events (local backend only)
 
 
-def _init_worker(events) -> None:
+def _init_worker(events, parent_pid: int | None = None) -> None:
+    """Set up a worker: one thread, the progress queue, and (in a spawned process) death with its parent."""
     global _EVENTS
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     _single_thread()
     _EVENTS = events
+
+
+#: prctl option: the signal this process gets when its parent dies (linux/prctl.h)
+_PR_SET_PDEATHSIG = 1
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process when ``parent_pid`` (the process that spawned it) dies, however it dies.
+
+    Linux: the kernel sends SIGKILL (``prctl(PR_SET_PDEATHSIG)``). Elsewhere: a
+    daemon thread polls ``os.getppid()`` once a second (an orphan is adopted by
+    another process). Either way, a parent that died before this call ends the process here.
+    """
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            armed = ctypes.CDLL(None, use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed:
+        def watch() -> None:
+            while os.getppid() == parent_pid:
+                time.sleep(1.0)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
 
 
 def _single_thread() -> None:
@@ -131,7 +172,8 @@ def run_local(jobs: list[Job], workers: int, on_event: Callable[[tuple], None],
         events = ctx.Queue()
         for name, value in THREAD_ENV.items():
             os.environ.setdefault(name, value)  # inherited by the spawned workers
-        executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker, initargs=(events,))
+        executor = ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                       initargs=(events, os.getpid()))
     futures = {executor.submit(job.run, job): job for job in jobs}
     pending = set(futures)
     try:
