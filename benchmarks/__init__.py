@@ -1,6 +1,15 @@
-"""The speed and memory benchmarks (``arl bench ...``); each module is also a script."""
+"""The speed and memory benchmarks (``arl bench ...``); each module is also a script.
+
+``--json FILE`` writes a benchmark's figures with what made them (:func:`write_json`): the command,
+the machine fingerprint (CPU model, core count, library versions) and the code fingerprint, so a
+figure in the README can name the hardware it was measured on and the code it measured.
+"""
 
 import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
 
 
 def at_least_one(text: str) -> int:
@@ -12,3 +21,22 @@ def at_least_one(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
     return value
+
+
+def write_json(path: str | Path, benchmark: str, figures: Any, argv: list[str] | None = None) -> Path:
+    """Write ``{"benchmark", "command", "machine", "code", "figures"}`` to ``path`` (atomically).
+
+    ``argv``: the benchmark's own arguments (default: this process's), kept as the
+    ``arl bench`` command that reproduces the file.
+    """
+    from arl.shared.runs.provenance import code_fingerprint, machine_fingerprint
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    data = {"benchmark": benchmark, "command": " ".join(["arl", "bench", benchmark, *args]),
+            "machine": machine_fingerprint(), "code": code_fingerprint(), "figures": figures}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text(json.dumps(data, indent=1, default=float) + "\n")
+    tmp.replace(path)
+    return path

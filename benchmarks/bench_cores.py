@@ -9,19 +9,18 @@ core) and once with each copy in its own process stepping its own decisions
 (``async``, :mod:`arl.shared.runs.async_copies`); the two alternate, so the
 machine's noise hits both alike. The figure is env steps trained (progress.csv)
 per second of the whole ``train`` call, and the ratio async / serial per
-algorithm and stage. Bar (issue 13): the hybrid >= 1.6x on 2 cores.
+algorithm and stage. Bar: the hybrid >= 1.6x on 2 cores.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import tempfile
 import time
 from dataclasses import replace
 
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 from arl.shared.runs.config import make_preset
 from arl.shared.runs.registry import PRESET_NAMES
 from arl.shared.runs.training import train
@@ -74,8 +73,7 @@ def main(argv=None) -> dict:
     print(f"preset {args.preset}, 2 env copies, {args.steps} steps x {args.repeats} (median), serial vs async:")
     out = run(tuple(args.stage), tuple(args.algo), args.steps, args.repeats, args.preset)
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        write_json(args.json, "cores", out, argv)
     return out
 
 

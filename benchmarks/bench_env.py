@@ -1,4 +1,4 @@
-"""Control steps per second of the reaching env, both stages, against issue 13's bars; the raw simulator cost beside it.
+"""Control steps per second of the reaching env, both stages, against its bars; the raw simulator cost beside it.
 
     arl bench env                         # both stages: figures and bars in one run
     arl bench env --stage 2d --profile    # one stage, and the top entries of a profile of the env step
@@ -8,7 +8,7 @@ Scenario: 3 moving obstacles that bounce off the walls, the greedy controller
 (its goal moved every 40 steps so the arm keeps moving), one core. Each figure
 is the median of ``--repeats`` timings, interleaved with the raw simulator
 timing so machine noise hits both alike, in wall-clock time and in this
-process's CPU time. The bars (issue 13: 2D >= 12,000 control steps/s with 3
+process's CPU time. The bars (2D >= 12,000 control steps/s with 3
 moving obstacles, aim 20,000; 3D >= 3,000, aim 4,000; one core) are judged
 on the CPU figure, which is what one core spends on a step and stays put when
 other processes share the machine; the load average is printed beside it.
@@ -22,13 +22,12 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
-import json
 import os
 import pstats
 import statistics
 import time
 
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -56,7 +55,7 @@ def bench_scenario(stage: str) -> Scenario:
     return Scenario("bench-01", stage, goal, obstacles=obstacles, max_steps=10**9)
 
 
-#: issue 13's bars and aims, control steps/s on one core
+#: the bars and aims, control steps/s on one core
 BARS = {"2d": (12_000, 20_000), "3d": (3_000, 4_000)}
 
 
@@ -223,8 +222,7 @@ def main(argv=None) -> dict:
             print(f"  profile of {steps} steps (cProfile, CPU time, by own time):")
             print("\n".join("    " + line for line in out["profile"].splitlines()))
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(results if len(results) > 1 else next(iter(results.values())), fh, indent=1)
+        write_json(args.json, "env", results, argv)
     return results if len(results) > 1 else next(iter(results.values()))
 
 

@@ -17,13 +17,12 @@ train. The 2D hybrid (``quick`` and ``standard``) trains its high level on the o
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import tempfile
 import time
 from dataclasses import replace
 
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 from arl.shared.runs.config import make_preset
 from arl.shared.runs.registry import PRESET_NAMES
 from arl.shared.runs.training import train
@@ -76,8 +75,7 @@ def main(argv=None) -> dict:
           f"(trained {', '.join(map(str, out['ppo-smdp-mpc_steps_trained']))} steps; "
           f"{out['ratio_hybrid_over_smdp']:.2f}x of ppo-smdp)")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        write_json(args.json, "hybrid", out, argv)
     return out
 
 

@@ -48,7 +48,7 @@ and hold per scene kind of the committed held-out suites
 (``suites/heldout_<stage>.json``, what results are reported on; ``--draw``
 draws ``kind_suite`` scenes instead): a static blocker on the straight line,
 obstacles crossing the path, three moving obstacles, an obstacle on a
-collision course with the resting arm (issue 10), and the wall and open
+collision course with the resting arm, and the wall and open
 kinds; ``--roles`` runs the hybrid's two MPC roles under a fixed option
 sequence instead.
 
@@ -69,7 +69,6 @@ os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse
 import gc
-import json
 import platform
 import time
 from dataclasses import asdict, replace
@@ -77,7 +76,7 @@ from dataclasses import asdict, replace
 import numpy as np
 import osqp
 import scipy.sparse as sp
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 from arl.shared.control.mpc import (
     MPCConfig,
     MPCController,
@@ -681,8 +680,7 @@ def main(argv=None) -> dict:
             run_suites(stages, args.per_kind, args.seed, source=source)
         print(format_rows(results["rows"], "role" if args.roles else "controller"))
         if args.json:
-            with open(args.json, "w") as f:
-                json.dump(results, f, indent=2)
+            write_json(args.json, "mpc", results, argv)
         return results
 
     pinned = None
@@ -706,8 +704,7 @@ def main(argv=None) -> dict:
     print(f"bar: CVXPY+OSQP median <= {BAR_MS} ms at H=10 with 3 obstacles; "
           f"{'met' if all(c['meets_bar'] for c in results['cases']) else 'NOT met'}")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(results, f, indent=2)
+        write_json(args.json, "mpc", results, argv)
     return results
 
 

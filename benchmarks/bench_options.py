@@ -17,9 +17,9 @@ sequence per scene would score. Run it on the tuning suite, not on the held-out 
 from __future__ import annotations
 
 import argparse
-import json
 
 import numpy as np
+from arl.bench import write_json
 from arl.shared.control.hybrid import HybridLowLevel
 from arl.shared.control.options import (
     MOVE_TO_CONFIGURATION,
@@ -84,8 +84,7 @@ def main(argv=None) -> dict:
         cells = " ".join(f"{row[name]['success']:>4d} ({row[name]['collision']})" for name in SEQUENCES)
         print(f"{kind:18s} {row['n']:>3d} {cells} {row['best']:>8d}")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(out, fh, indent=1)
+        write_json(args.json, "options", out, argv)
     return out
 
 

@@ -20,7 +20,7 @@ from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 
 
 def run_seed(args: tuple[int, int, str]) -> dict[int, float]:
@@ -47,6 +47,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--steps", type=at_least_one, default=200_000)
     parser.add_argument("--processes", type=int, default=2)
+    parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         with get_context("spawn").Pool(args.processes) as pool:
@@ -57,6 +58,8 @@ def main(argv=None) -> dict:
         summary[mark] = (float(np.mean(vals)), float(np.std(vals)), vals)
         print(f"after {mark // 1000}k steps: mean eval return {np.mean(vals):.0f} +- {np.std(vals):.0f} "
               f"over seeds {args.seeds}: {[round(v) for v in vals]}  (rl-zoo PPO at 100k: -172 +- 104)")
+    if args.json:
+        write_json(args.json, "pendulum", {str(k): v for k, v in summary.items()}, argv)
     return summary
 
 

@@ -32,7 +32,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 
 
 def _finished(run: Path, steps: int) -> bool:
@@ -116,6 +116,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--steps-3d", type=at_least_one, default=100_000, help="3D training steps of each 3D run")
     parser.add_argument("--out", default="outputs/bench_promote")
     parser.add_argument("--no-speed", action="store_true", help="skip the ppo-smdp vs ppo-smdp-mpc speed check")
+    parser.add_argument("--json", help="also write the figures to this JSON file (besides OUT/summary.json)")
     args = parser.parse_args(argv)
     import torch
     from arl.shared.viz.curves import plot_learning_curves, read_progress
@@ -163,6 +164,8 @@ def main(argv=None) -> dict:
     result["curves"] = curves
     result["wall_s"] = time.perf_counter() - t_start
     (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
+    if args.json:
+        write_json(args.json, "promote", result, argv)
 
     print(f"\n{args.algo}: 2D {args.steps_2d:,} steps, then 3D {args.steps_3d:,} steps, promoted vs from scratch")
     head = (f"{'seed':>4} {'2D eval':>8} | {'at step 0':>9} {'final':>6} {'held-out':>8} {'ret 1st q':>9} "

@@ -49,7 +49,7 @@ import time
 from multiprocessing import get_context
 
 import numpy as np
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 
 #: first reset seed of the evaluation episodes (training resets are seeded from the run's seed)
 EVAL_SEED = 50_000
@@ -186,8 +186,7 @@ def main(argv=None) -> dict:
               f"collisions {100 * np.mean([r['train_collision_last100'] for r in rows]):.0f} %; "
               f"{np.mean([r['wall_s'] for r in rows]):.0f} s")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(summary, f, indent=1, default=str)
+        write_json(args.json, "sb3", json.loads(json.dumps(summary, default=str)), argv)
     return summary
 
 

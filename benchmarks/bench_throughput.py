@@ -25,7 +25,7 @@ so machine noise hits both alike; steps are counted, not requested (ours:
 progress.csv's last ``timesteps``; SB3: ``model.num_timesteps``). Both wall
 time and this process's CPU time are reported: on a machine shared with other
 jobs the CPU-time ratio is the steadier one (each side runs on one thread, so
-on an idle machine the two agree). Bar (issue 12): ours >= 2x SB3 in CPU time.
+on an idle machine the two agree). Bar: ours >= 2x SB3 in CPU time.
 
     python benchmarks/bench_throughput.py [--steps 8192] [--rounds 3]
 """
@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from arl.bench import at_least_one
+from arl.bench import at_least_one, write_json
 
 N_STEPS, BATCH, EPOCHS, HIDDEN = 2048, 64, 10, (128, 128)
 STAGE = "2d"
@@ -104,21 +104,51 @@ def our_settings(config) -> dict[str, Any]:
             "log_std_init": p.log_std_init}
 
 
+def _wrapper_chain(env) -> list:
+    """``env`` and every env it wraps (gymnasium's ``.env``, SB3's VecEnv ``.venv``), outermost first."""
+    chain = [env]
+    while True:
+        inner = getattr(chain[-1], "venv", None) or getattr(chain[-1], "env", None)
+        if inner is None or inner is chain[-1]:
+            return chain
+        chain.append(inner)
+
+
+def normalisation_of(env) -> tuple[bool, bool]:
+    """(observations normalised, rewards normalised) by a wrapper around ``env``: SB3's ``VecNormalize``
+    (its ``norm_obs`` / ``norm_reward``) or gymnasium's ``NormalizeObservation`` / ``NormalizeReward``."""
+    obs = reward = False
+    for layer in _wrapper_chain(env):
+        name = type(layer).__name__
+        if name == "VecNormalize":
+            obs, reward = obs or bool(layer.norm_obs), reward or bool(layer.norm_reward)
+        obs = obs or name == "NormalizeObservation"
+        reward = reward or name == "NormalizeReward"
+    return obs, reward
+
+
 def sb3_settings(kwargs: dict[str, Any], env) -> dict[str, Any]:
-    """The task and settings of SB3's side, read from its PPO arguments and env."""
+    """The task and settings of SB3's side, read from its PPO arguments and the env it is given.
+
+    SB3 trains as many copies as the env it is given holds (one plain env: one,
+    in a DummyVecEnv) and normalises only what a normalising wrapper around it does.
+    """
     from arl.shared.config import config_to_dict
 
     pk = kwargs["policy_kwargs"]
     activation = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu"}[pk.get("activation_fn", torch.nn.Tanh)]
     lr = kwargs["learning_rate"]
-    env = env.unwrapped
+    num_envs = int(getattr(env, "num_envs", 1))
+    normalize_obs, normalize_reward = normalisation_of(env)
+    copies = getattr(env, "envs", None)  # a vector env (gymnasium's or SB3's): its first copy's task
+    env = (copies[0] if copies else env).unwrapped
     return {"stage": env.stage.name, "env": config_to_dict(env.config),
-            "difficulty": env.config.difficulty, "num_envs": 1, "rollout": kwargs["n_steps"],
+            "difficulty": env.config.difficulty, "num_envs": num_envs, "rollout": kwargs["n_steps"] * num_envs,
             "batch": kwargs["batch_size"], "epochs": kwargs["n_epochs"], "lr": lr,
             "lr_schedule": "constant" if isinstance(lr, float) else "schedule", "gamma": kwargs["gamma"],
             "gae_lambda": kwargs["gae_lambda"], "clip": kwargs["clip_range"], "clip_value": kwargs["clip_range_vf"],
             "ent_coef": kwargs["ent_coef"], "vf_coef": kwargs["vf_coef"], "max_grad_norm": kwargs["max_grad_norm"],
-            "norm_adv": kwargs["normalize_advantage"], "normalize_obs": False, "normalize_reward": False,
+            "norm_adv": kwargs["normalize_advantage"], "normalize_obs": normalize_obs, "normalize_reward": normalize_reward,
             "target_kl": kwargs["target_kl"], "hidden_pi": tuple(pk["net_arch"]["pi"]),
             "hidden_vf": tuple(pk["net_arch"]["vf"]), "activation": activation,
             "ortho_init": pk.get("ortho_init", True), "log_std_init": pk.get("log_std_init", 0.0)}
@@ -156,6 +186,7 @@ def main(argv=None) -> dict:
     parser.add_argument("--rounds", type=at_least_one, default=3, help="interleaved rounds (median reported)")
     parser.add_argument("--async-envs", action="store_true", help="also time ours with 2 async env copies")
     parser.add_argument("--profile", action="store_true", help="also print the top entries of a profile of ours")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
     ours_cfg = our_config(args.steps)
@@ -202,6 +233,8 @@ def main(argv=None) -> dict:
     print(f"median: ours {result['ours']:.0f}  sb3 {result['sb3']:.0f} env-steps/s: ratio {result['ratio']:.2f}x wall "
           f"(median of the rounds' {result['ratio_median_of_rounds']:.2f}x), {result['ratio_cpu']:.2f}x CPU time "
           f"(bar >= 2x: {'PASS' if result['ratio_cpu'] >= 2.0 else 'FAIL'})")
+    if args.json:
+        write_json(args.json, "throughput", result, argv)
     return result
 
 

@@ -20,6 +20,27 @@ def test_throughput_benchmark_trains_both_sides_on_the_same_task_and_settings():
     env.close()
 
 
+def test_the_settings_comparison_sees_a_difference_on_either_side():
+    """Each setting is read from its side's configuration, so a change on one side alone is caught."""
+    from dataclasses import replace
+
+    ours = bench_throughput.our_config(8192)
+    env = bench_throughput.make_sb3_env()
+    sb3 = bench_throughput.sb3_settings(bench_throughput.sb3_kwargs(), env)
+    for wrap, key in ((gym.wrappers.NormalizeObservation, "normalize_obs"), (gym.wrappers.NormalizeReward, "normalize_reward")):
+        wrapped = bench_throughput.sb3_settings(bench_throughput.sb3_kwargs(), wrap(env))
+        assert wrapped[key] and {k for k in sb3 if wrapped[k] != sb3[k]} == {key}
+    vector = gym.vector.SyncVectorEnv([bench_throughput.make_sb3_env] * 2)
+    two = bench_throughput.sb3_settings(bench_throughput.sb3_kwargs(), vector)
+    assert (two["num_envs"], two["rollout"]) == (2, 2 * bench_throughput.N_STEPS)
+    vector.close()
+    for change, key in (({"normalize_obs": True}, "normalize_obs"), ({"normalize_reward": True}, "normalize_reward"),
+                        ({"ent_coef": 0.0}, "ent_coef"), ({"hidden": (64, 64)}, "hidden_pi")):
+        theirs = bench_throughput.our_settings(replace(ours, ppo=replace(ours.ppo, **change)))
+        assert theirs[key] != sb3[key] and theirs != sb3, key
+    env.close()
+
+
 def test_the_sb3_side_builds_the_network_the_settings_claim():
     sb3 = pytest.importorskip("stable_baselines3")
     import torch

@@ -162,7 +162,6 @@ def test_a_wall_stops_the_mpc_alone_and_one_change_of_configuration_gets_the_hyb
     """A generated 2D wall (``kind_suite`` seed 0): a local minimum for the whole-arm MPC; Move to Configuration
     (base the other way, elbow flipped), then Move to Waypoint to the goal, reaches it with no contact."""
     from arl.bench.bench_options import episode
-    from arl.shared.control.hybrid import MPC_CONFIGURATION
     from arl.shared.task.suites import kind_suite
 
     scenario = kind_suite("2d", ["wall"], 1, seed=0)[0]
@@ -172,5 +171,6 @@ def test_a_wall_stops_the_mpc_alone_and_one_change_of_configuration_gets_the_hyb
     env = OptionsWrapper(ArmReachEnv("2d"), OptionsConfig(low_level=low))
     success, collided, steps = episode(env, scenario, (-1.0, -1.0))
     assert success and not collided
-    assert low.env_mpc.joint_mpc is not None and low.env_mpc.joint_mpc.steps > 0
-    assert MPC_CONFIGURATION == "mpc-configuration"
+    # the configuration move (the joint-space MPC) took the arm round, the waypoint MPC the rest of the way
+    assert low.env_mpc.joint_mpc is not None
+    assert 0 < low.env_mpc.joint_mpc.steps < env.unwrapped.steps == low.diagnostics()["mpc_steps"]

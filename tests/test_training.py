@@ -123,36 +123,47 @@ def test_train_works_on_a_generic_gymnasium_env(tmp_path):
     cfg = TrainConfig(env_id="Pendulum-v1", total_timesteps=400, n_steps=200, eval_every=0, eval_episodes=1,
                       checkpoint_every=0)
     run = train(cfg, tmp_path / "pendulum", progress=False)
-    assert float(rows(run)[-1]["eval_return_mean"]) < 0
     agent, _ = load_agent(run)
     assert agent.obs_dim == 3
+    # the logged evaluation is the saved policy's deterministic return on the evaluation seed, step for step
+    import gymnasium as gym
+
+    env = gym.make("Pendulum-v1")
+    obs, _ = env.reset(seed=cfg.eval_seed)
+    ret, done = 0.0, False
+    while not done:
+        action = agent.act(agent.obs_rms.normalize(obs[None]), deterministic=True)[0][0]
+        obs, reward, terminated, truncated, _ = env.step(np.clip(action, env.action_space.low, env.action_space.high))
+        ret, done = ret + float(reward), terminated or truncated
+    env.close()
+    assert float(rows(run)[-1]["eval_return_mean"]) == pytest.approx(ret, rel=1e-5)
 
 
-def _success(controller, scenarios, env_config):
-    env, wins = ArmReachEnv("2d", env_config), 0
-    for s in scenarios:
-        obs, info = env.reset(options={"scenario": s})
-        controller.reset(env)
-        done = False
-        while not done:
-            obs, _, term, trunc, info = env.step(controller.act(obs, info))
-            done = term or trunc
-        wins += info["is_success"]
-    return wins / len(scenarios)
+#: training seeds of the learning test: it asserts on their median, so one unlucky seed cannot fail it
+LEARNING_SEEDS = (0, 1, 2)
 
 
+@pytest.mark.slow
 def test_short_training_run_beats_random_and_hold(tmp_path):
-    # the open level only (no curriculum): what flat PPO learns in ~15 s. At 30k steps seed 0 sat at the edge
-    # (1.0 before the actor and critic were stacked, 0.55 after: the same gradients to 1e-8, other rounding, and
-    # 14 seeds gave 0.92 and 0.85 on average); at 40k seeds 0, 4, 10, 13 gave 1.0, 1.0, 0.95, 0.8
-    cfg = replace(make_preset("quick", "ppo"), total_timesteps=40_000, eval_every=0, eval_episodes=20,
-                  curriculum=CurriculumConfig(enabled=False, levels=(0,)))
-    run = train(cfg, tmp_path / "learn", progress=False)
-    scenarios, env_config = validation_suite(cfg), cfg.env
-    learned = _success(make_policy_controller(run), scenarios, env_config)
-    random_ = _success(make_controller("random", 2), scenarios, env_config)
-    hold = _success(make_controller("hold", 2), scenarios, env_config)
-    assert learned >= 0.6 and learned >= random_ + 0.4 and learned >= hold + 0.4, (learned, random_, hold)
+    """Flat PPO on the open level (no curriculum), 40k steps per seed: the median seed reaches most open goals
+    and beats the random and hold controllers by far. One seed at a threshold failed on float rounding alone
+    (the same gradients to 1e-8, other rounding moved seed 0 from 1.0 to 0.55 at 30k steps); the median of
+    three needs two seeds to fail together."""
+    import statistics
+
+    from arl.shared.runs.evaluation import evaluate
+
+    learned = []
+    for seed in LEARNING_SEEDS:
+        cfg = replace(make_preset("quick", "ppo"), seed=seed, total_timesteps=40_000, eval_every=0, eval_episodes=20,
+                      curriculum=CurriculumConfig(enabled=False, levels=(0,)))
+        run = train(cfg, tmp_path / f"learn_s{seed}", progress=False)
+        learned.append(evaluate(make_policy_controller(run), validation_suite(cfg), cfg.env, "2d")["summary"]["success_rate"])
+    scenarios = validation_suite(cfg)
+    random_ = evaluate(make_controller("random", 2), scenarios, cfg.env, "2d")["summary"]["success_rate"]
+    hold = evaluate(make_controller("hold", 2), scenarios, cfg.env, "2d")["summary"]["success_rate"]
+    median = statistics.median(learned)
+    assert median >= 0.6 and median >= random_ + 0.4 and median >= hold + 0.4, (learned, random_, hold)
 
 
 @pytest.mark.parametrize("algo", ["ppo", "ppo-smdp", "ppo-smdp-mpc"])

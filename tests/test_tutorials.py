@@ -74,6 +74,7 @@ def blocks(stdout: str) -> tuple[list[str], list[dict[str, str]]]:
     return bullets, exercises
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("script", TUTORIALS, ids=[t.stem for t in TUTORIALS])
 def test_tutorial_runs_in_quick_mode_and_ends_with_what_you_should_see_and_exercises(script, tmp_path):
     proc = subprocess.run([sys.executable, str(script), "--quick", "--out", str(tmp_path)],
