@@ -4,8 +4,11 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# test processes (pytest-xdist); a test file runs in one process, so its module fixtures are built once
+JOBS ?= 2
+PYTEST := $(BIN)/python -m pytest -n $(JOBS) --dist loadfile
 
-.PHONY: demo test lint install bench clean
+.PHONY: demo test test-slow lint install bench results results-bench clean
 
 $(STAMP): pyproject.toml constraints.txt
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -21,10 +24,15 @@ demo: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
+# the fast tests: everything but the learning runs and the tutorials end to end (marked slow)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports --no-cache
-	$(BIN)/python -m pytest
+	$(PYTEST) -m "not slow"
+
+# the slow tests: short training runs over several seeds, and every tutorial in --quick mode
+test-slow: $(STAMP)
+	$(PYTEST) -m slow
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c constraints.txt -e ".[bench]"
@@ -44,6 +52,37 @@ gifs: $(STAMP)
 		--size 360x360 --out docs/replay_2d.gif
 	$(BIN)/arl replay $(GIF_RUNS)/run_3d --suite suites/heldout_3d.json --scenario blocker-01 \
 		--size 360x360 --out docs/replay_3d.gif
+
+# Every results file under docs/results/ and the shipped checkpoints' records, then the documents'
+# tables filled from them (python -m arl.shared.experiments.readme --write). Each comparison runs in
+# outputs/results/NAME (resumable: run `make results` again after an interruption) and keeps its
+# table, figure and results.json; the comparisons take hours on two cores, results-bench minutes.
+RESULTS := docs/results
+define compare
+	$(BIN)/arl compare $(2) --out outputs/results/$(1)
+	cp outputs/results/$(1)/table.md $(RESULTS)/$(1).md
+	cp outputs/results/$(1)/comparison.png $(RESULTS)/$(1).png
+	cp outputs/results/$(1)/results.json $(RESULTS)/$(1).json
+endef
+
+results: results-bench
+	$(call compare,compare_standard_2d,--stage 2d --preset standard --seeds 0 1 2 --methods ppo ppo-smdp ppo-smdp-mpc mpc greedy --suite suites/heldout_2d.json)
+	$(call compare,compare_quick_2d,--stage 2d --preset quick --seeds 0 1 2 --methods ppo-smdp-mpc mpc greedy)
+	$(call compare,compare_heldout_2d,--stage 2d --preset quick --timesteps 20000 --seeds 0 1 2 --suite suites/heldout_2d.json)
+	$(call compare,compare_standard_3d,--stage 3d --preset standard --seeds 0 1 2 --suite suites/heldout_3d.json)
+	$(BIN)/python -m arl.shared.experiments.shipped --record
+	$(BIN)/python -m arl.shared.experiments.readme --write
+
+# the speed figures of the README (each benchmark reports medians; run them on an otherwise idle machine)
+results-bench: $(STAMP)
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[bench]"
+	$(BIN)/arl bench env --json $(RESULTS)/bench_env.json
+	$(BIN)/arl bench mpc --horizons 10 --json $(RESULTS)/bench_mpc.json
+	$(BIN)/arl bench hybrid --stage 2d --json $(RESULTS)/bench_hybrid_2d.json
+	$(BIN)/arl bench hybrid --stage 3d --json $(RESULTS)/bench_hybrid_3d.json
+	$(BIN)/arl bench cores --json $(RESULTS)/bench_cores.json
+	$(BIN)/arl bench throughput --json $(RESULTS)/bench_throughput.json
+	$(BIN)/python -m arl.shared.experiments.readme --write
 
 clean:
 	rm -rf $(VENV) outputs runs .pytest_cache .ruff_cache

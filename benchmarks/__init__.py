@@ -24,16 +24,21 @@ def at_least_one(text: str) -> int:
 
 
 def write_json(path: str | Path, benchmark: str, figures: Any, argv: list[str] | None = None) -> Path:
-    """Write ``{"benchmark", "command", "machine", "code", "figures"}`` to ``path`` (atomically).
+    """Write ``{"benchmark", "command", "machine", "code", "load_average", "figures"}`` to ``path`` (atomically).
 
     ``argv``: the benchmark's own arguments (default: this process's), kept as the
-    ``arl bench`` command that reproduces the file.
+    ``arl bench`` command that reproduces the file. ``load_average``: the machine's
+    1-minute load when the benchmark ended (Unix), since other work on the same
+    cores slows every figure down.
     """
+    import os
+
     from arl.shared.runs.provenance import code_fingerprint, machine_fingerprint
 
     args = list(sys.argv[1:] if argv is None else argv)
+    load = os.getloadavg()[0] if hasattr(os, "getloadavg") else None
     data = {"benchmark": benchmark, "command": " ".join(["arl", "bench", benchmark, *args]),
-            "machine": machine_fingerprint(), "code": code_fingerprint(), "figures": figures}
+            "machine": machine_fingerprint(), "code": code_fingerprint(), "load_average": load, "figures": figures}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.partial")

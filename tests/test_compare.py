@@ -119,7 +119,7 @@ def test_compare_writes_every_file_with_every_row_and_interval(tiny):
     assert not any(methods[m]["stale_seeds"] or methods[m]["resumed_seeds"] for m in rows)
     assert results["code"] == code_fingerprint()
     assert json.loads((out / "evals" / "ppo_s0.json").read_text())["code"] == code_fingerprint()
-    assert json.loads((out / "runs" / "ppo_s0" / RUN_PROVENANCE).read_text())["sessions"][0]["code"] == code_fingerprint()
+    assert json.loads((out / "runs" / "ppo_s0" / RUN_PROVENANCE).read_text())["segments"][0]["code"] == code_fingerprint()
 
 
 def test_all_learners_trained_the_same_number_of_steps(tiny):
@@ -363,8 +363,8 @@ def _made_by_other_code(out, key, learned):
     if learned:
         provenance = out / "runs" / key / RUN_PROVENANCE
         data = json.loads(provenance.read_text())
-        for session in data["sessions"]:
-            session["code"] = OTHER_CODE
+        for segment in data["segments"]:
+            segment["code"] = OTHER_CODE
         provenance.write_text(json.dumps(data))
 
 
@@ -396,8 +396,8 @@ def test_a_row_made_by_other_code_is_run_again_or_with_reuse_stale_reused_and_ma
     redone = run_comparison(config, out, progress=False)
     assert (redone["jobs_run"], redone["jobs_reused"]) == (2, 1)
     assert not redone["methods"]["ppo"]["stale_seeds"] and not redone["methods"]["greedy"]["stale_seeds"]
-    sessions = json.loads((out / "runs" / "ppo_s0" / RUN_PROVENANCE).read_text())["sessions"]
-    assert [s["code"] for s in sessions] == [code_fingerprint()] and sessions[0]["start_timesteps"] == 0
+    segments = json.loads((out / "runs" / "ppo_s0" / RUN_PROVENANCE).read_text())["segments"]
+    assert [s["code"] for s in segments] == [code_fingerprint()] and segments[0]["start_timesteps"] == 0
     assert "Every row was made by this code." in (out / "table.md").read_text()
     # the same numbers as before: the code did not really change
     assert redone["methods"]["ppo"]["runs"][0]["summary"] == reused["methods"]["ppo"]["runs"][0]["summary"]

@@ -30,7 +30,7 @@ matplotlib.use("Agg")
 from arl.bench.bench_options import episode as fixed_sequence  # noqa: E402
 from arl.shared.control.hybrid import HybridLowLevel, MPCBaselineController  # noqa: E402
 from arl.shared.control.options import OPTION_NAMES, OptionsConfig, OptionsWrapper  # noqa: E402
-from arl.shared.experiments.shipped import CHECKPOINT_DIR  # noqa: E402
+from arl.shared.experiments.shipped import CHECKPOINT_DIR, read_record  # noqa: E402
 from arl.shared.resources import suites_dir  # noqa: E402
 from arl.shared.runs.agents import controller_for_agent, load_agent  # noqa: E402
 from arl.shared.runs.evaluation import run_episode  # noqa: E402
@@ -127,7 +127,7 @@ def main(argv=None):
     print("  choose how the links wrap round it; a change of configuration can. This high level trained with")
     print(f"  the options' own P-control under it (hybrid.train_low_level = {config.hybrid.train_low_level!r}),")
     print("  where pushing a waypoint into a wall ends in a crash; trained with the MPC in the loop, the arm almost never")
-    print("  collides, PPO settles for waypoints and solves 1-2 of the 10 held-out walls (checkpoints/README.md).")
+    print("  collides, PPO settles for waypoints and solves few of the held-out walls (checkpoints/README.md).")
     see.check(f"{wall.name}: the trained hybrid gets round a wall the MPC alone cannot pass",
               hybrid["success"] and not alone["success"],
               "the high level changes the arm's configuration (option 2), then the MPC finishes the reach")
@@ -151,10 +151,13 @@ def main(argv=None):
                "what the learned high level adds on these kinds (checkpoints/README.md: the whole held-out suite)")
     see.check("the fixed configuration sequence gets round more of these scenes than the MPC alone",
               total["fixed"] > total["mpc"], "the options can solve what the reactive layer cannot")
+    walls = [e["success"] for name, e in read_record(CHECKPOINT.with_suffix(".json"))["episodes"].items()
+             if name.startswith("wall-")]
     see.number(compare_counts("trained hybrid", counts["hybrid"]["wall"], "fixed sequence", counts["fixed"]["wall"],
                               per_kind) + " on walls",
                "how much of what Move to Configuration can do the learned policy uses (on the whole held-out "
-               "suite: 8 of 10 walls for seeds 0 and 1, checkpoints/README.md)")
+               f"suite the shipped seed solves {sum(walls)} of {len(walls)} walls: its record, "
+               f"{CHECKPOINT.with_suffix('.json').relative_to(CHECKPOINT.parents[1])})")
     see.noise(f"{per_kind} scenes per kind: one episode = {100 / per_kind:.3g} % of a kind; one checkpoint (seed 0)")
     see.exercise("the scenes: the shipped hybrid on the whole held-out suite.",
                  "about 90 % success, blockers and walls far above the MPC alone, a collision or two among "
@@ -167,7 +170,8 @@ def main(argv=None):
                  "python tutorials/05_hybrid_controller.py",
                  "with `python -m arl.bench.bench_options --stage 2d` (every side, and the best per scene).")
     see.exercise("what the high level trains on: the MPC in the training loop (hybrid.train_low_level=mpc).",
-                 "walls fall to 1-2 of 10: nothing collides, so a waypoint against the wall only costs time.",
+                 "far fewer walls than the shipped hybrid: nothing collides, so a waypoint against the wall only "
+                 "costs time.",
                  "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.train_low_level=mpc "
                  "--out runs/ex05_mpc_loop",
                  "arl evaluate --controller ppo-smdp-mpc --checkpoint runs/ex05_mpc_loop --suite "

@@ -69,18 +69,19 @@ uninterrupted run: ``table.md`` marks it (``resumed`` in the runs column, and
 the step in its Provenance section) and ``results.json`` lists the steps
 (``resumed_at``).
 
+This state lives in ``DIR``, so a sweep interrupted on one backend resumes on
+either. Jobs are sorted longest first, so the slow PPO+SMDP+MPC runs (its MPC
+solves ~3 ms per step) start at once and the short ones fill the gaps.
+
 Results tied to the code that made them
 ---------------------------------------
 Every evaluation records the code fingerprint of the worker that made it,
-and every run directory the code of each training session
+and every run directory the code of each training segment
 (:mod:`arl.shared.runs.provenance`). A finished row made by other code (other
 sources, or a run made before fingerprints existed) is never reused
 silently: it is trained and evaluated again, or, with ``reuse_stale``
 (``arl compare --reuse-stale``), reused and marked ``stale`` in ``table.md``
 and ``results.json``.
-This state lives in ``DIR``, so a sweep interrupted on one backend resumes on
-either. Jobs are sorted longest first, so the slow PPO+SMDP+MPC runs (its MPC
-solves ~3 ms per step) start at once and the short ones fill the gaps.
 
 Adding a baseline row
 ---------------------
@@ -354,10 +355,10 @@ def _baseline_seeds(config: CompareConfig, name: str) -> tuple[int, ...]:
 
 
 def run_made_by_this_code(run: Path, current: dict[str, Any] | None = None) -> bool:
-    """True when every training session of ``run`` ran this code (a run without provenance.json never did)."""
+    """True when every training segment of ``run`` ran this code (a run without provenance.json never did)."""
     current = current or code_fingerprint()
-    sessions = (read_run_provenance(run) or {}).get("sessions") or []
-    return bool(sessions) and all(same_code(s.get("code"), current) for s in sessions)
+    segments = (read_run_provenance(run) or {}).get("segments") or []
+    return bool(segments) and all(same_code(s.get("code"), current) for s in segments)
 
 
 def plan_jobs(config: CompareConfig, out: Path, suite_path: Path, digest: str) -> tuple[list[Job], int]:
@@ -437,7 +438,7 @@ def collect_results(config: CompareConfig, out: Path, digest: str, suite: list) 
                 run_dir = out / "runs" / key
                 provenance = read_run_provenance(run_dir)
                 run.update(run_dir=str(run_dir.relative_to(out)), checkpoint_timesteps=record["checkpoint_timesteps"],
-                           **_run_budget(run_dir), trained_by=[s.get("code") for s in (provenance or {}).get("sessions", [])],
+                           **_run_budget(run_dir), trained_by=[s.get("code") for s in (provenance or {}).get("segments", [])],
                            resumed_at=resumed_at(provenance))
                 run["stale"] = run["stale"] or not run_made_by_this_code(run_dir, current)
             runs.append(run)

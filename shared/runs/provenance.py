@@ -15,8 +15,8 @@ Two fingerprints, both plain JSON data:
   of the numerical libraries. Closed-loop episodes (policy, MPC, simulator)
   reproduce bit for bit only where this fingerprint matches.
 
-A training run directory holds ``provenance.json`` (:func:`record_run_session`):
-one entry per training session, the code and machine that ran it and the step
+A training run directory holds ``provenance.json`` (:func:`record_run_segment`):
+one entry per training segment, the code and machine that ran it and the step
 it started from, so a run resumed from a checkpoint, or continued by other
 code, says so.
 """
@@ -41,7 +41,7 @@ DISTRIBUTION = "arl-toolkit"
 PACKAGES = ("arl.shared", "arl.stage1_2d", "arl.stage2_3d", "arl.bench")
 #: libraries whose versions decide floating-point results (the machine fingerprint)
 LIBRARIES = ("numpy", "scipy", "torch", "pybullet", "pymunk", "osqp", "cvxpy", "gymnasium")
-#: a run directory's record of the code and machine of each training session
+#: a run directory's record of the code and machine of each training segment
 RUN_PROVENANCE = "provenance.json"
 
 
@@ -200,21 +200,21 @@ def describe_machine(fingerprint: dict[str, Any] | None) -> str:
 
 # -- a run directory -------------------------------------------------------------------------------
 def read_run_provenance(run_dir: str | Path) -> dict[str, Any] | None:
-    """The run's ``provenance.json`` (``{"sessions": [...]}``), or None for a run made before it existed."""
+    """The run's ``provenance.json`` (``{"segments": [...]}``), or None for a run made before it existed."""
     try:
         data = json.loads((Path(run_dir) / RUN_PROVENANCE).read_text())
     except (OSError, json.JSONDecodeError):
         return None
-    return data if isinstance(data, dict) and isinstance(data.get("sessions"), list) else None
+    return data if isinstance(data, dict) and isinstance(data.get("segments"), list) else None
 
 
-def record_run_session(run_dir: str | Path, start_timesteps: int) -> dict[str, Any]:
-    """Append this training session (code, machine, command line, the step it starts at) to ``provenance.json``."""
+def record_run_segment(run_dir: str | Path, start_timesteps: int) -> dict[str, Any]:
+    """Append this training segment (code, machine, command line, the step it starts at) to ``provenance.json``."""
     path = Path(run_dir) / RUN_PROVENANCE
-    data = read_run_provenance(run_dir) or {"sessions": []}
+    data = read_run_provenance(run_dir) or {"segments": []}
     if start_timesteps == 0:
-        data["sessions"] = []  # a fresh start: earlier sessions' weights are gone
-    data["sessions"].append({"start_timesteps": int(start_timesteps), "code": code_fingerprint(),
+        data["segments"] = []  # a fresh start: earlier segments' weights are gone
+    data["segments"].append({"start_timesteps": int(start_timesteps), "code": code_fingerprint(),
                              "machine": machine_fingerprint(), "argv": list(sys.argv)})
     tmp = path.with_name(f".{path.name}.partial")
     tmp.write_text(json.dumps(data, indent=1) + "\n")
@@ -224,4 +224,4 @@ def record_run_session(run_dir: str | Path, start_timesteps: int) -> dict[str, A
 
 def resumed_at(provenance: dict[str, Any] | None) -> list[int]:
     """The steps at which a run was resumed from a checkpoint (empty: trained in one session)."""
-    return [int(s["start_timesteps"]) for s in (provenance or {}).get("sessions", []) if s.get("start_timesteps")]
+    return [int(s["start_timesteps"]) for s in (provenance or {}).get("segments", []) if s.get("start_timesteps")]

@@ -23,7 +23,7 @@ comparison trains on the same number of env steps.
 A run directory holds::
 
     config.json                  the resolved TrainConfig actually used (reloads to the same run)
-    provenance.json              per training session: code and machine fingerprints, start step
+    provenance.json              per training segment: code and machine fingerprints, start step
     progress.csv                 one row per update (columns: PROGRESS_COLUMNS)
     checkpoints/step_XXXXXXXX.pt checkpoints (weights and plain data: config, counters, RNG, normaliser)
     checkpoints/latest.pt        the newest checkpoint (what --resume and `arl evaluate` load)
@@ -53,7 +53,7 @@ from arl.shared.rl.ppo import PPOAgent, RewardScaler, RolloutBuffer
 from arl.shared.runs.agents import build_agent, controller_for_agent
 from arl.shared.runs.checkpoints import read_checkpoint, restore_rng, save_checkpoint
 from arl.shared.runs.config import TrainConfig, training_levels
-from arl.shared.runs.provenance import record_run_session
+from arl.shared.runs.provenance import record_run_segment
 from arl.shared.runs.vector_env import (
     AsyncCopies,
     make_vector_env,
@@ -494,7 +494,7 @@ def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False,
         get_stage(config.stage)
     out.mkdir(parents=True, exist_ok=True)
     (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
-    record_run_session(out, state["timesteps"] if state is not None else 0)  # provenance.json: code, machine
+    record_run_segment(out, state["timesteps"] if state is not None else 0)  # provenance.json: code, machine
 
     random.seed(config.seed)
     np.random.seed(config.seed)
