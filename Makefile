@@ -4,9 +4,10 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
-# test processes (pytest-xdist); a test file runs in one process, so its module fixtures are built once
+# test processes (pytest-xdist); in `make test` a test file runs in one process, so its module fixtures
+# are built once; the slow tests share none, so they spread test by test
 JOBS ?= 2
-PYTEST := $(BIN)/python -m pytest -n $(JOBS) --dist loadfile
+PYTEST := $(BIN)/python -m pytest -n $(JOBS)
 
 .PHONY: demo test test-slow lint install bench results results-bench clean
 
@@ -28,11 +29,11 @@ lint: $(STAMP)
 test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/lint-imports --no-cache
-	$(PYTEST) -m "not slow"
+	$(PYTEST) --dist loadfile -m "not slow"
 
 # the slow tests: short training runs over several seeds, and every tutorial in --quick mode
 test-slow: $(STAMP)
-	$(PYTEST) -m slow
+	$(PYTEST) --dist load -m slow
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c constraints.txt -e ".[bench]"

@@ -16,8 +16,8 @@ runs several times slower.
         [--steps-3d 100000] [--out outputs/bench_promote] [--no-speed]
 
 Default budget: the speed check (~1 min), 2 x 2D quick runs (~1 min each) and
-4 x 100k-step 3D runs (~1-2 min each for ppo-smdp), one after another: 9.6
-minutes measured on the 2-core machine beside one other training process.
+4 x 100k-step 3D runs (~1-2 min each for ppo-smdp), one after another: about
+ten minutes on two AMD EPYC cores beside one other training process.
 Finished runs in --out are reused (then only the evaluations run again).
 """
 

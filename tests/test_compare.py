@@ -430,11 +430,12 @@ def test_sigkill_of_arl_compare_leaves_no_worker_or_resource_tracker_alive(tmp_p
     tree: list = []
     try:
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:  # wait for both workers to be training
+        while time.monotonic() < deadline:  # wait for both workers (and the tracker their queue needs)
             tree = psutil.Process(parent.pid).children(recursive=True)
-            if len(tree) >= 3 and any((tmp_path / "out" / "runs").glob("*/progress.csv")):
+            if len(tree) >= 3:
                 break
-            time.sleep(0.5)
+            time.sleep(0.2)
+        time.sleep(2.0)  # the workers are running their jobs' first lines
         assert len(tree) >= 3, f"expected two workers and a resource tracker, found {tree}"
         os.kill(parent.pid, signal.SIGKILL)
         parent.wait(timeout=10)

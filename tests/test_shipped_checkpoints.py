@@ -12,6 +12,7 @@ from arl.shared.experiments.shipped import (
     PERTURBATION_RAD,
     check,
     choose_slice,
+    perturb_start_pose,
     read_record,
     reproduce,
     shipped,
@@ -94,12 +95,28 @@ def test_a_shipped_checkpoint_reproduces_its_record(path, evaluations):
             {n: {k: e[k] for k in ("success", "collided", "steps")} for n, e in record["episodes"].items()}
 
 
-@pytest.mark.parametrize("noise", ["ulp", PERTURBATION_RAD], ids=["one-ulp", "1e-9-rad"])
+def test_the_start_pose_hook_moves_every_joint_by_exactly_what_it_is_asked():
+    import numpy as np
+    from arl.shared.task.scenario import load_suite
+
+    scenario = load_suite(suite_of(read_record(CHECKPOINTS[0].with_suffix(".json"))))[0].resolved()
+    q = np.array(scenario.start_joints)
+    ulp = np.array(perturb_start_pose(scenario, "ulp", seed=3).start_joints)
+    assert np.all(ulp != q) and np.all(np.abs(ulp - q) <= np.spacing(np.abs(q)))  # one ulp each, no more
+    moved = np.array(perturb_start_pose(scenario, PERTURBATION_RAD, seed=3).start_joints)
+    np.testing.assert_allclose(np.abs(moved - q), PERTURBATION_RAD, rtol=1e-6)
+    assert np.array_equal(np.sign(moved - q), np.sign(ulp - q))  # the same seed draws the same signs
+    assert perturb_start_pose(scenario, PERTURBATION_RAD, seed=3) == perturb_start_pose(scenario, PERTURBATION_RAD, seed=3)
+
+
 @pytest.mark.parametrize("path", CHECKPOINTS, ids=IDS)
-def test_a_record_holds_under_perturbed_start_poses_as_long_as_the_outcomes_hold(path, noise, evaluations):
-    """Other rounding, as on another CPU: the record passes on 'another machine' while the slice's outcomes hold."""
+def test_a_record_holds_under_perturbed_start_poses_as_long_as_the_outcomes_hold(path, evaluations):
+    """Other rounding, as on another CPU: the record passes on 'another machine' while the slice's outcomes hold.
+
+    The start poses move by 1e-9 rad (the record's probe scale, other signs): one ulp is absorbed by the
+    float32 observation and the solver's tolerance, and its episodes come out bit-identical."""
     record = read_record(path.with_suffix(".json"))
-    observed = evaluations(path, noise)
+    observed = evaluations(path, PERTURBATION_RAD)
     slice_outcomes_hold = all((observed[n]["success"], observed[n]["collided"])
                               == (record["episodes"][n]["success"], record["episodes"][n]["collided"])
                               for n in record["slice"])

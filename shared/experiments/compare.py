@@ -125,7 +125,7 @@ LABELS = {"ppo": "PPO", "ppo-smdp": "PPO+SMDP", "ppo-smdp-mpc": "PPO+SMDP+MPC", 
 #: TrainConfig fields a comparison sets itself (per method and seed), so ``--set`` may not
 _FIXED_FIELDS = ("algo", "stage", "seed", "env_id")
 
-#: rough cost model for the progress bar and the longest-first schedule (2-core machine, one thread)
+#: rough cost model for the progress bar and the longest-first schedule (one thread on a 2-core AMD EPYC)
 _TRAIN_STEPS_PER_S = {"ppo": 2500.0, "ppo-smdp": 2000.0, "ppo-smdp-mpc": 230.0}
 _EVAL_S_PER_EPISODE = {"ppo": 0.01, "ppo-smdp": 0.02, "ppo-smdp-mpc": 0.3, "planner": 0.5, "mpc": 0.15,
                        "greedy": 0.005, "random": 0.01}
