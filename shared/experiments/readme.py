@@ -212,7 +212,7 @@ def view_speed(files: list[Path], options: list[str]) -> str:
             raise ToolkitError(f"{path}: not a benchmark file of {', '.join(SPEED_ROWS)} "
                                "(written by arl bench NAME --json)")
         load = data.get("load_average")
-        busy = f" (load average {load:.1f} when it ended)" if load is not None else ""
+        busy = f"; load average {load:.1f} at its end" if load is not None else ""
         try:
             rows += [(what, figure + busy, data["command"]) for what, figure in SPEED_ROWS[name](data)]
         except (KeyError, TypeError, IndexError) as err:
