@@ -21,6 +21,7 @@ Pseudocode of :func:`train`::
 A run directory holds::
 
     config.json                  the resolved TrainConfig actually used (reloads to the same run)
+    provenance.json              per training segment: code and machine fingerprints, start step
     progress.csv                 one row per update (columns: hooks.PROGRESS_COLUMNS)
     checkpoints/step_XXXXXXXX.pt checkpoints (weights and plain data: config, counters, RNG, normaliser)
     checkpoints/latest.pt        the newest checkpoint (what --resume and `arl evaluate` load)
@@ -53,6 +54,7 @@ from arl.shared.runs.agents import build_agent, check_agent_state
 from arl.shared.runs.checkpoints import read_checkpoint, restore_rng
 from arl.shared.runs.config import TrainConfig
 from arl.shared.runs.copies import make_copies
+from arl.shared.runs.provenance import record_run_segment
 from arl.shared.runs.hooks import (
     CheckpointHook,
     EvaluationHook,
@@ -177,6 +179,7 @@ def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | 
     if config.env_id is None:
         get_stage(config.stage)
     write_json(out / "config.json", config.to_dict(), indent=2)
+    record_run_segment(out, state["timesteps"] if state is not None else 0)  # provenance.json: code, machine
 
     random.seed(config.seed)
     np.random.seed(config.seed)
