@@ -175,3 +175,19 @@ def test_a_wall_stops_the_mpc_alone_and_one_change_of_configuration_gets_the_hyb
     # the configuration move (the joint-space MPC) took the arm round, the waypoint MPC the rest of the way
     assert low.env_mpc.joint_mpc is not None
     assert 0 < low.env_mpc.joint_mpc.steps < env.unwrapped.steps == low.diagnostics()["mpc_steps"]
+
+
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_an_episode_runs_the_same_whichever_episodes_ran_before_it(stage):
+    """The MPC's solvers start each episode afresh (OSQP adapts its step size as it solves): a scene run alone
+    and run after others give the same steps and outcome."""
+    from arl.shared.runs.evaluation import evaluate
+    from arl.shared.runs.registry import make_controller
+    from arl.shared.task.suites import kind_suite
+
+    suite = kind_suite(stage, ["blocker", "crossing"], per_kind=2, seed=21)
+    dim = 2 if stage == "2d" else 3
+    after_others = evaluate(make_controller("mpc", dim), suite, stage=stage)["episodes"][-1]
+    alone = evaluate(make_controller("mpc", dim), suite[-1:], stage=stage)["episodes"][0]
+    keys = ("success", "collided", "steps", "return", "final_goal_distance")
+    assert {k: alone[k] for k in keys} == {k: after_others[k] for k in keys}

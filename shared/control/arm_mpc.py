@@ -423,7 +423,9 @@ class ArmMPC:
         return self.fast.value(self.rate_variable).reshape(self.horizon, self.n)
 
     def reset(self) -> None:
-        """Start of an episode: forget the warm start and the previous input; counters are kept."""
+        """Start of an episode: a fresh OSQP workspace, no previous input; counters are kept. So an episode
+        runs the same whichever episodes came before it (OSQP adapts its step size as it solves)."""
+        self.fast.fresh()
         self.reseed(np.zeros(self.n))
 
     def reseed(self, joint_velocities) -> None:

@@ -158,9 +158,13 @@ class EnvMPC:
         return self.mpc
 
     def reset(self) -> None:
-        """A new episode: the next command re-seeds the plan."""
+        """A new episode: fresh solvers, and the next command re-seeds the plan. An episode then runs the same
+        whichever episodes this controller ran before."""
         self._last_step = None
         self._last_joint_step = None
+        for mpc in (self.mpc, self.joint_mpc):
+            if mpc is not None:
+                mpc.reset()
 
     def _joint_controller_for(self, env, rate: float):
         """The arm MPC tracking a joint target (Move to Configuration), built once per arm and rate."""

@@ -394,9 +394,11 @@ class MPCController:
         return cp.Problem(cp.Minimize(objective), constraints)
 
     def reset(self) -> None:
-        """Forget the previous plan and input (start of an episode); counters are kept."""
+        """Forget the previous plan, input and solver state (start of an episode); counters are kept."""
         self._plan: np.ndarray | None = None
         self._applied_input = np.zeros(self.dim)
+        if hasattr(self, "problem"):
+            self.problem._solver_cache = {}   # cvxpy's warm-started OSQP: the next solve starts anew
 
     @property
     def median_solve_ms(self) -> float:

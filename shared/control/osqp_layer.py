@@ -258,6 +258,11 @@ class ParametricOSQP:
         """Start the next solve from zero (OSQP otherwise starts from its last solution)."""
         self.solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
 
+    def fresh(self) -> None:
+        """A new OSQP workspace, as built: no solution and no step size (rho) adapted by earlier solves, so
+        what comes next does not depend on what was solved before."""
+        self._setup_solver()
+
     def solve(self) -> str:
         """Update OSQP's data from theta, solve, and return its status ("solved" on success).
 
