@@ -89,7 +89,11 @@ class OptionsConfig(Section):
     mode: str = "continuous"
     """"continuous": the agent picks option, parameter and duration; "discrete": option and duration."""
     max_duration: int = 8
-    """Largest duration d (primitive steps) the agent may choose; d is in 1..max_duration."""
+    """Largest duration d the agent may choose; d is in 1..max_duration, in units of ``duration_unit`` steps."""
+    duration_unit: int = 1
+    """Primitive steps per unit of the chosen duration: a macro-action runs up to ``d * duration_unit`` steps
+    (it may end sooner by its termination condition). Longer units mean fewer decisions per episode, so
+    a young, noisy policy changes its mind less often."""
     gamma: float = 0.99
     """Discount of eq. (6); training sets it to the PPO gamma."""
     waypoint_contraction: float = 0.8
@@ -129,6 +133,7 @@ class OptionsConfig(Section):
 
     def __post_init__(self):
         require(self.max_duration >= 1, "max_duration", f"must be at least 1, got {self.max_duration}")
+        require(self.duration_unit >= 1, "duration_unit", f"must be at least 1 step, got {self.duration_unit}")
         require(self.configuration_patience >= 1, "configuration_patience",
                 f"must be at least 1, got {self.configuration_patience}")
         require(0.0 < self.configuration_time_share <= 1.0, "configuration_time_share",
@@ -328,6 +333,7 @@ class OptionExecutor:
     def begin(self, env, decision) -> None:
         """Start the macro-action ``decision`` in the (unwrapped) env."""
         self.option, self.param, self.duration = self.decode(decision)
+        self.duration *= self.config.duration_unit
         self.env = env
         self.steps = 0
         self.ended_by = ""
@@ -426,7 +432,7 @@ class OptionsWrapper(gym.Wrapper):
     are rounded to integers. A Box keeps vector envs and PPO's buffer unchanged.
 
     ``step`` returns the eq. (6) reward and adds to ``info``: ``duration`` (steps
-    run), ``chosen_duration`` (the steps the decision allowed: d, or for Move to
+    run), ``chosen_duration`` (the steps the decision allowed: d * duration_unit, or for Move to
     Configuration its share of the steps left), ``primitive_steps`` (env steps so far this episode),
     ``undiscounted_reward`` (plain sum, for episode returns), ``option``,
     ``waypoint``, ``ended_by`` and ``layers`` (which layer acted at each
