@@ -148,8 +148,9 @@ def test_the_ladder_starts_open_and_the_default_curriculum_reaches_every_kind():
     mixed = generate_suite("2d", names.index("mixed"), 2 * len(KINDS), seed=0)
     assert [s.group for s in mixed] == list(KINDS) * 2   # every kind in turn, each numbered on its own
     assert mixed[len(KINDS)].name == "open-02"
-    # the registered envs' default draws the starter mix, off the ladder
+    # the registered envs' default draws the starter mix of the wide family, off the ladder
     assert LEVELS[EnvConfig().difficulty].kinds == ("open", "blocker", "crossing")
+    assert LEVELS[EnvConfig().difficulty].distribution == "wide"
     assert EnvConfig().difficulty not in CurriculumConfig().levels
 
 

@@ -44,9 +44,10 @@ class EnvConfig(Section):
     extended_obs: bool = True
     """Append relative vectors, obstacle velocities and radii to the observation (False: the paper's
     state and the mask only, in which a moving obstacle's velocity and every radius are unobservable)."""
-    difficulty: int = 7
+    difficulty: int = 9
     """Level of the generated scenarios when no suite is given (see ``arl.shared.task.suites.LEVELS``;
-    7, ``starter``: open scenes, a static blocker, or one or two obstacles crossing the path)."""
+    9, ``wide-starter``: any start pose, any reachable goal, and open scenes, a static blocker, or one or
+    two obstacles crossing the path)."""
     reward: RewardConfig = field(default_factory=lambda: SHAPED)
     """Reward weights, eq. (8): ``arl.shared.task.reward.SHAPED`` (returns of order 10); ``PAPER`` holds the
     paper's, ``TOOLKIT`` the training presets'."""
@@ -122,9 +123,11 @@ class ArmReachEnv(gym.Env):
 
     From a scenario: ``reset(options={"scenario": s})``, or drawn from the
     env's suite (``scenarios=[...]``), or generated at ``config.difficulty``
-    from the reset seed (default level 7, ``starter``: a third open, a third
-    one static blocker on the straight path, a third one or two obstacles
-    timed to cross it; :mod:`arl.shared.task.suites`).
+    from the reset seed (default level 9, ``wide-starter``: the start pose
+    uniform within the joint limits, the goal uniform in the reachable region;
+    a third of the scenes open, a third one static blocker on the straight
+    path, a third one or two obstacles timed to cross it;
+    :mod:`arl.shared.task.suites`).
 
     ## Episode End
 
