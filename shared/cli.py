@@ -455,14 +455,11 @@ def _check_record_and_render(args) -> None:
                 raise ToolkitError("--record-format mp4 needs ffmpeg on PATH (e.g. apt-get install ffmpeg); "
                                    "use --record-format gif")
     if args.render == "human":
-        if args.stage != "3d":
-            raise ToolkitError(f"--render human opens PyBullet's GUI of the 3D stage; stage {args.stage} has "
-                               "no window: use --record DIR for replays")
-        from arl.stage2_3d import display_available
+        from arl.shared.world.stages import get_stage
 
-        if not display_available():
-            raise ToolkitError("--render human opens PyBullet's GUI, which needs a display (DISPLAY is not "
-                               "set); use --record DIR to save replays instead")
+        if "human" not in get_stage(args.stage).render_modes:
+            raise ToolkitError(f"--render human opens a window, which stage {args.stage} cannot here (it has none, "
+                               "or there is no display: DISPLAY is not set); use --record DIR for replays")
 
 
 def _evaluation_source(args) -> dict:

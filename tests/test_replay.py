@@ -143,8 +143,8 @@ def test_render_human_without_a_display_is_one_line_and_exit_2(capsys):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     # a subprocess: nothing PyBullet prints may join the one line
     _one_line_error(_arl("evaluate", "--stage", "3d", "--controller", "hold", "--episodes", "1",
-                         "--render", "human", env=env), "--render human", "needs a display")
-    assert "3D stage" in _main_error(capsys, "evaluate", "--stage", "2d", "--episodes", "1", "--render", "human")
+                         "--render", "human", env=env), "--render human", "no display")
+    assert "stage 2d cannot" in _main_error(capsys, "evaluate", "--stage", "2d", "--episodes", "1", "--render", "human")
 
 
 @pytest.mark.skipif(not __import__("shutil").which("ffmpeg"), reason="ffmpeg is not on PATH")
