@@ -1,0 +1,82 @@
+"""How a tutorial runs: as a script, or cell by cell as a notebook.
+
+Every numbered tutorial is a jupytext percent-format script: ``# %%`` starts a
+code cell, ``# %% [markdown]`` a cell of prose. The same file runs
+
+* as a script: ``python tutorials/01_env_and_state.py --quick --out DIR``;
+* as a notebook: open it in Jupyter (with jupytext), VS Code or, converted by
+  ``jupytext --to notebook``, in Colab. A notebook has no command line, so the
+  flags come from the environment variable ``ARL_TUTORIAL_ARGS`` (for example
+  ``ARL_TUTORIAL_ARGS="--quick"``), or from the ``argv`` list a cell sets.
+
+Pictures and replays are saved under ``--out`` and their paths printed; in a
+notebook :func:`show` also draws them under the cell. ``--out`` defaults to a
+folder in the user's cache (``$XDG_CACHE_HOME/arl-toolkit/tutorials``, else
+``~/.cache/arl-toolkit/tutorials``), never inside the repository, so that
+running a tutorial leaves the working tree as it was.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import os
+import shlex
+import sys
+from pathlib import Path
+
+#: the environment variable a notebook reads its flags from
+ARGS_VARIABLE = "ARL_TUTORIAL_ARGS"
+#: the repository the tutorials live in (exercise commands are written relative to it)
+REPOSITORY = Path(__file__).resolve().parent.parent
+
+
+def default_out() -> Path:
+    """Where the tutorials write when no ``--out`` is given: the user's cache, outside the repository."""
+    cache = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(cache) / "arl-toolkit" / "tutorials"
+
+
+def in_notebook() -> bool:
+    """True inside a Jupyter kernel (IPython with a kernel attached), False in a plain script."""
+    shell = sys.modules.get("IPython")
+    if shell is None:
+        return False
+    ip = shell.get_ipython() if hasattr(shell, "get_ipython") else None
+    return ip is not None and getattr(ip, "kernel", None) is not None
+
+
+def parser(description: str) -> argparse.ArgumentParser:
+    """The parser every tutorial starts from: ``--quick`` and ``--out``."""
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="the small version CI runs (seconds, not minutes)")
+    p.add_argument("--out", default=None,
+                   help=f"folder for pictures, replays and runs (default {default_out()})")
+    return p
+
+
+def arguments(p: argparse.ArgumentParser, argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse the tutorial's flags: ``argv`` if given, else the command line of a script, else (in a
+    notebook) ``$ARL_TUTORIAL_ARGS``; the output folder is created."""
+    if argv is None:
+        argv = shlex.split(os.environ.get(ARGS_VARIABLE, "")) if in_notebook() else sys.argv[1:]
+    args = p.parse_args(argv)
+    args.out = Path(args.out) if args.out else default_out()
+    args.out.mkdir(parents=True, exist_ok=True)
+    return args
+
+
+def show(path, caption: str | None = None, width: int | None = None) -> Path:
+    """Print where a picture or replay was saved; in a notebook also draw it under the cell."""
+    path = Path(path)
+    print(f"  {caption + ': ' if caption else ''}{path}")
+    if in_notebook():
+        from IPython.display import HTML, Image, display
+
+        if path.suffix.lower() == ".gif":  # an <img> with the data inline: every renderer shows a GIF so
+            data = base64.b64encode(path.read_bytes()).decode("ascii")
+            style = f' width="{width}"' if width else ""
+            display(HTML(f'<img src="data:image/gif;base64,{data}" alt="{path.name}"{style}>'))
+        else:
+            display(Image(filename=str(path), width=width))
+    return path
