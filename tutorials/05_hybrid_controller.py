@@ -1,183 +1,324 @@
-"""Tutorial 05: the hybrid controller at work (paper section III-C), with shipped trained weights.
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-Run:  python tutorials/05_hybrid_controller.py [--quick] [--checkpoint PATH] [--out outputs/tutorials]
+# %% [markdown]
+# # Tutorial 05: the hybrid controller, and what its learning adds
+#
+# Paper section III-C.
+# `python tutorials/05_hybrid_controller.py [--quick] [--checkpoint PATH] [--checkpoint-3d PATH] [--out DIR]`
+#
+#     RL policy:   global planning: picks a macro-action (option), its parameter and its duration;
+#     MPC module:  local precision and obstacle avoidance (eq. 7), here under every option step.
+#
+# The question this tutorial asks of the trained hybrid: **on the same scenes, how much
+# better is it than what needs no learning?** Four rows, each on the same held-out scenes:
+#
+# * the MPC alone (eq. 7 toward the goal: no high level at all);
+# * fixed option scripts, typed by hand: Move to Configuration on one of its four sides
+#   (`c++`, `c+-`, `c-+`, `c--`: which way the base turns, which way the elbow bends), then
+#   Move to Waypoint to the goal; the *best single script* is the one that solves the most of
+#   these scenes (picked on these scenes, so it is an optimistic hand-written row);
+# * the trained hybrid (the shipped `standard` checkpoint, nothing trains here);
+# * the planner row: OMPL's RRT-Connect in joint space, tracked by the same MPC.
+#
+# Everything is computed when the tutorial runs, from whatever checkpoint it is given.
 
-    RL policy:   global planning: picks a macro-action (option), its parameter and its duration;
-    MPC module:  local precision and obstacle avoidance (eq. 7), here under every option step.
-
-The checkpoint is the ``standard`` hybrid that ships in checkpoints/ (its record, the command
-that trained it and its held-out figures are in checkpoints/README.md), so nothing trains here:
-the script runs in seconds.
-
-Steps:
-1. the three options and which layer executes them (``HybridConfig.mpc_role = "filter"``);
-2. a held-out blocker scene where the MPC alone stalls in front of the obstacle and the hybrid
-   reaches the goal: the path coloured by the acting layer, the decisions marked;
-3. a wall: the MPC alone, the trained hybrid, and a fixed option sequence (Move to
-   Configuration, then Move to Waypoint) -- what the options can do, and why the learned high
-   level does it only when it trained without the MPC under it;
-4. the same comparison over several scenes of each kind.
-"""
-
-from __future__ import annotations
-
-import argparse
-from pathlib import Path
-
+# %%
 import matplotlib
 
 matplotlib.use("Agg")
-from arl.bench.bench_options import episode as fixed_sequence  # noqa: E402
-from arl.shared.control.hybrid import HybridLowLevel, MPCBaselineController  # noqa: E402
-from arl.shared.control.options import OPTION_NAMES, OptionsConfig, OptionsWrapper  # noqa: E402
-from arl.shared.experiments.shipped import CHECKPOINT_DIR, read_record  # noqa: E402
+import numpy as np  # noqa: E402
+from arl.bench.bench_options import SEQUENCES  # noqa: E402
+from arl.bench.bench_options import episode as fixed_script  # noqa: E402
+from arl.shared.control.hybrid import HybridLowLevel  # noqa: E402
+from arl.shared.control.options import (  # noqa: E402
+    MOVE_TO_CONFIGURATION,
+    MOVE_TO_WAYPOINT,
+    OPTION_NAMES,
+    OptionsConfig,
+    OptionsWrapper,
+)
+from arl.shared.errors import ToolkitError  # noqa: E402
+from arl.shared.experiments.shipped import CHECKPOINT_DIR  # noqa: E402
 from arl.shared.resources import suites_dir  # noqa: E402
 from arl.shared.runs.agents import controller_for_agent, load_agent  # noqa: E402
-from arl.shared.runs.evaluation import run_episode  # noqa: E402
+from arl.shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
+from arl.shared.runs.registry import make_controller  # noqa: E402
 from arl.shared.task.env import ArmReachEnv  # noqa: E402
 from arl.shared.task.scenario import load_suite_for_stage  # noqa: E402
 from arl.shared.viz.replay import save_replay  # noqa: E402
 from arl.shared.viz.scenes import plot_trajectory  # noqa: E402
 from expected_output import WhatYouShouldSee, compare_counts, sample  # noqa: E402
+from tutorial_setup import arguments, parser, show  # noqa: E402
 
-CHECKPOINT = CHECKPOINT_DIR / "standard_2d_ppo-smdp-mpc_s0.pt"
-SUITE = suites_dir() / "heldout_2d.json"
+SHIPPED = {stage: CHECKPOINT_DIR / f"standard_{stage}_ppo-smdp-mpc_s0.pt" for stage in ("2d", "3d")}
+
+cli = parser("Tutorial 05: the hybrid controller, and what its learning adds (paper section III-C).")
+cli.add_argument("--checkpoint", default=str(SHIPPED["2d"]), help="a 2D ppo-smdp-mpc checkpoint (default: the shipped one)")
+cli.add_argument("--checkpoint-3d", default=str(SHIPPED["3d"]),
+                 help="a 3D ppo-smdp-mpc checkpoint (default: the shipped one)")
+args = arguments(cli)
+out = args.out
+see = WhatYouShouldSee()
 
 
-def outcome(ep) -> str:
-    return "success" if ep["success"] else ("collision" if ep["collided"] else "timeout")
+def load(path: str, stage: str):
+    """The agent and its config; a checkpoint that does not load ends the tutorial with the reason."""
+    try:
+        agent, config = load_agent(path)
+    except ToolkitError as error:
+        raise SystemExit(f"{path} does not load ({error}); pass another with --checkpoint"
+                         + ("" if stage == "2d" else "-3d")) from None
+    if config.algo != "ppo-smdp-mpc" or config.stage != stage:
+        raise SystemExit(f"{path} holds a {config.stage} {config.algo} agent; this tutorial needs a {stage} ppo-smdp-mpc one")
+    return agent, config
 
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="3 scenes per kind in step 4 instead of 10")
-    parser.add_argument("--checkpoint", default=str(CHECKPOINT), help="a ppo-smdp-mpc checkpoint (2D)")
-    parser.add_argument("--out", default="outputs/tutorials")
-    args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    see = WhatYouShouldSee()
+def signature(option: int, param) -> str:
+    """A decision in words: which option, and for Move to Configuration which side (the signs of its parameter)."""
+    if option == MOVE_TO_CONFIGURATION:
+        signs = "".join("+" if p > 0 else ("-" if p < 0 else "0") for p in np.asarray(param)[:2])
+        return f"configuration {signs}"
+    if option == MOVE_TO_WAYPOINT:
+        return "waypoint at the goal" if float(np.linalg.norm(param)) < 1e-3 else "waypoint off the goal"
+    return OPTION_NAMES[option].replace("_", " ")
 
-    agent, config = load_agent(args.checkpoint)
-    env = ArmReachEnv("2d", config.env)
-    suite = load_suite_for_stage(SUITE, "2d")
-    print(f"Step 1. The learned high level ({config.algo}, {config.total_timesteps:,} steps, preset "
-          f"{config.preset}) picks one of {config.options.num_options} options:")
-    for k, name in enumerate(OPTION_NAMES[:config.options.num_options]):
-        print(f"  {k} {name}")
-    print("  and the whole-arm MPC executes every step of it (mpc_role 'filter'): Move to Waypoint and Avoid")
-    print("  Obstacle give it an end-effector reference (layer mpc-filter; the goal itself within "
-          f"{config.hybrid.goal_radius} m, layer mpc-goal), Move to Configuration a joint-space target")
-    print("  (layer mpc-configuration). The learned part decides WHERE to go; the MPC only ever moves the")
-    print("  arm in ways that keep every link clear.")
 
-    print("\nStep 2. A held-out blocker scene where the MPC alone stalls and the hybrid gets through.")
-    found = None
-    for scenario in [s for s in suite if s.group == "blocker"]:
-        alone, alone_traj = run_episode(env, MPCBaselineController(2), scenario, record=True)
-        if alone["success"]:
+def compressed(decisions: list[str]) -> list[str]:
+    """Consecutive equal decisions merged: a script's shape, whatever the number of repeats."""
+    return [d for k, d in enumerate(decisions) if k == 0 or d != decisions[k - 1]]
+
+
+class RecordingHybrid:
+    """The trained hybrid's controller, keeping each decision's option and parameter from its executor."""
+
+    def __init__(self, controller):
+        self.inner = controller
+        self.log: list[tuple[int, np.ndarray, int]] = []
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self, env):
+        self.log = []
+        self.inner.reset(env)
+
+    def act(self, obs, info):
+        before = self.inner.decisions
+        action = self.inner.act(obs, info)
+        if self.inner.decisions > before:
+            ex = self.inner.executor
+            self.log.append((int(ex.option), np.array(ex.param, dtype=float), int(ex.duration)))
+        return action
+
+
+def script_decisions(name: str) -> list[str]:
+    """What a fixed script decides, in the words of :func:`signature`."""
+    sides = SEQUENCES[name]
+    reach = signature(MOVE_TO_WAYPOINT, np.zeros(2))
+    return [reach] if sides is None else [signature(MOVE_TO_CONFIGURATION, np.array(sides)), reach]
+
+
+# %% [markdown]
+# ## Step 1. What is learned and what is hand-written
+# The MPC (eq. 7, its weights chosen by hand), the three options' targets, Move to
+# Configuration's four sides and every fixed script are hand-written. The trained high level
+# learns only the choice: per state, which option, its parameter and its duration.
+
+# %%
+agent, config = load(args.checkpoint, "2d")
+print(f"checkpoint {args.checkpoint}: {config.algo}, {config.total_timesteps:,} steps, preset {config.preset!r}, "
+      f"seed {config.seed}; its high level picks one of {config.options.num_options} options:")
+for k, name in enumerate(OPTION_NAMES[:config.options.num_options]):
+    print(f"  {k} {name}")
+print(f"The whole-arm MPC executes every step of them (mpc_role {config.hybrid.mpc_role!r}): Move to Waypoint and")
+print(f"Avoid Obstacle give it an end-effector reference (layer mpc-filter; the goal itself within "
+      f"{config.hybrid.goal_radius} m, layer mpc-goal), Move to Configuration a joint target (layer mpc-configuration).")
+print(f"It trained with {config.hybrid.train_low_level!r} under its options (hybrid.train_low_level).")
+
+# %% [markdown]
+# ## Step 2. The four rows on the same held-out scenes
+
+# %%
+suite = load_suite_for_stage(suites_dir() / "heldout_2d.json", "2d")
+# --quick: the first blocker and the first two walls (the kinds where the MPC alone stalls); else every scene
+per_kind = {"blocker": 1, "wall": 2} if args.quick else {kind: None for kind in dict.fromkeys(s.group for s in suite)}
+kinds = tuple(per_kind)
+scenes = [s for kind in kinds for s in [s for s in suite if s.group == kind][:per_kind[kind]]]
+print(f"{len(scenes)} held-out scenes: " + ", ".join(f"{sum(s.group == k for s in scenes)} {k}" for k in kinds))
+env = ArmReachEnv("2d", config.env)
+options_env = OptionsWrapper(ArmReachEnv("2d", config.env), OptionsConfig(low_level=HybridLowLevel()))
+hybrid = RecordingHybrid(controller_for_agent(agent, config))
+rows: dict[str, list[dict]] = {name: [] for name in [*SEQUENCES, "hybrid", "planner"]}
+hybrid_decisions: list[list[str]] = []
+for scene in scenes:
+    for name, sides in SEQUENCES.items():
+        success, collided, steps = fixed_script(options_env, scene, sides)
+        rows[name].append({"success": success, "collided": collided, "steps": steps})
+    episode, _ = run_episode(env, hybrid, scene)
+    rows["hybrid"].append(episode)
+    hybrid_decisions.append([signature(o, p) for o, p, _ in hybrid.log])
+    rows["planner"].append(run_episode(env, make_controller("planner", 2), scene)[0])
+
+
+def successes(name, kind=None):
+    return sum(r["success"] for r, s in zip(rows[name], scenes) if kind is None or s.group == kind)
+
+
+scripts = [name for name in SEQUENCES if name != "mpc"]
+best_script = max(scripts, key=lambda name: (successes(name), -sum(r["steps"] for r in rows[name])))
+oracle = sum(any(rows[name][i]["success"] for name in SEQUENCES) for i in range(len(scenes)))
+n = len(scenes)
+label = {"mpc": "MPC alone", "hybrid": "trained hybrid", "planner": "planner (RRT-Connect + MPC)",
+         **{name: f"script {name}" for name in scripts}}
+print(f"  {'row':<30}" + "".join(f"{k:>10}" for k in kinds) + f"{'all':>8}")
+for name in rows:
+    mark = "  <- best single script" if name == best_script else ""
+    print(f"  {label[name]:<30}" + "".join(f"{successes(name, k):>7}/{sum(s.group == k for s in scenes):<2}"
+                                           for k in kinds) + f"{successes(name):>5}/{n}{mark}")
+print(f"  {'best script per scene':<30}{'':>{10 * len(kinds)}}{oracle:>5}/{n}  (a high level that always picked "
+      "the right script)")
+gain_total = successes("hybrid") - successes("mpc")
+gain_script = successes(best_script) - successes("mpc")
+gain_learned = successes("hybrid") - successes(best_script)
+print(f"\nOver the MPC alone the trained hybrid gains {gain_total:+d} scene(s). The best single script, typed by "
+      f"hand, gains {gain_script:+d}: that part needs no learning. What the learned choice adds beyond it: "
+      f"{gain_learned:+d}.")
+
+# %% [markdown]
+# ## Step 3. A scene where the learned choice is none of the scripts, and wins
+# The hybrid's decisions come from its executor (option and parameter at each new decision).
+# A scene qualifies when the hybrid's sequence of decisions is none of the fixed scripts' and it
+# succeeds where every script fails, or, failing that, succeeds in fewer steps than every
+# script that succeeds.
+
+# %%
+found, how = None, ""
+for strict in (True, False):
+    for i in range(len(scenes)):
+        h = rows["hybrid"][i]
+        if not h["success"] or any(compressed(hybrid_decisions[i]) == script_decisions(name) for name in SEQUENCES):
             continue
-        hybrid, hybrid_traj = run_episode(env, controller_for_agent(agent, config), scenario, record=True)
-        if hybrid["success"]:
-            found = (scenario, alone, alone_traj, hybrid, hybrid_traj)
+        solved = [name for name in SEQUENCES if rows[name][i]["success"]]
+        if strict and not solved:
+            found, how = i, "every fixed script fails here"
+        elif not strict and all(h["steps"] < rows[name][i]["steps"] for name in solved):
+            found, how = i, (f"it takes {h['steps']} steps, the fastest script "
+                             f"{min(rows[name][i]['steps'] for name in solved)}")
+        if found is not None:
             break
-    see.check("on a held-out blocker scene the hybrid reaches the goal where the MPC alone does not",
-              found is not None, "the learned waypoints lead the MPC round the local minimum it stalls in")
     if found is not None:
-        scenario, alone, alone_traj, hybrid, hybrid_traj = found
-        pictures = []
-        for name, ep, traj in (("mpc_alone", alone, alone_traj), ("hybrid", hybrid, hybrid_traj)):
-            pictures.append(plot_trajectory(traj, out / f"05_{name}_{scenario.name}.png",
-                                            title=f"{name} on {scenario.name}: {outcome(ep)} after {ep['steps']} steps"))
-            replay = save_replay(traj, out / f"05_{name}_{scenario.name}.gif",
-                                 title=f"{name} on {scenario.name}: {outcome(ep)}")
-            print(f"  {name:9s}: {outcome(ep)} after {ep['steps']} steps, {ep['decisions']} decisions, "
-                  f"layers {ep.get('layers', {})}; replay {replay}")
-        options = [o for o in hybrid_traj["option"] if o is not None]
-        switches = sum(1 for a, b in zip(hybrid_traj["layer"], hybrid_traj["layer"][1:]) if a != b)
-        print(f"  the hybrid's steps by option: { {o: options.count(o) for o in sorted(set(options))} }; "
-              f"{switches} switches of the acting layer")
-        print(f"  pictures: {', '.join(map(str, pictures))}")
-        see.number(f"{scenario.name}: MPC alone {outcome(alone)} ({alone['steps']} steps), hybrid "
-                   f"{outcome(hybrid)} ({hybrid['steps']} steps, {hybrid['decisions']} decisions)",
-                   "a reactive MPC toward the goal is pulled straight at the obstacle; a waypoint to one side is not")
+        break
+if found is None:
+    print("On these scenes no such scene exists: wherever the hybrid succeeds, it either decides like one of the "
+          "fixed scripts or a script does as well. Its gains here are the scripts'.")
+else:
+    scene = scenes[found]
+    print(f"{scene.name}: {how}.")
+    print(f"  the hybrid decided: {' -> '.join(compressed(hybrid_decisions[found]))}")
+    for name in SEQUENCES:
+        r = rows[name][found]
+        print(f"  script {name:<4} ({' -> '.join(script_decisions(name))}): "
+              f"{'success' if r['success'] else ('collision' if r['collided'] else 'timeout')} after {r['steps']} steps")
+    episode, trajectory = run_episode(env, hybrid, scene, record=True)
+    options = [o for o in trajectory["option"] if o is not None]
+    by_option = {name: options.count(name) for name in OPTION_NAMES if options.count(name)}
+    decided = [o for o, new in zip(trajectory["option"], trajectory["decision"]) if new]
+    print(f"  the replayed episode: {outcome_of(episode)} after {episode['steps']} steps, {episode['decisions']} "
+          f"decisions; steps by option {by_option}; layers {episode.get('layers', {})}")
+    show(plot_trajectory(trajectory, out / f"05_hybrid_{scene.name}.png",
+                         title=f"trained hybrid on {scene.name}: {outcome_of(episode)} after {episode['steps']} steps"),
+         "picture")
+    show(save_replay(trajectory, out / f"05_hybrid_{scene.name}.gif",
+                     title=f"trained hybrid on {scene.name}: {outcome_of(episode)}"),
+         "replay (its caption names the running option at every step)")
+    _, alone_trajectory = run_episode(env, make_controller("mpc", 2), scene, record=True)
+    show(save_replay(alone_trajectory, out / f"05_mpc_alone_{scene.name}.gif",
+                     title=f"MPC alone on {scene.name}: {alone_trajectory['outcome']}"), "replay of the MPC alone")
+env.close()
+options_env.close()
 
-    print("\nStep 3. A wall: three discs across the straight path (the first held-out wall the hybrid solves).")
-    walls = [s for s in suite if s.group == "wall"]
-    wall, hybrid, hybrid_traj, tried = walls[0], None, None, 0
-    for scenario in walls:
-        tried += 1
-        hybrid, hybrid_traj = run_episode(env, controller_for_agent(agent, config), scenario, record=True)
-        if hybrid["success"]:
-            wall = scenario
-            break
-    alone, _ = run_episode(env, MPCBaselineController(2), wall)
-    options_env = OptionsWrapper(ArmReachEnv("2d", config.env), OptionsConfig(low_level=HybridLowLevel()))
-    fixed = fixed_sequence(options_env, wall, (-1.0, -1.0))
-    chosen = [o for o, before in zip(hybrid_traj["option"], [None] + hybrid_traj["option"][:-1])
-              if o is not None and o != before]
-    print(f"  {wall.name} ({tried} held-out wall(s) tried)")
-    print(f"  MPC alone         : {outcome(alone)} after {alone['steps']} steps")
-    print(f"  trained hybrid    : {outcome(hybrid)} after {hybrid['steps']} steps; options in the order chosen: "
-          f"{chosen}")
-    print(f"  fixed sequence    : {'success' if fixed[0] else ('collision' if fixed[1] else 'timeout')} after "
-          f"{fixed[2]} steps (Move to Configuration with parameter (-1, -1): base the other way, elbow "
-          "flipped; then Move to Waypoint to the goal)")
-    print("  A wall is a local minimum for every reactive controller, and an end-effector waypoint does not")
-    print("  choose how the links wrap round it; a change of configuration can. This high level trained with")
-    print(f"  the options' own P-control under it (hybrid.train_low_level = {config.hybrid.train_low_level!r}),")
-    print("  where pushing a waypoint into a wall ends in a crash; trained with the MPC in the loop, the arm almost never")
-    print("  collides, PPO settles for waypoints and solves few of the held-out walls (checkpoints/README.md).")
-    see.check(f"{wall.name}: the trained hybrid gets round a wall the MPC alone cannot pass",
-              hybrid["success"] and not alone["success"],
-              "the high level changes the arm's configuration (option 2), then the MPC finishes the reach")
+# %% [markdown]
+# ## Step 4. The same question in 3D
+# The 3D hybrid (KUKA iiwa) against the same hand-written rows, on held-out 3D scenes.
 
-    per_kind = 3 if args.quick else 10
-    kinds = ("blocker", "wall")
-    print(f"\nStep 4. The three on the first {per_kind} held-out scenes of each of {', '.join(kinds)}.")
-    counts = {name: {k: 0 for k in kinds} for name in ("mpc", "hybrid", "fixed")}
-    for kind in kinds:
-        for scenario in [s for s in suite if s.group == kind][:per_kind]:
-            counts["mpc"][kind] += run_episode(env, MPCBaselineController(2), scenario)[0]["success"]
-            counts["hybrid"][kind] += run_episode(env, controller_for_agent(agent, config), scenario)[0]["success"]
-            counts["fixed"][kind] += fixed_sequence(options_env, scenario, (-1.0, -1.0))[0]
-    for kind in kinds:
-        print(f"  {kind:8s} MPC alone {counts['mpc'][kind]}/{per_kind}   hybrid {counts['hybrid'][kind]}/{per_kind}"
-              f"   fixed sequence {counts['fixed'][kind]}/{per_kind}")
-    n = per_kind * len(kinds)
-    total = {name: sum(c.values()) for name, c in counts.items()}
-    see.number(f"MPC alone {sample(total['mpc'], n)}", "its local minima: in front of a blocker, at a wall")
-    see.number(compare_counts("hybrid", total["hybrid"], "MPC alone", total["mpc"], n),
-               "what the learned high level adds on these kinds (checkpoints/README.md: the whole held-out suite)")
-    see.check("the fixed configuration sequence gets round more of these scenes than the MPC alone",
-              total["fixed"] > total["mpc"], "the options can solve what the reactive layer cannot")
-    walls = [e["success"] for name, e in read_record(CHECKPOINT.with_suffix(".json"))["episodes"].items()
-             if name.startswith("wall-")]
-    see.number(compare_counts("trained hybrid", counts["hybrid"]["wall"], "fixed sequence", counts["fixed"]["wall"],
-                              per_kind) + " on walls",
-               "how much of what Move to Configuration can do the learned policy uses (on the whole held-out "
-               f"suite the shipped seed solves {sum(walls)} of {len(walls)} walls: its record, "
-               f"{CHECKPOINT.with_suffix('.json').relative_to(CHECKPOINT.parents[1])})")
-    see.noise(f"{per_kind} scenes per kind: one episode = {100 / per_kind:.3g} % of a kind; one checkpoint (seed 0)")
-    see.exercise("the scenes: the shipped hybrid on the whole held-out suite.",
-                 "about 90 % success, blockers and walls far above the MPC alone, a collision or two among "
-                 "the three moving obstacles.",
-                 f"arl evaluate --controller ppo-smdp-mpc --checkpoint {CHECKPOINT.relative_to(CHECKPOINT.parents[1])} "
-                 "--suite suites/heldout_2d.json",
-                 "with `arl evaluate --controller mpc --suite suites/heldout_2d.json` kind by kind.")
-    see.exercise("the sample: all 10 held-out scenes of each kind in step 4 (no --quick).",
-                 "the fixed sequence well above the MPC alone on blockers; on walls one fixed side is not enough.",
-                 "python tutorials/05_hybrid_controller.py",
-                 "with `python -m arl.bench.bench_options --stage 2d` (every side, and the best per scene).")
-    see.exercise("what the high level trains on: the MPC in the training loop (hybrid.train_low_level=mpc).",
-                 "far fewer walls than the shipped hybrid: nothing collides, so a waypoint against the wall only "
-                 "costs time.",
-                 "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.train_low_level=mpc "
-                 "--out runs/ex05_mpc_loop",
-                 "arl evaluate --controller ppo-smdp-mpc --checkpoint runs/ex05_mpc_loop --suite "
-                 "suites/heldout_2d.json, the wall row, with exercise 1's.")
-    see.show()
+# %%
+agent_3d, config_3d = load(args.checkpoint_3d, "3d")
+suite_3d = load_suite_for_stage(suites_dir() / "heldout_3d.json", "3d")
+kinds_3d = ("wall",) if args.quick else tuple(dict.fromkeys(s.group for s in suite_3d))  # --quick: one wall
+scenes_3d = [s for kind in kinds_3d for s in [s for s in suite_3d if s.group == kind][:(1 if args.quick else None)]]
+env_3d = ArmReachEnv("3d", config_3d.env)
+options_3d = OptionsWrapper(ArmReachEnv("3d", config_3d.env), OptionsConfig(low_level=HybridLowLevel()))
+rows_3d: dict[str, list[bool]] = {name: [] for name in [*SEQUENCES, "hybrid", "planner"]}
+for scene in scenes_3d:
+    for name, sides in SEQUENCES.items():
+        rows_3d[name].append(fixed_script(options_3d, scene, sides)[0])
+    rows_3d["hybrid"].append(run_episode(env_3d, controller_for_agent(agent_3d, config_3d), scene)[0]["success"])
+    rows_3d["planner"].append(run_episode(env_3d, make_controller("planner", 3), scene)[0]["success"])
+env_3d.close()
+options_3d.close()
+n_3d = len(scenes_3d)
+best_3d = max(scripts, key=lambda name: sum(rows_3d[name]))
+print(f"checkpoint {args.checkpoint_3d}: {config_3d.total_timesteps:,} 3D steps; {n_3d} held-out 3D scene(s) "
+      f"({', '.join(kinds_3d)})")
+for name, results in rows_3d.items():
+    print(f"  {label[name]:<30} {sum(results)}/{n_3d}" + ("  <- best single script" if name == best_3d else ""))
 
+# %% [markdown]
+# ## What you should see
 
-if __name__ == "__main__":
-    main()
+# %%
+see.number(f"MPC alone {sample(successes('mpc'), n)}", "its local minima: in front of a blocker, at a wall")
+see.number(f"best single script ({best_script}, hand-written, picked on these scenes) {sample(successes(best_script), n)}")
+see.number(compare_counts("trained hybrid", successes("hybrid"), "MPC alone", successes("mpc"), n),
+           f"the whole gain over the MPC alone: {gain_total:+d} scene(s)")
+see.number(compare_counts("trained hybrid", successes("hybrid"), f"script {best_script}", successes(best_script), n),
+           f"what the learned choice adds beyond the best hand-written script: {gain_learned:+d} scene(s); "
+           f"the best script per scene would reach {oracle}/{n}")
+see.number(compare_counts("planner", successes("planner"), "trained hybrid", successes("hybrid"), n),
+           "the planner needs no training but a model of every obstacle and a planning call every half second")
+walls = [i for i, s in enumerate(scenes) if s.group == "wall"]
+wall_scripts = sum(any(rows[name][i]["success"] for name in scripts) for i in walls)
+wall_mpc = sum(rows["mpc"][i]["success"] for i in walls)
+see.check(f"on the {len(walls)} wall(s) some fixed configuration script succeeds {wall_scripts} time(s), the MPC "
+          f"alone {wall_mpc}", wall_scripts > wall_mpc,
+          "Move to Configuration, hand-written, gets round what the reactive MPC cannot: that gain is not learned")
+if found is None:
+    see.number("no scene here where the learned choice differs from every script and wins",
+               "the hybrid's successes on these scenes are decisions a fixed script also makes")
+else:
+    see.check(f"{scenes[found].name}: the learned decisions ({' -> '.join(compressed(hybrid_decisions[found]))}) are "
+              f"none of the fixed scripts', and the hybrid wins ({how})", True,
+              "what a high level that decides per state can do and a script cannot")
+    see.check(f"the replay's counts come from the executor's own record: {episode['decisions']} decisions, the first "
+              f"{len(decided)} of them {', '.join(dict.fromkeys(decided))}",
+              len(decided) == episode["decisions"] and sum(by_option.values()) == episode["steps"])
+see.number(f"3D: MPC alone {sum(rows_3d['mpc'])}/{n_3d}, best script ({best_3d}) {sum(rows_3d[best_3d])}/{n_3d}, "
+           f"trained hybrid {sum(rows_3d['hybrid'])}/{n_3d}, planner {sum(rows_3d['planner'])}/{n_3d}")
+see.noise(f"{n} 2D scenes: one scene = {100 / n:.3g} %; one checkpoint (seed {config.seed}); the best script was "
+          "picked on the same scenes it is scored on, which flatters it")
+see.exercise("the scenes: every held-out kind, 10 scenes each (no --quick).",
+             "the MPC alone fails mostly on blockers and walls; the best script gains walls; whether the hybrid "
+             "beats the best script, and by how much, is the question.",
+             "python tutorials/05_hybrid_controller.py",
+             "the table of Step 2 against the quick one, and whether Step 3 finds a scene.")
+see.exercise("the fixed scripts on the tuning suite, where a script should be picked.",
+             "the best script there need not be the best here: choosing on one suite and scoring on another is fair.",
+             "python -m arl.bench.bench_options --stage 2d --suite suites/tune_2d.json",
+             "its best column with Step 2's best script.")
+see.exercise("what the high level trains on: the MPC in the training loop (hybrid.train_low_level=mpc).",
+             "fewer walls than the shipped hybrid: nothing collides under the MPC, so a waypoint against the wall "
+             "only costs time, and PPO settles for waypoints.",
+             "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.train_low_level=mpc "
+             f"--out {out / 'ex05_mpc_loop'}",
+             f"python tutorials/05_hybrid_controller.py --checkpoint {out / 'ex05_mpc_loop'} against the shipped "
+             "checkpoint's Step 2.")
+see.show()
