@@ -1,35 +1,45 @@
-"""Tutorial 06: PPO by hand -- eqs. (2)-(4) on a toy rollout, SMDP GAE, the options network, the diagnostics.
+# ---
+# jupyter:
+#   jupytext:
+#     text_representation:
+#       format_name: percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
 
-Run:  python tutorials/06_ppo_by_hand.py [--quick] [--gamma 0.9] [--lam 0.8] [--clip 0.2] [--out DIR]
+# %% [markdown]
+# # Tutorial 06: PPO by hand -- eq. (1) and what PPO estimates of it, eqs. (2)-(5), the options network, the diagnostics
+#
+# `python tutorials/06_ppo_by_hand.py [--quick] [--gamma 0.9] [--lam 0.8] [--clip 0.2] [--checkpoint PATH] [--curve CSV] [--out DIR]`
+#
+# Spinning Up's order: background, key equations, then the numbers. Steps 1-4 are small
+# enough to redo with a pencil; the script prints every intermediate number and checks its
+# hand computation against the library's function (`arl.shared.rl.ppo`, `arl.shared.rl.smdp`,
+# `arl.shared.rl.networks`).
+#
+#     pi* = argmax_pi E_{tau ~ pi}[ sum_{t=0}^{T} gamma^t r_t ]                (1)
+#     delta_t = r_t + gamma V(s_{t+1}) - V(s_t)                                  (4)
+#     A_t     = sum_l (gamma lambda)^l delta_{t+l}                                (3)
+#     L^CLIP  = E_t[ min(r_t(theta) A_t, clip(r_t(theta), 1-eps, 1+eps) A_t) ]    (2)
+#     pi(a, d | s) = pi_a(a | s) pi_d(d | s)                                     (5)
+#
+# 1. GAE on a 5-step rollout with an episode end in the middle, by hand, against `gae`;
+# 2. the clipped surrogate on six samples, against `clipped_surrogate_loss` and `ppo_losses`;
+# 3. SMDP GAE with gamma^tau on four macro-actions, against `smdp_gae`;
+# 4. the options network of section V with the toolkit's three options, its parameter
+#    counts, and eq. (5) on one decision, against `factorised_log_prob`;
+# 5. eq. (1) on the shipped hybrid: the objective estimated by the Monte-Carlo return of
+#    seeded episodes, beside the critic's value of their first states;
+# 6. PPO's diagnostics with their healthy ranges: a tiny real run (the mechanism) and the
+#    shipped full run's progress.csv (the verdict).
+#
+# Steps 1-3 use gamma 0.9 and lambda 0.8 (round numbers for paper); training uses the
+# paper's 0.99 and 0.95.
 
-Spinning Up's order: background, key equations, then the numbers. Everything
-in Steps 1-4 is small enough to redo with a pencil; the script prints every
-intermediate number and checks its hand computation against the library's
-function (``arl.shared.rl.ppo``, ``arl.shared.rl.smdp``, ``arl.shared.rl.networks``).
-
-    delta_t = r_t + gamma V(s_{t+1}) - V(s_t)                                  (4)
-    A_t     = sum_l (gamma lambda)^l delta_{t+l}                                (3)
-    L^CLIP  = E_t[ min(r_t(theta) A_t, clip(r_t(theta), 1-eps, 1+eps) A_t) ]    (2)
-
-1. GAE on a 5-step rollout with an episode end in the middle: delta_t and A_t
-   backwards, by hand, against ``gae``;
-2. the clipped surrogate on six samples: which term of the min wins, which
-   samples get no gradient, against ``clipped_surrogate_loss``; the approx KL
-   and clip fraction of the same samples, against ``ppo_losses``;
-3. SMDP GAE with gamma^tau on four macro-actions of 3, 1, 8 and 2 steps,
-   against ``smdp_gae``, and what ignoring tau would have given;
-4. the options network of section V printed and drawn, with its parameter
-   counts, and eq. (5) on one decision, against ``factorised_log_prob``;
-5. PPO's diagnostics (approx KL, clip fraction, explained variance) with their
-   healthy ranges, and the verdict on a short real run's progress.csv.
-
-Steps 1-3 use gamma 0.9 and lambda 0.8 (round numbers for paper); training
-uses the paper's 0.99 and 0.95.
-"""
-
-from __future__ import annotations
-
-import argparse
+# %%
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -39,6 +49,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from arl.shared.control.options import OptionsConfig, OptionsWrapper  # noqa: E402
 from arl.shared.rl.networks import (  # noqa: E402
     ActorCritic,
     OptionsActorCritic,
@@ -47,19 +58,23 @@ from arl.shared.rl.networks import (  # noqa: E402
 )
 from arl.shared.rl.ppo import PPOConfig, clipped_surrogate_loss, gae, ppo_losses  # noqa: E402
 from arl.shared.rl.smdp import smdp_gae  # noqa: E402
-from arl.shared.runs.agents import make_policy_controller  # noqa: E402
+from arl.shared.runs.agents import load_agent, make_policy_controller  # noqa: E402
 from arl.shared.runs.checkpoints import read_checkpoint  # noqa: E402
 from arl.shared.runs.config import TrainConfig, make_preset  # noqa: E402
 from arl.shared.runs.evaluation import outcome_of, run_episode  # noqa: E402
 from arl.shared.runs.training import train  # noqa: E402
+from arl.shared.runs.vector_env import options_for  # noqa: E402
 from arl.shared.task.env import ArmReachEnv  # noqa: E402
 from arl.shared.task.reward import smdp_return  # noqa: E402
 from arl.shared.task.suites import generate_suite  # noqa: E402
 from arl.shared.viz.curves import read_progress  # noqa: E402
 from arl.shared.viz.replay import save_replay  # noqa: E402
-from expected_output import PPO_HEALTHY, WhatYouShouldSee, diagnose, verdict_line  # noqa: E402
+from by_hand import discounted_return  # noqa: E402
+from expected_output import PPO_HEALTHY, WhatYouShouldSee, verdict_line  # noqa: E402
 from matplotlib.patches import FancyBboxPatch  # noqa: E402
+from tutorial_setup import arguments, describe_curve, parser, read_curve, shipped_curve, show  # noqa: E402
 
+SHIPPED = Path(shipped_curve("2d")).with_name("standard_2d_ppo-smdp-mpc_s0.pt")
 
 class FixedPolicy:
     """Stands in for a network in ``ppo_losses``: returns the given log-probs (the 'new policy')."""
@@ -191,8 +206,8 @@ def count(module) -> int:
     return sum(p.numel() for p in module.parameters()) if hasattr(module, "parameters") else module.numel()
 
 
-def step4_network(obs: np.ndarray) -> dict:
-    obs_dim, param_dim, k, d_max = len(obs), 2, 2, 8
+def step4_network(obs: np.ndarray, options: OptionsConfig) -> dict:
+    obs_dim, param_dim, k, d_max = len(obs), 2, options.num_options, options.max_duration
     torch.manual_seed(0)
     net = OptionsActorCritic(obs_dim, param_dim, k, d_max)
     print(net)
@@ -211,8 +226,9 @@ def step4_network(obs: np.ndarray) -> dict:
     print(f"    {'total':<16} {'':<28} = {total:>6,}")
     flat = ActorCritic(obs_dim, param_dim)
     padding = count(flat.heads) - (128 * param_dim + param_dim) - (128 + 1)   # the critic's head, padded
-    print(f"  for contrast, flat PPO's ActorCritic (separate 128-128 tanh actor and critic): "
-          f"{count(flat) - padding:,} (stored side by side, the critic's head padded to the actor's width with "
+    flat_trained = count(flat) - padding
+    print(f"  for contrast, flat PPO's ActorCritic (separate 128-128 tanh actor and critic): {flat_trained:,} "
+          f"parameters that train ({count(flat):,} stored: the critic's head is padded to the actor's width with "
           f"{padding} zeros that never train)")
 
     x = torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0)
@@ -229,10 +245,10 @@ def step4_network(obs: np.ndarray) -> dict:
     with torch.no_grad():
         evaluated = float(net.evaluate(x, decision)[0][0])
     print("  one decision of the untrained network on a real observation (level-1 scene):")
-    print(f"    pi_o = {np.round(torch.softmax(option_logits[0], -1).numpy(), 3)} (selector's last layer starts at "
-          "gain 0.01: near 50/50)")
+    print(f"    pi_o = {np.round(torch.softmax(option_logits[0], -1).numpy(), 3)} (the untrained selector favours "
+          f"option 0, Move to Waypoint, by its bias default_bias = {OptionsConfig().default_bias:g})")
     print(f"    pi_d(. | o={option}) = {np.round(torch.softmax(duration_logits[0, option], -1).numpy(), 3)} "
-          "(near uniform over d = 1..8)")
+          f"(near uniform over d = 1..{d_max})")
     print(f"    param mean of option {option} = {np.round(means[0, option].numpy(), 4)} (near 0: the waypoint is "
           "the goal itself)")
     print(f"    sampled decision [o, param_x, param_y, d] = {np.round(decision[0].numpy(), 3)}")
@@ -241,11 +257,12 @@ def step4_network(obs: np.ndarray) -> dict:
     print(f"    factorised_log_prob = {library:+.4f}; the network's own act() = {float(logp[0]):+.4f}, "
           f"evaluate() = {evaluated:+.4f}")
     print(f"    V(s) = sum_o pi_o V_o = {float(value[0]):+.4f} (option critics {np.round(values[0].numpy(), 4)})")
-    return {"counts": counts, "by_formula": by_formula, "total": total, "flat": count(flat),
+    return {"counts": counts, "by_formula": by_formula, "total": total, "flat": flat_trained, "flat_stored": count(flat),
+            "num_options": k, "d_max": d_max,
             "logps": (by_hand, library, float(logp[0]), evaluated), "obs_dim": obs_dim}
 
 
-def draw_network(counts: dict, obs_dim: int, path: Path) -> Path:
+def draw_network(counts: dict, obs_dim: int, k: int, d_max: int, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(12, 6))
     ax.set_xlim(0, 12)
     ax.set_ylim(0.5, 7.6)
@@ -261,27 +278,27 @@ def draw_network(counts: dict, obs_dim: int, path: Path) -> Path:
     box(0.2, 3.0, 1.6, 1.0, f"state s\n({obs_dim} values)", "#eeeeee")
     box(2.5, 3.6, 2.4, 1.3, f"backbone\nLinear({obs_dim},128)-ReLU\nLinear(128,128)-ReLU\n"
         f"{counts['backbone']:,} params", "#c6dbef")
-    box(2.5, 0.9, 2.4, 1.3, f"option selector\nLinear({obs_dim},64)-ReLU\nLinear(64,2)\n"
+    box(2.5, 0.9, 2.4, 1.3, f"option selector\nLinear({obs_dim},64)-ReLU\nLinear(64,{k})\n"
         f"{counts['option selector']:,} params", "#fdd0a2")
     arrow(1.8, 3.6, 2.5, 4.2)
     arrow(1.8, 3.4, 2.5, 1.6)
     ax.text(5.2, 4.35, "h (128)", fontsize=8)
-    heads = [(5.9, 5.6, f"actor head, option 0\nLinear(128,2)-Tanh: param mean\n{counts['actor heads'] // 2} params"),
-             (5.9, 4.5, f"actor head, option 1\nLinear(128,2)-Tanh: param mean\n{counts['actor heads'] // 2} params"),
-             (5.9, 3.4, f"critic heads, options 0 and 1\nLinear(128,1) each: V_o(s)\n{counts['critic heads']} params"),
-             (5.9, 2.3, f"duration head (ours)\nLinear(128, 2x8): logits of d | o\n{counts['duration head']:,} params")]
+    names = ", ".join(str(o) for o in range(k))
+    heads = [(5.9, 5.6, f"actor heads, options {names}\n{k} x Linear(128,2)-Tanh: param means\n{counts['actor heads']} params"),
+             (5.9, 4.5, f"critic heads, options {names}\n{k} x Linear(128,1): V_o(s)\n{counts['critic heads']} params"),
+             (5.9, 3.4, f"duration head (ours)\nLinear(128, {k}x{d_max}): logits of d | o\n"
+                        f"{counts['duration head']:,} params")]
     for x, y, text in heads:
         box(x, y, 3.0, 0.9, text, "#c7e9c0")
         arrow(4.9, 4.25, x, y + 0.45)
-    box(5.9, 6.65, 3.0, 0.7, f"log_stds (2x2): std of each option's param, {counts['log_stds']} params", "#e5e5e5")
+    box(5.9, 6.65, 3.0, 0.7, f"log_stds ({k}x2): std of each option's param, {counts['log_stds']} params", "#e5e5e5")
     box(9.5, 4.9, 2.3, 1.4, "pi_a(param | s, o)\nGaussian(mean, std)", "#ffffff")
     box(9.5, 3.2, 2.3, 1.2, "V(s) = sum_o pi_o(o|s) V_o(s)\n(weights detached)", "#ffffff")
     box(9.5, 1.4, 2.3, 1.4, "pi_o(o | s)   pi_d(d | s, o)\neq. (5): log pi =\nlog pi_o + log pi_a + log pi_d",
         "#ffffff")
     arrow(8.9, 6.05, 9.5, 5.6)
-    arrow(8.9, 4.95, 9.5, 5.4)
-    arrow(8.9, 3.85, 9.5, 3.8)
-    arrow(8.9, 2.75, 9.5, 2.3)
+    arrow(8.9, 4.95, 9.5, 3.8)
+    arrow(8.9, 3.85, 9.5, 2.3)
     arrow(8.9, 7.0, 9.5, 6.1)
     arrow(4.9, 1.55, 9.5, 1.9)
     ax.set_title(f"the options network of section V (OptionsActorCritic): {sum(counts.values()):,} parameters",
@@ -293,9 +310,9 @@ def draw_network(counts: dict, obs_dim: int, path: Path) -> Path:
 
 
 def short_run(out: Path, quick: bool) -> Path:
-    """A real flat-PPO run on the 2D arm, small: enough updates for the diagnostics to mean something."""
-    run = out / "run_06_ppo"
-    steps = 6_144 if quick else 40_960
+    """A real flat-PPO run on the 2D arm, small: 4 updates with --quick (the mechanism only), else 40."""
+    run = out / ("run_06_ppo_quick" if quick else "run_06_ppo")
+    steps = 4_096 if quick else 40_960
     config = make_preset("quick", "ppo", "2d")
     config = replace(config, total_timesteps=steps, n_steps=512, eval_every=10 ** 9, eval_episodes=10,
                      checkpoint_every=10 ** 9)
@@ -303,11 +320,11 @@ def short_run(out: Path, quick: bool) -> Path:
     if latest.exists() and read_checkpoint(latest)["timesteps"] >= steps:
         print(f"  reusing {run} ({read_checkpoint(latest)['timesteps']:,} steps; delete it to retrain)")
     else:
-        train(config, run, resume=latest.exists(), progress=True)
+        train(config, run, resume=latest.exists(), progress=False)
     return run
 
 
-def plot_diagnostics(progress: dict, path: Path) -> Path:
+def plot_diagnostics(progress: dict, path: Path, title: str) -> Path:
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.6))
     for ax, band in zip(axes, PPO_HEALTHY):
         x, y = progress["timesteps"], progress[band.column]
@@ -318,117 +335,202 @@ def plot_diagnostics(progress: dict, path: Path) -> Path:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     axes[2].set_ylim(min(-0.2, np.nanmin(progress["explained_variance"]) - 0.05), 1.05)
-    fig.suptitle("PPO diagnostics of a short flat-PPO run, one point per update", fontsize=10)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
 
+def eq1_monte_carlo(path: str, n: int) -> dict:
+    """Eq. (1) on a trained options agent: the discounted return of ``n`` seeded episodes of its stochastic
+    policy, run as it trained (its training low level), beside its critic's value of their first states.
 
-def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="a 6k-step run in Step 5 instead of 40k")
-    parser.add_argument("--gamma", type=float, default=0.9, help="discount of Steps 1-3 (default 0.9)")
-    parser.add_argument("--lam", type=float, default=0.8, help="GAE lambda of Steps 1 and 3 (default 0.8)")
-    parser.add_argument("--clip", type=float, default=0.2, help="clip epsilon of Step 2 (default 0.2)")
-    parser.add_argument("--out", default="outputs/tutorials")
-    args = parser.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    see = WhatYouShouldSee()
-
-    print("Step 1. GAE, eqs. (3)-(4), on a toy rollout.")
-    g = step1_gae(args.gamma, args.lam)
-    print("\nStep 2. The clipped surrogate objective, eq. (2), on six samples.")
-    c = step2_clip(args.clip)
-    print("\nStep 3. SMDP GAE: the same recursion over macro-actions, every discount raised to the duration tau.")
-    s = step3_smdp(args.gamma, args.lam)
-
-    print("\nStep 4. The options network (section V, 'Neural Network Architecture').")
-    scene = generate_suite("2d", 1, 1, seed=3)[0]
-    env = ArmReachEnv("2d")
-    obs, _ = env.reset(seed=scene.seed, options={"scenario": scene})
-    n = step4_network(obs)
-    diagram = draw_network(n["counts"], n["obs_dim"], out / "06_options_network.png")
-    print(f"  diagram: {diagram}")
-
-    print("\nStep 5. PPO's diagnostics, on a short real run (flat PPO, the quick preset, 512 x 2 steps per update).")
-    print("  approx KL      mean((r - 1) - log r) over the update's minibatches (Step 2's k3): how far the policy")
-    print("                 moved from the one that collected the rollout.")
-    print("  clip fraction  share of samples with |r - 1| > eps (Step 2): how often the trust region was reached.")
-    print("  explained var  1 - Var[R - V] / Var[R] over the rollout: 1 = the critic predicts the value targets,")
-    print("                 0 = no better than their mean, < 0 = worse (ppo.explained_variance).")
-    for band in PPO_HEALTHY:
-        print(f"  healthy {band.column:<19} {band.low:g} .. {band.high:g};  below: {band.below}")
-        if band.column != "explained_variance":
-            print(f"  {'':<27}above: {band.above}")
-    run = short_run(out, args.quick)
-    progress = read_progress(run)
-    print("  update  timesteps  approx_kl  clip_fraction  explained_variance")
-    for i, t in enumerate(progress["timesteps"]):
-        print(f"  {i + 1:>6}  {int(t):>9,}  {progress['approx_kl'][i]:>9.4f}  {progress['clip_fraction'][i]:>13.3f}"
-              f"  {progress['explained_variance'][i]:>18.2f}")
-    verdict = verdict_line(progress)
-    print(f"  {verdict}")
-    curves = plot_diagnostics(progress, out / "06_ppo_diagnostics.png")
-    print(f"  picture: {curves}")
-    agent = make_policy_controller(run, "ppo")
-    open_scene = generate_suite("2d", 0, 1, seed=2)[0]
-    run_env = ArmReachEnv("2d", TrainConfig.from_dict(read_checkpoint(run)["config"]).env)  # the run's own settings
-    episode, trajectory = run_episode(run_env, agent, open_scene, record=True)
-    run_env.close()
-    replay = save_replay(trajectory, out / "06_short_run_agent.gif",
-                         title=f"flat PPO after {int(progress['timesteps'][-1]):,} steps on {open_scene.name}")
-    print(f"  its deterministic policy on {open_scene.name}: {outcome_of(episode)} after {episode['steps']} steps; "
-          f"replay: {replay}")
+    A decision's reward is eq. (6)'s R = sum_i gamma^i r_i over its tau steps, so the episode's
+    sum_t gamma^t r_t is sum_k gamma^(t_k) R_k, t_k the primitive steps before decision k."""
+    agent, config = load_agent(path)
+    state = read_checkpoint(path)
+    gamma = config.ppo.gamma
+    # the critic learned returns of rewards divided by the running std of the return (ppo.normalize_reward)
+    scaler = state.get("reward_scaler") if config.ppo.normalize_reward else None
+    scale = math.sqrt(float(scaler["var"]) + float(scaler.get("eps", 1e-8))) if scaler else 1.0
+    env = OptionsWrapper(ArmReachEnv(config.stage, config.env), options_for(config, training=True))
+    level = config.curriculum.levels[-1]
+    scenes = generate_suite(config.stage, level, n, seed=2024)
+    returns, values, plain, steps = [], [], [], []
+    for k, scene in enumerate(scenes):
+        agent.generator.manual_seed(k)   # the policy samples: seeded, so the estimate is the same every run
+        obs, _ = env.reset(seed=scene.seed, options={"scenario": scene})
+        values.append(float(np.asarray(agent.value(agent.obs_rms.normalize(obs[None]))).reshape(-1)[0]) * scale)
+        g, t, total, done = 0.0, 0, 0.0, False
+        while not done:
+            decision, _, _ = agent.act(agent.obs_rms.normalize(obs[None]))
+            obs, reward, terminated, truncated, info = env.step(decision[0])
+            g += gamma ** t * reward
+            t += info["duration"]
+            total += info["undiscounted_reward"]
+            done = terminated or truncated
+        returns.append(g)
+        plain.append(total)
+        steps.append(t)
     env.close()
-
-    see.check(f"Step 1: the hand recursion equals arl.shared.rl.ppo.gae (largest difference "
-              f"{np.abs(g['hand'] - g['adv']).max():.1e}), and eq. (3)'s sum form gives A_0 = {g['sum_form']:+.4f}",
-              np.allclose(g["hand"], g["adv"], atol=1e-12) and abs(g["sum_form"] - g["adv"][0]) < 1e-12,
-              "the episode end (done_2 = 1) cuts both the bootstrap and the trace: A_2 = delta_2")
-    see.check(f"Step 2: -mean(min) = {c['hand_loss']:+.4f} equals clipped_surrogate_loss {c['loss']:+.4f}; the "
-              f"{c['n_clipped']} clipped samples have gradient exactly 0, the others -r A / n",
-              abs(c["hand_loss"] - c["loss"]) < 1e-12 and np.allclose(c["grads"], c["expected_grads"], atol=1e-12))
-    see.check(f"Step 2: approx KL {c['k3']:.4f} and clip fraction {c['frac']:.3f} by hand equal ppo_losses' "
-              f"{c['stats']['approx_kl']:.4f} and {c['stats']['clip_fraction']:.3f}",
-              abs(c["k3"] - c["stats"]["approx_kl"]) < 1e-6 and abs(c["frac"] - c["stats"]["clip_fraction"]) < 1e-6)
-    see.check(f"Step 3: the hand SMDP recursion equals smdp_gae (largest difference "
-              f"{np.abs(s['hand'] - s['adv']).max():.1e}); with every tau = 1 smdp_gae is gae",
-              np.allclose(s["hand"], s["adv"], atol=1e-12) and np.allclose(s["ones"], s["flat"], atol=1e-12))
-    see.number(f"Step 3: ignoring tau changes the advantages by up to {np.abs(s['flat'] - s['adv']).max():.3f} "
-               f"(A_2: {s['adv'][2]:+.3f} with gamma^8, {s['flat'][2]:+.3f} without)",
-               "why SMDP GAE needs the durations in the rollout buffer (RolloutBuffer.durations)")
-    see.check(f"Step 4: the network has {n['total']:,} parameters, each part equal to its formula "
-              f"(backbone {n['counts']['backbone']:,}, duration head {n['counts']['duration head']:,}, selector "
-              f"{n['counts']['option selector']:,}); flat PPO's has {n['flat']:,}",
-              n["counts"] == n["by_formula"] and n["total"] == sum(n["counts"].values()))
-    see.check(f"Step 4: eq. (5) by hand = factorised_log_prob = act() = evaluate() = {n['logps'][0]:+.4f}",
-              max(n["logps"]) - min(n["logps"]) < 1e-5)
-    see.number(verdict, f"from {len(progress['timesteps'])} updates of {int(progress['timesteps'][-1]):,} steps; "
-               "one update is noisy, so the verdict takes the median of the last half")
-    diag = {b.column: (v, verdict_) for b, v, _, verdict_ in diagnose(progress)}
-    if diag["explained_variance"][1] == "low":
-        see.noise("a run this short has a critic still catching up with the returns (and the curriculum moving "
-                  "the targets): a low explained variance here is expected, not a bug")
-    see.exercise("GAE's lambda: --lam 0 (one-step TD) and --lam 1 (Monte Carlo until the episode end).",
-                 "with lambda 0 every A_t equals delta_t; with lambda 1, A_0 = r_0 + gamma r_1 + gamma^2 r_2 - V(s_0) "
-                 "(work it out on paper: 1 + 0 + 0.81 x 2 - 0.5).",
-                 "python tutorials/06_ppo_by_hand.py --lam 0 --quick",
-                 "the A column of Step 1 against your numbers.")
-    see.exercise("PPO's learning rate, ten times the quick preset's.",
-                 "approx KL and clip fraction rise above their healthy ranges; training return gets noisier.",
-                 "arl train --algo ppo --timesteps 20000 --set ppo.learning_rate=0.01 --out runs/ex06_lr",
-                 "arl plot runs/ex06_lr --column approx_kl --out outputs/ex06_kl.png against the same for a run "
-                 "without --set (and the clip_fraction column).")
-    see.exercise("the clip epsilon: --clip 0.05, then in training ppo.clip_coef=0.05.",
-                 "more of Step 2's samples are clipped (their gradient becomes 0); in training the clip fraction "
-                 "rises while the approx KL falls.",
-                 "arl train --algo ppo --timesteps 20000 --set ppo.clip_coef=0.05 --out runs/ex06_clip",
-                 "python tutorials/06_ppo_by_hand.py --clip 0.05 --quick for Step 2, then the clip_fraction column of "
-                 "runs/ex06_clip/progress.csv.")
-    see.show()
+    returns, values = np.array(returns), np.array(values)
+    return {"config": config, "level": level, "n": n, "gamma": gamma, "scale": scale, "returns": returns,
+            "values": values, "plain": np.array(plain), "steps": np.array(steps),
+            "mean": float(returns.mean()), "se": float(returns.std(ddof=1) / math.sqrt(n)) if n > 1 else float("nan"),
+            "value_mean": float(values.mean())}
 
 
-if __name__ == "__main__":
-    main()
+cli = parser("Tutorial 06: PPO by hand -- eq. (1), eqs. (2)-(5), the options network, the diagnostics.")
+cli.add_argument("--gamma", type=float, default=0.9, help="discount of Steps 1-3 (default 0.9)")
+cli.add_argument("--lam", type=float, default=0.8, help="GAE lambda of Steps 1 and 3 (default 0.8)")
+cli.add_argument("--clip", type=float, default=0.2, help="clip epsilon of Step 2 (default 0.2)")
+cli.add_argument("--checkpoint", default=str(SHIPPED), help="the options agent of Step 5 (default: the shipped 2D hybrid)")
+cli.add_argument("--curve", default=str(shipped_curve("2d")),
+                 help="a full run's progress.csv for Step 6's verdict (default: the shipped 2D run's)")
+args = arguments(cli)
+out = args.out
+see = WhatYouShouldSee()
+
+# %% [markdown]
+# ## Step 1. GAE, eqs. (3)-(4), on a toy rollout
+
+# %%
+g = step1_gae(args.gamma, args.lam)
+
+# %% [markdown]
+# ## Step 2. The clipped surrogate objective, eq. (2), on six samples
+
+# %%
+c = step2_clip(args.clip)
+
+# %% [markdown]
+# ## Step 3. SMDP GAE: the same recursion over macro-actions, every discount raised to the duration tau
+
+# %%
+s = step3_smdp(args.gamma, args.lam)
+
+# %% [markdown]
+# ## Step 4. The options network (section V, "Neural Network Architecture")
+# With the toolkit's default option set: Move to Waypoint, Avoid Obstacle, Move to Configuration.
+
+# %%
+scene = generate_suite("2d", 1, 1, seed=3)[0]
+env = ArmReachEnv("2d")
+obs, _ = env.reset(seed=scene.seed, options={"scenario": scene})
+env.close()
+n = step4_network(obs, OptionsConfig())
+show(draw_network(n["counts"], n["obs_dim"], n["num_options"], n["d_max"], out / "06_options_network.png"), "diagram")
+
+# %% [markdown]
+# ## Step 5. Eq. (1): the objective, and what PPO estimates of it
+# J(pi) = E[sum_t gamma^t r_t] over the episodes the policy produces. Nothing in training
+# computes J exactly. The rollouts give a Monte-Carlo sample of it (one discounted return per
+# episode); the critic V(s) is trained to predict the same expectation from a state, and the
+# advantages (Step 1) say which decisions did better than V predicted. Here: the shipped
+# hybrid's stochastic policy on seeded scenes of its last curriculum level, run as it trained.
+
+# %%
+m = eq1_monte_carlo(args.checkpoint, 8 if args.quick else 40)
+print(f"{args.checkpoint}: {m['config'].algo}, level {m['level']} scenes, gamma {m['gamma']}, {m['n']} seeded episodes")
+for k in range(min(m["n"], 8)):
+    print(f"  episode {k}: {m['steps'][k]:>3} steps, sum gamma^t r_t = {m['returns'][k]:+9.2f} (plain sum "
+          f"{m['plain'][k]:+9.2f}); critic V(s_0) = {m['values'][k]:+9.2f}")
+print(f"Monte-Carlo estimate of J: {m['mean']:+.1f} +- {m['se']:.1f} (standard error over {m['n']} episodes)")
+print(f"the critic's mean V(s_0): {m['value_mean']:+.1f} (its output times the reward scale "
+      f"{m['scale']:.1f}: the critic learned returns of normalised rewards)")
+
+# %% [markdown]
+# ## Step 6. PPO's diagnostics
+# approx KL: mean((r - 1) - log r) over the update's minibatches (Step 2's k3), how far the
+# policy moved from the one that collected the rollout. Clip fraction: the share of samples
+# with |r - 1| > eps, how often the trust region was reached. Explained variance:
+# 1 - Var[R - V] / Var[R] over the rollout; 1 = the critic predicts the value targets, 0 = no
+# better than their mean, < 0 = worse. First a tiny real run, to see where the numbers come
+# from; then the verdict on a full run.
+
+# %%
+for band in PPO_HEALTHY:
+    print(f"healthy {band.column:<19} {band.low:g} .. {band.high:g};  below: {band.below}")
+    if band.column != "explained_variance":
+        print(f"{'':<27}above: {band.above}")
+run = short_run(out, args.quick)
+progress = read_progress(run)
+n_updates = len(progress["timesteps"])
+print(f"the tiny run: flat PPO, the quick preset, {n_updates} updates of 512 x 2 steps "
+      f"({int(progress['timesteps'][-1]):,} steps): too few to learn; it shows the columns")
+print("  update  timesteps  approx_kl  clip_fraction  explained_variance")
+for i, t in enumerate(progress["timesteps"]):
+    print(f"  {i + 1:>6}  {int(t):>9,}  {progress['approx_kl'][i]:>9.4f}  {progress['clip_fraction'][i]:>13.3f}"
+          f"  {progress['explained_variance'][i]:>18.2f}")
+agent = make_policy_controller(run, "ppo")
+open_scene = generate_suite("2d", 0, 1, seed=2)[0]
+run_env = ArmReachEnv("2d", TrainConfig.from_dict(read_checkpoint(run)["config"]).env)  # the run's own settings
+episode, trajectory = run_episode(run_env, agent, open_scene, record=True)
+run_env.close()
+print(f"its deterministic policy on {open_scene.name}: {outcome_of(episode)} after {episode['steps']} steps")
+show(save_replay(trajectory, out / "06_short_run_agent.gif",
+                 title=f"flat PPO after {int(progress['timesteps'][-1]):,} steps on {open_scene.name}"), "replay")
+full = read_curve(args.curve)
+print(f"the full run: {describe_curve(full, '2d')}")
+verdict = verdict_line(full)
+print(f"  {verdict}")
+show(plot_diagnostics(full, out / "06_ppo_diagnostics.png",
+                      f"PPO diagnostics of a full run, one point per update ({len(full['timesteps'])} updates)"),
+     "picture")
+
+# %% [markdown]
+# ## What you should see
+
+# %%
+see.check(f"Step 1: the hand recursion equals arl.shared.rl.ppo.gae (largest difference "
+          f"{np.abs(g['hand'] - g['adv']).max():.1e}), and eq. (3)'s sum form gives A_0 = {g['sum_form']:+.4f}",
+          np.allclose(g["hand"], g["adv"], atol=1e-12) and abs(g["sum_form"] - g["adv"][0]) < 1e-12,
+          "the episode end (done_2 = 1) cuts both the bootstrap and the trace: A_2 = delta_2")
+see.check(f"Step 2: -mean(min) = {c['hand_loss']:+.4f} equals clipped_surrogate_loss {c['loss']:+.4f}; the "
+          f"{c['n_clipped']} clipped samples have gradient exactly 0, the others -r A / n",
+          abs(c["hand_loss"] - c["loss"]) < 1e-12 and np.allclose(c["grads"], c["expected_grads"], atol=1e-12))
+see.check(f"Step 2: approx KL {c['k3']:.4f} and clip fraction {c['frac']:.3f} by hand equal ppo_losses' "
+          f"{c['stats']['approx_kl']:.4f} and {c['stats']['clip_fraction']:.3f}",
+          abs(c["k3"] - c["stats"]["approx_kl"]) < 1e-6 and abs(c["frac"] - c["stats"]["clip_fraction"]) < 1e-6)
+see.check(f"Step 3: the hand SMDP recursion equals smdp_gae (largest difference "
+          f"{np.abs(s['hand'] - s['adv']).max():.1e}); with every tau = 1 smdp_gae is gae",
+          np.allclose(s["hand"], s["adv"], atol=1e-12) and np.allclose(s["ones"], s["flat"], atol=1e-12))
+see.number(f"Step 3: ignoring tau changes the advantages by up to {np.abs(s['flat'] - s['adv']).max():.3f} "
+           f"(A_2: {s['adv'][2]:+.3f} with gamma^8, {s['flat'][2]:+.3f} without)",
+           "why SMDP GAE needs the durations in the rollout buffer (RolloutBuffer.durations)")
+see.check(f"Step 4: with {n['num_options']} options the network has {n['total']:,} parameters, each part equal to its "
+          f"formula (backbone {n['counts']['backbone']:,}, duration head {n['counts']['duration head']:,}, selector "
+          f"{n['counts']['option selector']:,}); flat PPO's trains {n['flat']:,} ({n['flat_stored']:,} stored)",
+          n["counts"] == n["by_formula"] and n["total"] == sum(n["counts"].values())
+          and n["num_options"] == OptionsConfig().num_options)
+see.check(f"Step 4: eq. (5) by hand = factorised_log_prob = act() = evaluate() = {n['logps'][0]:+.4f}",
+          max(n["logps"]) - min(n["logps"]) < 1e-5)
+hand_g = discounted_return([1.0, 0.0, 2.0], 0.9)
+see.check(f"Step 5: sum_t gamma^t r_t by hand on r = (1, 0, 2), gamma 0.9: 1 + 0 + 0.81 x 2 = {hand_g:.2f}; the "
+          f"Monte-Carlo estimate of eq. (1) over {m['n']} episodes is {m['mean']:+.1f} +- {m['se']:.1f}",
+          abs(hand_g - 2.62) < 1e-12 and np.isfinite(m["mean"]))
+gap = m["value_mean"] - m["mean"]
+see.number(f"Step 5: the critic's mean V(s_0) {m['value_mean']:+.1f} against the Monte-Carlo {m['mean']:+.1f}: a gap of "
+           f"{gap:+.1f}, {abs(gap) / m['se']:.1f} standard errors" if m["se"] > 0 else "Step 5: one episode, no spread",
+           "the critic is a learned estimate of the same expectation: trained on the same level's scenes, it should "
+           "sit within a few standard errors; a critic far off is what a low explained variance says")
+see.number(f"Step 6, the tiny run: {n_updates} updates of 1,024 steps; it cannot learn, it shows where the columns "
+           "come from")
+see.number(verdict, f"{describe_curve(full, '2d')}; the verdict is the median of the last half of the updates")
+see.exercise("GAE's lambda: --lam 0 (one-step TD) and --lam 1 (Monte Carlo until the episode end).",
+             "with lambda 0 every A_t equals delta_t; with lambda 1, A_0 = r_0 + gamma r_1 + gamma^2 r_2 - V(s_0) "
+             "(work it out on paper: 1 + 0 + 0.81 x 2 - 0.5).",
+             "python tutorials/06_ppo_by_hand.py --lam 0 --quick",
+             "the A column of Step 1 against your numbers.")
+see.exercise("PPO's learning rate, ten times the quick preset's.",
+             "approx KL and clip fraction rise above their healthy ranges; training return gets noisier.",
+             f"arl train --algo ppo --timesteps 20000 --set ppo.learning_rate=0.01 --out {out / 'ex06_lr'}",
+             f"arl plot {out / 'ex06_lr'} --column approx_kl --out {out / 'ex06_kl.png'} against the same for a run "
+             "without --set (and the clip_fraction column).")
+see.exercise("the clip epsilon: --clip 0.05, then in training ppo.clip_coef=0.05.",
+             "more of Step 2's samples are clipped (their gradient becomes 0); in training the clip fraction "
+             "rises while the approx KL falls.",
+             f"arl train --algo ppo --timesteps 20000 --set ppo.clip_coef=0.05 --out {out / 'ex06_clip'}",
+             "python tutorials/06_ppo_by_hand.py --clip 0.05 --quick for Step 2, then the clip_fraction column of "
+             f"{out / 'ex06_clip' / 'progress.csv'}.")
+see.show()

@@ -80,3 +80,42 @@ def show(path, caption: str | None = None, width: int | None = None) -> Path:
         else:
             display(Image(filename=str(path), width=width))
     return path
+
+
+def shipped_curve(stage: str) -> Path:
+    """The progress.csv of the shipped ``standard`` hybrid's training run, beside its checkpoint."""
+    from arl.shared.experiments.shipped import CHECKPOINT_DIR
+
+    return Path(CHECKPOINT_DIR) / f"standard_{stage}_ppo-smdp-mpc_s0.progress.csv"
+
+
+def read_curve(path) -> dict:
+    """The columns of a ``progress.csv`` (a file, or a run directory holding one) as float arrays, and
+    ``"source"``: the file read. A missing file ends the tutorial with a one-line reason."""
+    import csv
+
+    import numpy as np
+
+    path = Path(path)
+    if path.is_dir():
+        path = path / "progress.csv"
+    if not path.is_file():
+        raise SystemExit(f"no learning curve at {path}: pass a full run's progress.csv (or its run folder) "
+                         "with --curve")
+    with path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if len(rows) < 3:
+        raise SystemExit(f"{path} has {len(rows)} row(s): too few updates to draw a learning curve")
+    columns = {key: np.array([float(r[key]) if r[key] not in ("", None) else np.nan for r in rows])
+               for key in rows[0]}
+    columns["source"] = path
+    return columns
+
+
+def describe_curve(curve: dict, stage: str) -> str:
+    """Where a learning curve came from, in one sentence."""
+    source = Path(curve["source"])
+    n = len(curve["timesteps"])
+    what = ("the shipped standard run's" if source.resolve() == shipped_curve(stage).resolve()
+            else "not the shipped run's: a curve read from")
+    return f"{what} {source} ({n} updates, {int(curve['timesteps'][-1]):,} steps)"
