@@ -113,9 +113,48 @@ def read_curve(path) -> dict:
 
 
 def describe_curve(curve: dict, stage: str) -> str:
-    """Where a learning curve came from, in one sentence."""
+    """Where a learning curve came from, as a noun phrase: the shipped run's file, or which other file."""
     source = Path(curve["source"])
-    n = len(curve["timesteps"])
-    what = ("the shipped standard run's" if source.resolve() == shipped_curve(stage).resolve()
-            else "not the shipped run's: a curve read from")
-    return f"{what} {source} ({n} updates, {int(curve['timesteps'][-1]):,} steps)"
+    size = f"{len(curve['timesteps'])} updates, {int(curve['timesteps'][-1]):,} steps"
+    if source.resolve() == shipped_curve(stage).resolve():
+        return f"the shipped standard run's {source.name} ({size})"
+    return f"{source}, not the shipped run's curve ({size})"
+
+
+
+def plot_curve(curve: dict, columns: list[str], path, title: str, labels: dict | None = None) -> Path:
+    """One panel per column of a learning curve: the raw values per update (light), their exponential moving
+    average (dark), dotted lines where the curriculum level rose. Returns the saved picture's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from arl.shared.viz.curves import smooth
+
+    x = curve["timesteps"]
+    fig, axes = plt.subplots(1, len(columns), figsize=(5.2 * len(columns), 3.8), squeeze=False)
+    levels = curve.get("level")
+    rises = [] if levels is None else [(x[i], int(levels[i])) for i in range(1, len(x)) if levels[i] > levels[i - 1]]
+    for ax, column in zip(axes[0], columns):
+        y = curve[column]
+        keep = ~np.isnan(y)
+        ax.plot(x[keep], y[keep], "o", color="tab:blue", alpha=0.3, ms=3, label="per update")
+        if keep.sum() >= 6:
+            ax.plot(x[keep], smooth(y[keep]), color="tab:blue", lw=2, label="smoothed")
+        for t, level in rises:
+            ax.axvline(t, color="gray", ls=":", lw=1)
+            ax.annotate(f"level {level}", (t, 0.02), xycoords=("data", "axes fraction"), fontsize=7,
+                        xytext=(3, 0), textcoords="offset points")
+        ax.set_xlabel("timesteps")
+        ax.set_title((labels or {}).get(column, column.replace("_", " ")), fontsize=10)
+        ax.grid(alpha=0.3)
+        if column.endswith("success_rate"):
+            ax.set_ylim(-0.03, 1.03)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
