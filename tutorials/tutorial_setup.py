@@ -158,3 +158,27 @@ def plot_curve(curve: dict, columns: list[str], path, title: str, labels: dict |
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+class SpawnedWorkersSkipThisFile:
+    """``with SpawnedWorkersSkipThisFile(): run_comparison(...)``: worker processes start without
+    running this tutorial again.
+
+    A process started with multiprocessing's "spawn" method imports the parent's main script
+    first; a tutorial is a script whose cells run at import, so every worker would run the whole
+    tutorial again. Within this block the main module has no file to import (as in a notebook,
+    whose workers never import it); the jobs' code lives in ``arl`` and imports from there.
+    """
+
+    def __enter__(self):
+        main = sys.modules["__main__"]
+        self._main, self._file = main, main.__dict__.pop("__file__", None)
+        self._spec = getattr(main, "__spec__", None)
+        main.__spec__ = None
+        return self
+
+    def __exit__(self, *exc):
+        if self._file is not None:
+            self._main.__file__ = self._file
+        self._main.__spec__ = self._spec
+        return False
