@@ -42,7 +42,7 @@ plugins:
       default_handler: python
       handlers:
         python:
-          paths: [.]
+          paths: [api_src]   # relative to build/mkdocs.yml: the package tree docs/build_site.py stages
           options:
             docstring_style: sphinx
             show_source: false

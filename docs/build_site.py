@@ -107,6 +107,15 @@ def stage_pages() -> None:
             shutil.copy(png, STAGE / "results" / png.name)
             lines += [f"![{md.stem}]({png.name})", ""]
     (STAGE / "results" / "index.md").write_text("\n".join(lines))
+    # the API reference reads the sources through a package tree griffe can walk (the editable install's
+    # import hook is not a folder it can search): build/api_src/arl/{shared,stage1_2d,stage2_3d}
+    api_src = BUILD / "api_src" / "arl"
+    if api_src.parent.exists():
+        shutil.rmtree(api_src.parent)
+    api_src.mkdir(parents=True)
+    (api_src / "__init__.py").write_text('"""The ARL Toolkit."""\n')
+    for folder in ("shared", "stage1_2d", "stage2_3d"):
+        (api_src / folder).symlink_to(ROOT / folder, target_is_directory=True)
     for name, (title, modules) in API.items():
         body = [f"# {title}", ""] + [f"::: {module}\n" for module in modules]
         (STAGE / "api" / f"{name}.md").write_text("\n".join(body))

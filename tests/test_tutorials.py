@@ -1,7 +1,8 @@
-"""The tutorials teach what the code does: every numbered tutorial runs in --quick mode, ends in a picture and a
-GIF replay and in its "what you should see" and exercises blocks, its exercise commands parse (and their --set
-keys exist), it cites no file outside the repository and no module path that is not there; the paper-to-code
-map of tutorials/README.md names functions that import and tests that exist."""
+"""The tutorials teach what the code does: every numbered tutorial is a jupytext percent-format script that runs
+in --quick mode, ends in a picture and a GIF replay and in its "what you should see" and exercises blocks; its
+exercise commands parse (and their --set keys exist) and write only under the tutorial's --out; it cites no
+file outside the repository and no module path that is not there; the paper-to-code map of tutorials/README.md
+names functions that import and tests that exist. tests/test_tutorial_notebooks.py runs them as notebooks."""
 
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 TUTORIAL_DIR = ROOT / "tutorials"
+#: every numbered tutorial, found by name: a new tutorial NN_name.py joins every test here by being there
 TUTORIALS = sorted(TUTORIAL_DIR.glob("[0-9][0-9]_*.py"))
 README = TUTORIAL_DIR / "README.md"
 
@@ -90,10 +92,46 @@ def test_tutorial_runs_in_quick_mode_and_ends_with_what_you_should_see_and_exerc
     for exercise in exercises:
         assert set(exercise) == {"change", "predict", "run", "compare"}, exercise
         check_command(exercise["run"])
+        assert_writes_under(exercise["run"], tmp_path)
     gifs = list(tmp_path.glob("*.gif"))
     assert gifs, "a tutorial that runs an episode saves its replay"
     for gif in gifs:
         assert gif.name in proc.stdout or str(gif) in proc.stdout, f"{gif.name} is saved but its path not printed"
+
+
+def assert_writes_under(command: str, out: Path) -> None:
+    """Every folder an exercise's command writes (--out, --record) is under the tutorial's --out."""
+    words = shlex.split(command)
+    for flag, value in zip(words, words[1:]):
+        if flag in ("--out", "--record"):
+            assert Path(value).resolve().is_relative_to(out.resolve()), f"{command}: writes {value} outside {out}"
+
+
+def test_an_exercise_writing_into_the_repository_is_refused(tmp_path):
+    assert_writes_under(f"arl train --out {tmp_path / 'ex'}", tmp_path)
+    with pytest.raises(AssertionError):
+        assert_writes_under("arl train --out runs/ex02", tmp_path)
+
+
+@pytest.mark.parametrize("script", TUTORIALS, ids=[t.stem for t in TUTORIALS])
+def test_tutorial_is_a_percent_format_script_with_prose_cells(script):
+    import jupytext
+
+    text = script.read_text()
+    assert "def main(" not in text and "__main__" not in text, "cells at the top level, as a notebook runs them"
+    notebook = jupytext.read(script)
+    kinds = [cell.cell_type for cell in notebook.cells]
+    assert kinds.count("markdown") >= 3 and kinds.count("code") >= 3, kinds
+    assert notebook.cells[0].cell_type == "markdown" and notebook.cells[0].source.startswith(f"# Tutorial {script.name[:2]}")
+
+
+def test_tutorials_write_outside_the_repository_by_default():
+    sys.path.insert(0, str(TUTORIAL_DIR))
+    from tutorial_setup import default_out
+
+    assert not default_out().resolve().is_relative_to(ROOT)
+    for script in TUTORIALS:
+        assert '"outputs/' not in script.read_text() and "runs/ex" not in script.read_text(), script.name
 
 
 def test_every_exercise_command_form_is_checked():
@@ -156,7 +194,11 @@ def test_paper_to_code_map_names_functions_that_exist():
     for paper, target, test, tutorials in rows:
         file, name = target.split(":")
         assert (ROOT / file).exists(), f"{paper}: no file {file}"
-        obj = importlib.import_module(file.removesuffix(".py").replace("/", "."))
+        module = file.removesuffix(".py").replace("/", ".")
+        if module.startswith("tutorials."):   # tutorials/ is not a package: its modules import by name
+            sys.path.insert(0, str(TUTORIAL_DIR))
+            module = module.split(".", 1)[1]
+        obj = importlib.import_module(module)
         for attr in name.split("."):
             assert hasattr(obj, attr), f"{paper}: {file} has no {name}"
             obj = getattr(obj, attr)
