@@ -9,7 +9,7 @@ STAMP := $(VENV)/.installed
 JOBS ?= 2
 PYTEST := $(BIN)/python -m pytest -n $(JOBS)
 
-.PHONY: demo test test-slow lint install bench results results-bench clean
+.PHONY: demo test test-slow lint install bench results results-bench clean docs
 
 $(STAMP): pyproject.toml constraints.txt
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -31,9 +31,22 @@ test: $(STAMP)
 	$(BIN)/lint-imports --no-cache
 	$(PYTEST) --dist loadfile -m "not slow"
 
-# the slow tests: short training runs over several seeds, and every tutorial in --quick mode
-test-slow: $(STAMP)
+# the slow tests: short training runs over several seeds, every tutorial in --quick mode as a script and as a
+# notebook, and the documentation site built and loaded in headless Chromium (it needs the docs extra)
+test-slow: $(DOCS_STAMP)
 	$(PYTEST) --dist load -m slow
+
+# The documentation site in build/site (open build/site/index.html): the README, every tutorial run as a
+# notebook in quick mode with its outputs and pictures, the paper-to-code map, the glossary, the pitfalls,
+# the problem set, the results and an API reference from the docstrings; mkdocs --strict, so a broken link
+# fails the build. Executed notebooks are reused while newer than their tutorial (build/notebooks).
+DOCS_STAMP := $(VENV)/.docs-installed
+$(DOCS_STAMP): $(STAMP) pyproject.toml constraints.txt
+	$(BIN)/python -m pip install -q -c constraints.txt -e ".[docs]"
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/python docs/build_site.py
 
 bench: $(STAMP)
 	$(BIN)/python -m pip install -q -c constraints.txt -e ".[bench]"

@@ -166,8 +166,9 @@ def main(argv=None) -> int:
     stage_pages()
     stage_notebooks(execute=not args.no_execute)
     config = write_config()
+    # run from build/: mkdocs-jupyter keeps its cache in the working folder's .cache
     subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "--clean", "-f", str(config)],
-                   check=True, cwd=ROOT)
+                   check=True, cwd=BUILD)
     print(f"site: {BUILD / 'site' / 'index.html'}")
     return 0
 
