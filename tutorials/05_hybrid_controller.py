@@ -300,8 +300,10 @@ else:
     see.check(f"{scenes[found].name}: the learned decisions ({' -> '.join(compressed(hybrid_decisions[found]))}) are "
               f"none of the fixed scripts', and the hybrid wins ({how})", True,
               "what a high level that decides per state can do and a script cannot")
-    see.check(f"the replay's counts come from the executor's own record: {episode['decisions']} decisions, the first "
-              f"{len(decided)} of them {', '.join(dict.fromkeys(decided))}",
+    per_decision = {name: decided.count(name) for name in dict.fromkeys(decided)}
+    see.check(f"the replay's counts come from the executor's own record: {episode['decisions']} decisions "
+              f"({', '.join(f'{k} {name}' for name, k in per_decision.items())}), {episode['steps']} steps "
+              f"({', '.join(f'{k} {name}' for name, k in by_option.items())})",
               len(decided) == episode["decisions"] and sum(by_option.values()) == episode["steps"])
 see.number(f"3D: MPC alone {sum(rows_3d['mpc'])}/{n_3d}, best script ({best_3d}) {sum(rows_3d[best_3d])}/{n_3d}, "
            f"trained hybrid {sum(rows_3d['hybrid'])}/{n_3d}, planner {sum(rows_3d['planner'])}/{n_3d}")

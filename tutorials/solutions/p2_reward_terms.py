@@ -14,7 +14,7 @@ def answer() -> dict:
         "r_prog": w_prog * (D_PREV - D_CURR),             # +1.2
         "r_goal": w_goal if D_CURR < DELTA_GOAL else 0.0,  # 0: not within 5 cm
         "r_time": -w_time,                                # -0.1
-        "r_coll": 0.0,                                    # no collision
+        "r_coll": -w_coll * 0.0,                          # no collision: 1[collision] = 0
         "r_move": -w_move * sum((a - b) ** 2 for a, b in zip(ACTION, PREV_ACTION)),  # -0.05 x 0.1
         "r_expl": W_EXPL / math.sqrt(VISITS),             # +0.1
     }
