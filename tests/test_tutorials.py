@@ -53,12 +53,20 @@ def check_command(command: str) -> None:
             for algo in (m for m in config.rows() if m in LEARNED):
                 train_config(config, algo, config.seeds[0])
         return
+    if words[:3] == ["python", "-m", "arl.bench.bench_options"]:   # a benchmark a tutorial points at
+        from arl.bench.bench_options import main
+
+        parser_flags = {"--stage", "--suite", "--kinds", "--json"}
+        assert {w for w in words[3:] if w.startswith("--")} <= parser_flags, command
+        assert callable(main)
+        return
     assert words[0] == "python" and words[1].startswith("tutorials/"), f"not an arl or tutorial command: {command}"
     script = ROOT / words[1]
     assert script.exists(), f"{command}: no {words[1]}"
     source = script.read_text()
+    common = ("--quick", "--out")   # every tutorial's, from tutorial_setup.parser
     for flag in (w for w in words[2:] if w.startswith("--")):
-        assert f'"{flag}"' in source, f"{command}: {script.name} has no flag {flag}"
+        assert flag in common or f'"{flag}"' in source, f"{command}: {script.name} has no flag {flag}"
 
 
 def blocks(stdout: str) -> tuple[list[str], list[dict[str, str]]]:
