@@ -428,7 +428,7 @@ class OptionsWrapper(gym.Wrapper):
     """Turns the reaching env into an SMDP: one ``step`` runs one whole macro-action.
 
     Action space: ``Box([o, param_1..param_dim, d])`` in continuous mode,
-    ``Box([o, d])`` in discrete mode; ``o`` (0..1) and ``d`` (1..max_duration)
+    ``Box([o, d])`` in discrete mode; ``o`` (0..num_options - 1) and ``d`` (1..max_duration)
     are rounded to integers. A Box keeps vector envs and PPO's buffer unchanged.
 
     ``step`` returns the eq. (6) reward and adds to ``info``: ``duration`` (steps
