@@ -19,6 +19,7 @@
 # The paper's second stage (sections III-A, V, VII) moves the same task to a
 # 7-joint KUKA arm in 3D. Only the world changes: the observation, reward (eq. 8),
 # options, MPC (eq. 7) and agents are the shared ones of tutorials 01-08.
+#
 # 1. make ``ARL/KukaReach-v0`` and read what the stage knows about the arm (URDF
 #    joint limits, reach measured on the URDF, physics settings);
 # 2. the observation index by index: the paper's state with 3-vectors (18 values)

@@ -18,6 +18,7 @@
 #
 # The paper develops on a planar arm and moves to the 3D KUKA "with the same core
 # promoted unchanged". `arl promote RUN_2D --out DIR` does that for one run:
+#
 # 1. take tutorial 07's 2D run (``OUT/run_07``; without it, train a small one here);
 # 2. lift its networks to 3D: every 2D vector of the state gets z = 0, and the new
 #    weights are set so the 3D network computes the 2D network's function on the
@@ -25,8 +26,10 @@
 # 3. watch the lifted agent act in 3D before any 3D training (and replay one episode);
 # 4. train the promoted run on the 3D stage (the same ``train()``) and evaluate it.
 #
-# --quick: a 10k-step 2D run if tutorial 07's is missing, 10k 3D steps (under a
-# minute). Without it: the 3D quick preset's 100k steps (~2-3 min for ppo-smdp).
+# `--quick`: tutorial 07's quick run, or a 3k-step 2D run if it is missing, then 3k 3D steps:
+# a few updates, the mechanism of the promotion (the tutorial prints how many and says so);
+# the learning curve is a full 3D run's (`--curve`, by default the one shipped beside the 3D
+# checkpoint). Without it: the 3D quick preset's 100k steps (a few minutes for ppo-smdp).
 # Tutorial 11 compares the promoted run with a 3D run trained from scratch.
 
 # %%

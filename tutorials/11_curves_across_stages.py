@@ -19,6 +19,7 @@
 # Does the 2D training help on the 3D arm? The paper promotes its core from 2D to
 # 3D; whether the *weights* should come along is an empirical question, and this
 # tutorial measures it on one seed (``arl bench promote`` does it on several):
+#
 # 1. the runs: the 2D run and its promoted 3D run from tutorial 10 (made here,
 #    small, when they are not in --out) and a from-scratch 3D control run --
 #    ``arl promote --from-scratch``: the same config and seed, fresh weights;
@@ -29,8 +30,9 @@
 #    and the final evaluation of both on the same seeded 3D suite, with a replay
 #    of each on one scene.
 #
-# --quick: 10k steps per run (under a minute); without it, the 3D quick preset's
-# 100k steps per 3D run (~2-3 min each for ppo-smdp).
+# `--quick`: 3k 2D steps and 4k steps per 3D run, a few updates each (printed): the
+# mechanism of the comparison, not its answer. Without it: the 3D quick preset's 100k steps
+# per 3D run (a few minutes each for ppo-smdp).
 
 # %%
 import json
