@@ -73,7 +73,9 @@ def _fill(buf_flat, buf_smdp, rng, obs_dim, act_dim):
 def test_smdp_agent_losses_equal_flat_ppo_with_one_option_and_unit_duration():
     obs_dim, act_dim, T, N = 7, 2, 32, 2
     options, flat = _mapped_pair(obs_dim, act_dim)
-    cfg = PPOConfig(batch_size=16, n_epochs=2)
+    # the options agent's entropy bonus covers its choices (option and duration), which one option of
+    # one step leave without any: with the bonus off, the two losses are the same
+    cfg = PPOConfig(batch_size=16, n_epochs=2, ent_coef=0.0)
     flat_agent = PPOAgent(flat, cfg, obs_dim, seed=5)
     smdp_agent = SMDPAgent(options, cfg, obs_dim, seed=5)
     bf, bs = RolloutBuffer(T, N, obs_dim, act_dim), RolloutBuffer(T, N, obs_dim, act_dim + 2)
@@ -88,13 +90,17 @@ def test_smdp_agent_losses_equal_flat_ppo_with_one_option_and_unit_duration():
     loss_s, stats_s = ppo_losses(options, batch_s, cfg)
     assert torch.equal(loss_f, loss_s)
     for key in stats_f:
-        assert torch.equal(stats_f[key], stats_s[key]), key
+        if key == "entropy":
+            assert stats_s[key] == 0.0 and stats_f[key] > 0.0   # no choice left; the Gaussian's is flat PPO's
+        else:
+            assert torch.equal(stats_f[key], stats_s[key]), key
 
     # and a whole update (same shuffles) keeps them equal
     out_f = ppo_update(flat, flat_agent.optimizer, batch_f, cfg, torch.Generator().manual_seed(0))
     out_s = ppo_update(options, smdp_agent.optimizer, batch_s, cfg, torch.Generator().manual_seed(0))
     for key in out_f:
-        assert out_f[key] == pytest.approx(out_s[key], rel=1e-5, abs=1e-7), key
+        if key != "entropy":
+            assert out_f[key] == pytest.approx(out_s[key], rel=1e-5, abs=1e-7), key
     torch.testing.assert_close(flat.actor_head.weight, options.actor_heads[0][0].weight)
 
 

@@ -113,7 +113,7 @@ class RunState:
                 hook.close()
         self.copies.close()
         if self.lock is not None:
-            self.lock.close()   # releases the lock
+            _unlock(self.lock, self.out)
 
 
 def train(config: TrainConfig | None, out_dir: str | Path, resume: bool = False, progress: bool = True,
@@ -168,6 +168,14 @@ def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | 
     torch.set_num_threads(1)
     out.mkdir(parents=True, exist_ok=True)
     lock = _lock(out)
+    try:
+        return _start_locked(config, out, resume, stage, progress, tensorboard, notify, lock)
+    except BaseException:
+        _unlock(lock, out)   # a refused start leaves the folder as it found it
+        raise
+
+
+def _start_locked(config, out, resume, stage, progress, tensorboard, notify, lock) -> RunState:
     state = None
     if resume:
         config, state = _resume(out, config, stage, notify)
@@ -221,21 +229,35 @@ def start_run(config: TrainConfig | None, out: Path, resume: bool, stage: str | 
 
 
 def _lock(out: Path):
-    """Hold ``out/train.lock`` for this process (one writer per run folder); refuse if another holds it."""
-    handle = (out / "train.lock").open("a+")
-    try:
-        fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        handle.seek(0)
-        holder = handle.read().strip() or "unknown"
+    """Hold ``out/train.lock`` for this process (one writer per run folder); refuse if another holds it.
+
+    The holder removes the file when it ends, so a lock taken on a file that was removed meanwhile
+    is taken again on the new one."""
+    path = out / "train.lock"
+    while True:
+        handle = path.open("a+")
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            handle.seek(0)
+            holder = handle.read().strip() or "unknown"
+            handle.close()
+            raise ToolkitError(f"{out} is being trained into by another process (pid {holder}); wait for it to "
+                               "end or choose another --out") from None
+        if path.exists() and os.fstat(handle.fileno()).st_ino == os.stat(path).st_ino:
+            break
         handle.close()
-        raise ToolkitError(f"{out} is being trained into by another process (pid {holder}); wait for it to end "
-                           "or choose another --out") from None
     handle.seek(0)
     handle.truncate()
     handle.write(f"{os.getpid()}\n")
     handle.flush()
     return handle
+
+
+def _unlock(handle, out: Path) -> None:
+    """Remove ``out/train.lock`` while still holding it, then release it."""
+    (out / "train.lock").unlink(missing_ok=True)
+    handle.close()
 
 
 def _restore(run: RunState, state: dict[str, Any]) -> None:
