@@ -292,6 +292,9 @@ class PlanarArmWorld:
     def obstacles(self) -> ObstacleState:
         return self.field.state()
 
+    def steer_obstacles(self, velocities: np.ndarray) -> None:
+        self.field.velocities = np.array(velocities, dtype=float).reshape(-1, 2)
+
     def link_points(self) -> np.ndarray:
         return self._link_point_array().copy()
 

@@ -173,6 +173,7 @@ class KukaWorld:
         self.field = ObstacleField(3, np.array(WORKSPACE_LOW), np.array(WORKSPACE_HIGH))
         info = [pb.getJointInfo(self.arm, j, physicsClientId=c) for j in JOINTS]
         self._joint_axes = np.array([i[13] for i in info])  # in each child link's frame
+        self._nominal_dynamics: list | None = None  # (mass, local inertia) per link, read when first scaled
         self._capsules = None  # link_capsules() arranged for posing, on the first link_distances
         self._posed = None  # the capsules at the current joints, built once per step when asked
         # exact-size spheres only where their size shows: in pictures and in physical contact
@@ -381,6 +382,27 @@ class KukaWorld:
     @property
     def obstacles(self) -> ObstacleState:
         return self.field.state()
+
+    def steer_obstacles(self, velocities: np.ndarray) -> None:
+        self.field.velocities = np.array(velocities, dtype=float).reshape(-1, 3)
+        # the clearance search's bound on how far a sphere moves in a step
+        self._travel = (np.linalg.norm(self.field.velocities, axis=1) * self.control_period).tolist()
+
+    def scale_dynamics(self, mass_factors, damping_factors) -> None:
+        """Scale every moving link's mass and inertia, and every joint's damping, from their nominal values.
+
+        ``mass_factors`` and ``damping_factors`` hold one factor per joint (link ``j`` is the one joint ``j``
+        moves); factors of 1 restore the URDF's masses and ``joint_damping``. A perturbation draws them
+        per episode (``changeDynamics``; the velocity motors still command the rates, so heavier links
+        mostly show under gravity and in how fast a rate is reached).
+        """
+        c = self.client
+        if self._nominal_dynamics is None:
+            self._nominal_dynamics = [pb.getDynamicsInfo(self.arm, j, physicsClientId=c)[:3:2] for j in JOINTS]
+        for j, (mass, inertia), f, g in zip(JOINTS, self._nominal_dynamics, np.asarray(mass_factors, dtype=float).tolist(),
+                                            np.asarray(damping_factors, dtype=float).tolist()):
+            pb.changeDynamics(self.arm, j, mass=mass * f, localInertiaDiagonal=[x * f for x in inertia],
+                              jointDamping=self.config.joint_damping * g, physicsClientId=c)
 
     def in_collision(self) -> bool:
         return self.touching_obstacle or self.touching_floor

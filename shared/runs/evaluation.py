@@ -78,8 +78,11 @@ class TrajectoryRecorder:
         self._decisions = 0
 
     def record(self, info: dict | None = None) -> None:
-        """Record the current state (``info`` from reset/step supplies clearance and collision)."""
-        world, info = self.env.world, info or {}
+        """Record the current state (``info`` from reset/step supplies clearance and collision).
+
+        The simulator's true state, also under a perturbation (where the controllers read a sensed view).
+        """
+        world, info = self.env.simulator, info or {}
         self.data["links"].append(world.link_points())
         self.data["ee"].append(world.ee_position)
         self.data["obstacles"].append(world.obstacles.positions)
@@ -131,7 +134,7 @@ class TrajectoryRecorder:
             actions[key] = np.asarray(actions[key], dtype=int)
         actions["decision"] = np.asarray(actions["decision"], dtype=bool)
         return {**arrays, **actions,
-                "radii": env.world.obstacles.radii, "goal": env.goal,
+                "radii": env.simulator.obstacles.radii, "goal": env.goal,
                 "low": env.scenario.workspace_low, "high": env.scenario.workspace_high,
                 "dim": env.dim, "stage": env.stage.name, "link_radius": float(env.stage.link_radius),
                 "ee_radius": None if env.stage.ee_radius is None else float(env.stage.ee_radius),

@@ -20,6 +20,8 @@ from arl.shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_te
 from arl.shared.task.scenario import Scenario
 from arl.shared.task.suites import LEVELS, sample_scenario
 from arl.shared.world.kinematics import clip_speed
+from arl.shared.world.perturbation import PerturbConfig, perturb_config
+from arl.shared.world.sensing import SensedWorld, episode_perturbation
 from arl.shared.world.stages import get_stage
 from gymnasium import spaces
 
@@ -49,8 +51,13 @@ class EnvConfig(Section):
     paper's, ``TOOLKIT`` the training presets'."""
     world: dict[str, Any] = field(default_factory=dict)
     """Keyword arguments for the stage's world (physics settings; stage-specific, checked by the world)."""
+    perturb: PerturbConfig | str = field(default_factory=PerturbConfig)
+    """Sensing noise, delays, tracking error, randomised dynamics and obstacle motion the controllers face
+    (``arl.shared.world.perturbation``): a level name (none, mild, moderate, harsh) or its fields; none
+    (default) is the perfect simulator."""
 
     def __post_init__(self):
+        self.perturb = perturb_config(self.perturb)
         for name in ("speed_limit", "delta_goal"):
             value = getattr(self, name)
             require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
@@ -134,6 +141,20 @@ class ArmReachEnv(gym.Env):
     ``r_dist ... r_expl``, ``is_success``, ``collision``, ``clearance`` (m),
     ``goal_distance`` (m), ``steps``.
 
+    ## Perturbations
+
+    ``config.perturb`` (default ``none``: the perfect simulator). Otherwise the
+    env keeps the true simulator (``env.simulator``) for the reward, success,
+    collision and everything in ``info``, and ``env.world`` -- what the
+    observation, the options, the MPC and every controller read -- is its
+    sensed view (:class:`arl.shared.world.sensing.SensedWorld`): noisy and
+    delayed, obstacle velocities estimated, commands delayed and tracked with
+    an error, obstacles leaving constant velocity. Each episode's perturbation
+    (a level drawn from ``perturb.randomize`` for domain randomisation) and its
+    random streams come from one draw of the reset's seeded generator, so an
+    episode reset with the same seed is perturbed the same way for every
+    controller.
+
     ## Arguments
 
     ``gym.make("ARL/PlanarArmReach-v0", config=EnvConfig(...), scenarios=[...],
@@ -153,7 +174,13 @@ class ArmReachEnv(gym.Env):
             raise ValueError(f"render_mode {render_mode!r} not in {self.stage.render_modes}")
         self.render_mode = render_mode
         self.dim = self.stage.dim
-        self.world = self.stage.make_world(render_mode=render_mode, **self.config.world)
+        #: the true simulator: reward, success, collision and ``info`` read it
+        self.simulator = self.stage.make_world(render_mode=render_mode, **self.config.world)
+        #: what the controllers read: the simulator itself, or its sensed view under a perturbation
+        self.world = self.simulator
+        self._sensed = SensedWorld(self.simulator) if self.config.perturb.enabled else None
+        #: the episode's perturbation (None when unperturbed)
+        self.perturbation = None
         slices = observation_slices(self.dim, self.config.extended_obs, self.world.n_joints)
         n = observation_size(self.dim, self.config.extended_obs, self.world.n_joints)
         low = np.full(n, -5.0, dtype=np.float32)
@@ -189,21 +216,27 @@ class ArmReachEnv(gym.Env):
         self.scenario = scenario.resolved()
         self.goal = np.asarray(self.scenario.goal, dtype=float)
         self.max_steps = self.config.max_steps or self.scenario.max_steps
+        if self._sensed is not None:  # one draw of the seeded generator: the episode's perturbation and streams
+            self.perturbation, seed = episode_perturbation(self.config.perturb, self.np_random)
+            self._sensed.configure(self.perturbation, seed)
+            self.world = self._sensed
         self.world.reset(self.scenario)
+        sim = self.simulator
         self._joint_rates = None
         self.steps = 0
         self.prev_action = np.zeros(self.dim)
         self.visits.reset()
-        self.visits.visit(self.world.ee_position)
-        self.goal_distance = float(np.linalg.norm(self.world.ee_position - self.goal))
-        info = {"goal_distance": self.goal_distance, "clearance": self.world.clearance(),
+        self.visits.visit(sim.ee_position)
+        self.goal_distance = float(np.linalg.norm(sim.ee_position - self.goal))
+        info = {"goal_distance": self.goal_distance, "clearance": sim.clearance(),
                 "is_success": False, "collision": False, "steps": 0}
         return self._observation(), info
 
     def step(self, action):
-        # the world is read once per step: end effector, clearance and collision feed reward, info and
-        # observation alike; 2- and 3-vectors are plain floats here (numpy's per-call cost dominates them)
-        cfg, world = self.config, self.world
+        # the simulator is read once per step: end effector, clearance and collision feed reward, info and
+        # (unperturbed) observation alike; 2- and 3-vectors are plain floats here (numpy's per-call cost
+        # dominates them). A perturbation acts through ``world``, the sensed view, which steps the simulator.
+        cfg, world, sim = self.config, self.world, self.simulator
         a = np.asarray(action, dtype=float).reshape(self.dim).tolist()
         a = [-1.0 if x < -1.0 else (1.0 if x > 1.0 else x) for x in a]  # np.clip(action, -1, 1)
         action = np.array(a)
@@ -214,11 +247,11 @@ class ArmReachEnv(gym.Env):
             joint_rates, self._joint_rates = self._joint_rates, None
             world.step(command, joint_rates=joint_rates)
         self.steps += 1
-        ee = world.ee_position
+        ee = sim.ee_position
         ee_floats = ee.tolist()
         d_prev, d_curr = self.goal_distance, math.dist(ee_floats, self.goal)
         self.goal_distance = d_curr
-        collided = world.in_collision()
+        collided = sim.in_collision()
         success = d_curr < cfg.delta_goal and not collided  # reaching the goal through an obstacle is no success
         info = reward_terms(cfg.reward, d_prev=d_prev, d_curr=d_curr, delta_goal=cfg.delta_goal,
                             collided=collided, action=a, prev_action=self.prev_action,
@@ -227,18 +260,18 @@ class ArmReachEnv(gym.Env):
         self.prev_action = action
         terminated = success or (collided and cfg.terminate_on_collision)
         truncated = (not terminated) and self.steps >= self.max_steps
-        info.update(is_success=success, collision=collided, clearance=world.clearance(), goal_distance=d_curr,
+        info.update(is_success=success, collision=collided, clearance=sim.clearance(), goal_distance=d_curr,
                     steps=self.steps)
-        return self._observation(ee), reward, terminated, truncated, info
+        return self._observation(ee if world is sim else None), reward, terminated, truncated, info
 
     def render(self):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        return self.world.render()
+        return self.simulator.render()
 
     def close(self):
-        self.world.close()
+        self.simulator.close()
 
     # -- beyond the gymnasium API ---------------------------------------------------------------------
     def set_difficulty(self, level: int) -> None:

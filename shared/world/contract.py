@@ -182,6 +182,13 @@ class World(Protocol):
     def obstacles(self) -> ObstacleState:
         """Current obstacle positions, velocities and radii."""
 
+    def steer_obstacles(self, velocities: np.ndarray) -> None:
+        """Move the obstacles at ``velocities`` (m/s, shape ``(n, dim)``) from the next step on.
+
+        Positions and radii stay; the box still reflects them. How obstacle motion beyond constant
+        velocity (:class:`arl.shared.world.obstacles.ObstacleMotion`) reaches the simulator.
+        """
+
     def in_collision(self) -> bool:
         """True if any arm link touched any obstacle during the last step (or now)."""
 

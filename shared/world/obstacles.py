@@ -5,12 +5,43 @@ sizes" (section III-A). Here each obstacle is a disc (2D) or sphere (3D) moving
 at constant velocity and reflecting elastically off the workspace box, so that
 its surface never leaves the box. Contact with the arm does not push it: the
 obstacles are kinematic.
+
+Beyond constant velocity (a perturbation, :mod:`arl.shared.world.perturbation`),
+:class:`ObstacleMotion` changes the moving obstacles' velocities once per
+control period, before the world moves them (``World.steer_obstacles``):
+
+    v <- R(omega(t) dt) v,  omega(t) = +-W cos(2 pi t / T)     a weave about the starting course
+    v <- v + a dt xi,   xi ~ N(0, I)           random acceleration, speed capped at 1.5 |v_0|
+    at rate lambda: stop for 1 s, or turn by 60-120 degrees    sudden events
+    pursuer: v turned toward (ee - o) by at most omega_max dt   steering toward the arm
+
+The weave turns each moving obstacle at up to ``W`` (drawn per obstacle between half
+and all of ``turn_rate``) one way and back, with a period ``T`` of 2-6 s, in a plane
+(3D: about an axis perpendicular to its starting velocity): its heading swings
+``+-W T / 2 pi sin(2 pi t / T)`` about the course it started on. Why a weave
+and not a steady turn: at 45 degrees a second a steady turn runs an obstacle round a
+full circle in 8 s, through the whole workspace, so it rewrites the scene (the
+crossing obstacle no longer crosses, others sweep the arm's base, where no link can
+get out of the way); a weave keeps the scene's course on average and swings off it
+by up to ``W T / 2 pi`` (up to 43 degrees at 45 degrees a second), which is what a
+constant-velocity prediction gets wrong. The sudden turns and the pursuers are what rewrite courses.
+
+An obstacle that starts at rest stays at rest (a wall stays a wall).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from arl.shared.world.contract import ObstacleState
+
+#: a sudden stop lasts this long (s) before the obstacle moves on at its speed
+STOP_SECONDS = 1.0
+#: a sudden turn is by an angle uniform in this range (degrees), either way
+SUDDEN_TURN_DEG = (60.0, 120.0)
+#: random acceleration never takes an obstacle faster than this multiple of its starting speed
+SPEED_CAP = 1.5
 
 
 def reflect_in_box(
@@ -105,3 +136,106 @@ class ObstacleField:
             self._state = ObstacleState(self.positions, self.velocities, self.radii)
             self._state_of = (self.positions, self.velocities, self.radii)
         return self._state
+
+
+def rotate_toward(velocity: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """``velocity`` turned by ``angle`` (rad) in the plane of ``velocity`` and ``axis`` (toward ``axis`` for
+    a positive angle), keeping its length; unchanged when the two are parallel or the velocity is zero."""
+    speed = float(np.linalg.norm(velocity))
+    if speed == 0.0:
+        return velocity
+    u = velocity / speed
+    w = axis - (axis @ u) * u
+    norm = float(np.linalg.norm(w))
+    if norm < 1e-12:
+        return velocity
+    w = w / norm
+    return speed * (math.cos(angle) * u + math.sin(angle) * w)
+
+
+class ObstacleMotion:
+    """Velocity changes beyond constant velocity, one control period at a time (the module's equations).
+
+    ``reset(velocities)`` at the start of an episode (which obstacles move and their speeds; each one's
+    weave, amplitude, period, phase and plane, drawn from ``rng``); ``step(positions, velocities, dt, target)`` returns the velocities
+    of the next period from the world's current ones (after its reflections) and the end effector
+    ``target`` that pursuers steer toward.
+    """
+
+    def __init__(self, rng: np.random.Generator, accel: float = 0.0, turn_rate: float = 0.0,
+                 sudden_rate: float = 0.0, pursuers: int = 0):
+        self.rng = rng
+        self.accel, self.turn_rate, self.sudden_rate, self.pursuers = accel, turn_rate, sudden_rate, pursuers
+        self.moving = np.zeros(0, dtype=bool)
+
+    def reset(self, velocities: np.ndarray) -> None:
+        velocities = np.asarray(velocities, dtype=float)
+        n, dim = velocities.shape
+        rng = self.rng
+        speed = np.linalg.norm(velocities, axis=1)
+        self.moving = speed > 0.0
+        self.speed = speed
+        self.amplitude = self.turn_rate * rng.uniform(0.5, 1.0, size=n)
+        self.period = rng.uniform(2.0, 6.0, size=n)
+        self.sign = np.where(rng.random(size=n) < 0.5, -1.0, 1.0)
+        self.time = 0.0
+        # the axis of a 3D weave: perpendicular to the starting velocity, drawn once (2D: +z)
+        self.axis = np.array([_perpendicular_of(v, rng.random()) if dim == 3 and s > 0 else np.zeros(dim)
+                              for v, s in zip(velocities, speed)]).reshape(n, dim)
+        self.pursuing = self.moving & (np.cumsum(self.moving) <= self.pursuers)
+        self.stopped_for = np.zeros(n)
+        self.heading = velocities.copy()  # the velocity a stopped obstacle resumes
+
+    def step(self, positions: np.ndarray, velocities: np.ndarray, dt: float, target: np.ndarray) -> np.ndarray:
+        out = np.array(velocities, dtype=float, copy=True)
+        rng = self.rng
+        omega = self.sign * self.amplitude * np.cos(2.0 * math.pi * self.time / self.period)
+        self.time += dt
+        for i in np.flatnonzero(self.moving):
+            # the same draws every step, whatever happens, so the obstacles' paths do not depend on the arm
+            event, kind, turn, side = rng.random(), rng.random(), rng.uniform(*SUDDEN_TURN_DEG), rng.random()
+            kick = rng.normal(size=out.shape[1])
+            if self.stopped_for[i] > 0.0:
+                self.stopped_for[i] -= dt
+                out[i] = 0.0 if self.stopped_for[i] > 1e-9 else self.heading[i]
+                continue
+            v = out[i]
+            if self.pursuing[i]:
+                wanted = np.asarray(target, dtype=float) - positions[i]
+                cosine = v @ wanted / max(float(np.linalg.norm(v) * np.linalg.norm(wanted)), 1e-12)
+                v = rotate_toward(v, wanted, min(math.acos(float(np.clip(cosine, -1.0, 1.0))), self.turn_rate * dt))
+            elif self.turn_rate:
+                v = turn_about(v, self.axis[i], float(omega[i]) * dt)
+            if self.accel:
+                v = v + self.accel * dt * kick
+                speed, cap = float(np.linalg.norm(v)), SPEED_CAP * self.speed[i]
+                if speed > cap:
+                    v = v * (cap / speed)
+            if event < self.sudden_rate * dt:
+                if kind < 0.5:
+                    self.stopped_for[i], self.heading[i] = STOP_SECONDS, v
+                    v = np.zeros_like(v)
+                elif v.shape[0] == 2:
+                    v = turn_about(v, self.axis[i], math.radians(turn) * (1.0 if side < 0.5 else -1.0))
+                else:
+                    v = rotate_toward(v, _perpendicular_of(v, side), math.radians(turn))
+            out[i] = v
+        return out
+
+
+def turn_about(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """``v`` turned by ``angle`` (rad): in 2D counter-clockwise (``axis`` unused), in 3D about the unit
+    ``axis`` (Rodrigues' formula, right-handed)."""
+    c, s = math.cos(angle), math.sin(angle)
+    if v.shape[0] == 2:
+        return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
+    return c * v + s * np.cross(axis, v) + (1.0 - c) * (axis @ v) * axis
+
+
+def _perpendicular_of(v: np.ndarray, side: float) -> np.ndarray:
+    """A unit vector perpendicular to 3-vector ``v``, which one (round ``v``) fixed by ``side`` in [0, 1)."""
+    u = v / max(float(np.linalg.norm(v)), 1e-12)
+    w = np.cross(u, np.eye(3)[int(np.argmin(np.abs(u)))])
+    w = w / max(float(np.linalg.norm(w)), 1e-12)
+    angle = 2.0 * math.pi * side
+    return math.cos(angle) * w + math.sin(angle) * np.cross(u, w)
