@@ -53,6 +53,13 @@ state (:meth:`EnvMPC.command`): a cold solver start, the measured joint rates
 as the previous input, a point-model plan forgotten. A plan made steps ago --
 possibly on the far side of an obstacle -- never seeds the new one.
 
+Under a perturbation (:mod:`arl.shared.world.perturbation`) the env's world
+is a sensed view whose obstacle centres and joints are estimates
+(:class:`~arl.shared.world.sensing.SensedWorld`); the MPC then plans against
+:func:`planning_obstacles`: each obstacle grown by ``UNCERTAINTY_SIGMAS``
+standard deviations of how far the sensed arm-obstacle distance may be off.
+The simulator itself reports no uncertainty, and its obstacles pass unchanged.
+
 When the QP fails, the arm brakes in joint space and backs its nearest links
 away from the obstacles (:func:`~arl.shared.control.arm_mpc.braking_joint_rates`);
 the event is counted in ``mpc_fallbacks``, which evaluation results report.
@@ -79,6 +86,37 @@ OPTION, MPC_GOAL, MPC_AVOID, MPC_FILTER, MPC = "option", "mpc-goal", "mpc-avoid"
 MPC_CONFIGURATION = "mpc-configuration"
 
 
+#: the obstacles the MPC plans against grow by this many standard deviations of the sensed distance's error
+#: (2: a one-sided Gaussian error is within it 98 % of the time)
+UNCERTAINTY_SIGMAS = 2.0
+
+
+def planning_obstacles(world, seconds: float = 0.0) -> ObstacleState:
+    """The world's obstacles with every radius grown by ``UNCERTAINTY_SIGMAS * sigma_i + a t^2 / 2``.
+
+    ``sigma_i^2 = s_i^2 + (t u_i)^2 + (||J||_F max_j s_q,j)^2`` with ``t = seconds``: ``s_i`` and ``u_i``
+    the standard deviations of obstacle ``i``'s sensed centre and velocity (``world.obstacle_position_std``,
+    ``obstacle_velocity_std``), so that the growth covers the constant-velocity prediction ``t`` ahead
+    (their cross-covariance left out); ``s_q`` the joints' (``joint_position_std``, rad) carried to the
+    arm by the Frobenius norm of the end-effector Jacobian, a bound on how far any point of the arm
+    moves per radian of joint error. ``a t^2 / 2`` is how far an obstacle accelerating at ``a``
+    (``world.obstacle_acceleration``, the acceleration the velocity estimate allows) leaves a straight
+    line in ``t``: what a constant-velocity prediction of a turning obstacle misses. A world without
+    ``obstacle_position_std`` (the simulator) is exact: its obstacles are returned as they are.
+    """
+    obstacles = world.obstacles
+    position_std = getattr(world, "obstacle_position_std", None)
+    if position_std is None or obstacles.count == 0:
+        return obstacles
+    velocity_std = np.asarray(getattr(world, "obstacle_velocity_std", 0.0), dtype=float)
+    joint_std = np.asarray(getattr(world, "joint_position_std", 0.0), dtype=float)
+    arm = float(np.linalg.norm(world.ee_jacobian())) * float(np.max(joint_std, initial=0.0))
+    sigma = np.sqrt(np.asarray(position_std, dtype=float) ** 2 + (seconds * velocity_std) ** 2 + arm**2)
+    drift = 0.5 * float(getattr(world, "obstacle_acceleration", 0.0)) * seconds**2
+    return ObstacleState(obstacles.positions, obstacles.velocities,
+                         obstacles.radii + UNCERTAINTY_SIGMAS * sigma + drift)
+
+
 def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -> str:
     """The switching rule of the hybrid controller (section III-C): which layer acts this step."""
     if goal_distance < config.goal_radius:
@@ -86,6 +124,14 @@ def select_layer(goal_distance: float, clearance: float, config: HybridConfig) -
     if clearance < config.obstacle_distance:
         return MPC_AVOID
     return OPTION
+
+
+def sensed_goal_distance(env) -> float:
+    """The goal distance (m) as the controllers sense it: the env's own (the reward's) when the world is
+    the simulator, else from the sensed end effector."""
+    if env.world is getattr(env, "simulator", env.world):
+        return env.goal_distance
+    return float(np.linalg.norm(env.world.ee_position - np.asarray(env.goal, dtype=float)))
 
 
 def _env_key(env) -> tuple:
@@ -202,7 +248,8 @@ class EnvMPC:
         norm = float(np.linalg.norm(error))
         step = mpc.config.joint_target_step
         reference = q + (error * (step / norm) if norm > step else error)
-        result = mpc.solve(q, q, np.eye(q.shape[0]), reference, world.obstacles, world.link_distances,
+        obstacles = planning_obstacles(world, _mid_horizon(mpc.config))
+        result = mpc.solve(q, q, np.eye(q.shape[0]), reference, obstacles, world.link_distances,
                            clearance=world.clearance(), target=target.joints)
         env.command_joint_rates(result.joint_rates)
         self._count(result)
@@ -232,7 +279,7 @@ class EnvMPC:
         mpc = self._controller_for(env)
         self._last_step = self._reseed_if_reentering(env, mpc, self._last_step)
         world = env.world
-        obstacles = world.obstacles
+        obstacles = planning_obstacles(world, _mid_horizon(mpc.config))
         if self.model == "arm":
             jacobian = world.ee_jacobian()
             result = mpc.solve(world.joint_positions, world.ee_position, jacobian, reference, obstacles,
@@ -271,6 +318,11 @@ class EnvMPC:
         if getattr(self.base_config, "free_replan_every", 1) > 1:
             out["mpc_plan_steps"] = self.plan_steps
         return out
+
+
+def _mid_horizon(config) -> float:
+    """Seconds to the middle of the MPC's horizon, where its prediction's uncertainty is taken."""
+    return 0.5 * config.horizon * config.dt
 
 
 def _pair_count(world, max_obstacles: int, dim: int) -> int:
@@ -333,10 +385,11 @@ class HybridLowLevel:
             if self.env_mpc.model == "arm":
                 return self.env_mpc.command_configuration(env, waypoint), MPC_CONFIGURATION
             return proportional_low_level(env, option, waypoint, gain), OPTION
+        goal_distance = sensed_goal_distance(env)
         if cfg.mpc_role == "switch":
-            layer = select_layer(env.goal_distance, env.world.clearance(), cfg)
+            layer = select_layer(goal_distance, env.world.clearance(), cfg)
         else:
-            layer = MPC_GOAL if env.goal_distance < cfg.goal_radius else MPC_FILTER
+            layer = MPC_GOAL if goal_distance < cfg.goal_radius else MPC_FILTER
         if layer == OPTION:
             return proportional_low_level(env, option, waypoint, gain), layer
         reference = env.goal if layer == MPC_GOAL else np.asarray(waypoint, dtype=float)
