@@ -579,7 +579,45 @@ def build_parser() -> argparse.ArgumentParser:
     de.add_argument("--out", default="outputs/demo")
     de.add_argument("--timesteps", type=int, default=100_000, help="training steps of the quick check")
     de.set_defaults(func=cmd_demo)
+    _add_robustness_parser(sub)
     return parser
+
+
+def cmd_robustness(args) -> int:
+    from arl.shared.experiments.robustness import run_robustness_from_args
+
+    results = run_robustness_from_args(args)
+    out = Path(args.out)
+    print((out / "table.md").read_text())
+    print(f"outputs in {out}/: table.md, table.csv, results.json, robustness.png, suite.json, evals/ "
+          f"({results['jobs_run']} evaluations run, {results['jobs_reused']} reused)")
+    return 0
+
+
+def _add_robustness_parser(sub) -> None:
+    from arl.shared.world.perturbation import LEVEL_NAMES
+
+    ro = sub.add_parser("robustness", help="controllers across perturbation levels: success and collisions",
+                        description="Evaluate each controller at each perturbation level (sensing noise, delays, "
+                                    "tracking error, obstacle motion; the README's table) on one suite with the "
+                                    "same seeds, and write a table and a plot of success and collision rate "
+                                    "against level with 95 % intervals (resumable, locally or on Ray).")
+    ro.add_argument("--stage", default="2d")
+    ro.add_argument("--controllers", nargs="+", default=["mpc", "greedy", "planner", "random"], metavar="NAME",
+                    help="controllers in table order (learned ones need --checkpoint)")
+    ro.add_argument("--checkpoint", help="checkpoint or run directory of the learned controller named")
+    ro.add_argument("--levels", nargs="+", default=list(LEVEL_NAMES), metavar="LEVEL",
+                    help=f"perturbation levels ({', '.join(LEVEL_NAMES)})")
+    ro.add_argument("--suite", help="JSON suite file (default: the stage's held-out suite)")
+    ro.add_argument("--seed", type=int, default=0, help="controller seed of random and planner")
+    ro.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
+                    help="set an EnvConfig field at every level, e.g. perturb.obstacle_noise=0.02")
+    ro.add_argument("--backend", default="local", choices=("local", "ray"),
+                    help="local: a process pool here (default); ray: one Ray task per controller and level")
+    ro.add_argument("--address", help="with --backend ray: the cluster to join (default: a local Ray instance)")
+    ro.add_argument("--workers", type=int, default=2, help="evaluations at once (default 2)")
+    ro.add_argument("--out", required=True)
+    ro.set_defaults(func=cmd_robustness)
 
 
 def main(argv: list[str] | None = None) -> int:
