@@ -174,15 +174,16 @@ def test_validation_tuning_and_heldout_suites_share_no_scenario(stage):
     assert not sets["heldout"] & sets["tune"]
     assert not sets["heldout"] & sets["validation"]
     assert not sets["tune"] & sets["validation"]
-    extra = SUITES / f"tune_walls_{stage}.json"  # the larger wall tuning set (2D only)
-    if extra.is_file():
-        walls = {_contents(s) for s in load_suite(extra)}
-        assert not walls & (sets["heldout"] | sets["validation"])
+    for name in ("tune_walls", "tune_moving"):  # the larger wall (2D only) and moving-obstacle tuning sets
+        extra = SUITES / f"{name}_{stage}.json"
+        if extra.is_file():
+            scenes = {_contents(s) for s in load_suite(extra)}
+            assert not scenes & (sets["heldout"] | sets["validation"])
 
 
 @pytest.mark.parametrize("stage", STAGES)
 def test_the_committed_suites_are_valid(stage):
-    for name in ("heldout", "tune", "tune_walls"):
+    for name in ("heldout", "tune", "tune_walls", "tune_moving"):
         if not (SUITES / f"{name}_{stage}.json").is_file():
             continue
         suite = load_suite(SUITES / f"{name}_{stage}.json")
