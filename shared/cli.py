@@ -172,7 +172,9 @@ def cmd_suite(args) -> int:
     _check_out_file(args.out)
     if args.kind:
         kinds = "all" if "all" in args.kind else args.kind
-        suite = kind_suite(args.stage, kinds, per_kind=args.n, seed=args.seed)
+        suite = kind_suite(args.stage, kinds, per_kind=args.n, seed=args.seed, distribution=args.family)
+    elif args.family != "wide":
+        raise ToolkitError("--family goes with --kind (a level names its own family)")
     elif args.level is None:
         suite = default_suite(args.stage, per_level=args.n, seed=args.seed)
     else:
@@ -752,11 +754,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     su = sub.add_parser("suite", help="write a seeded scenario suite to JSON")
     su.add_argument("--stage", default="2d")
-    su.add_argument("--level", type=int, help="difficulty level 0-6 (see arl.shared.task.suites.LEVELS; "
+    su.add_argument("--level", type=int, help="difficulty level 0-10 (see arl.shared.task.suites.LEVELS; "
                                               "default: levels 0-3)")
     su.add_argument("--kind", action="append", metavar="KIND",
                     help="scene kind (open, blocker, wall, crossing, three-moving, collision-course, or all); "
                          "repeat for several")
+    su.add_argument("--family", choices=("wide", "narrow"), default="wide",
+                    help="with --kind: wide (any start within the joint limits, any reachable goal; default) or "
+                         "narrow (start near home, goal near the start: the held-out suites heldout_2d/3d)")
     su.add_argument("-n", type=int, default=5, help="scenarios (per level without --level, per kind with --kind)")
     su.add_argument("--seed", type=int, default=0)
     su.add_argument("--out", required=True)

@@ -230,3 +230,22 @@ def test_the_wide_family_draws_starts_over_the_joint_limits_and_goals_over_the_r
     narrow = [sample_kind(stage, "open", rng, distribution="narrow") for _ in range(20)]
     home = np.asarray(spec.default_start_joints)
     assert max(np.abs(np.subtract(s.start_joints, home)).max() for s in narrow) <= 0.3 + 1e-9
+
+
+def test_the_suites_readme_commands_write_the_committed_files(tmp_path, capsys):
+    """Each `arl suite` command of suites/README.md's table writes its committed file byte for byte."""
+    import re
+    import shlex
+
+    from arl.shared.cli import main
+
+    root = Path(__file__).resolve().parents[1] / "suites"
+    commands = re.findall(r"`(arl suite [^`]+)`", (root / "README.md").read_text())
+    assert len(commands) >= 9
+    for command in commands:
+        words = shlex.split(command)[1:]
+        target = words[words.index("--out") + 1]
+        words[words.index("--out") + 1] = str(tmp_path / Path(target).name)
+        assert main(words) == 0, command
+        assert (tmp_path / Path(target).name).read_bytes() == (root / Path(target).name).read_bytes(), command
+    capsys.readouterr()
