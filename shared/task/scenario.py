@@ -34,7 +34,7 @@ import numpy as np
 from arl.shared.errors import ScenarioError, ToolkitError
 from arl.shared.files import parse_json, read_text, write_json
 from arl.shared.resources import packaged_suite, packaged_suite_names
-from arl.shared.world.stages import get_stage
+from arl.shared.world.stages import StageSpec, get_stage
 
 #: the observation holds this many obstacle slots (paper: "up to three dynamic obstacles")
 MAX_OBSTACLES = 3
@@ -149,9 +149,40 @@ def _integer(value: Any, where: _Where, fieldname: str, minimum: int, maximum: i
 
 
 def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scenario:
-    """Validate one scenario dict and return a :class:`Scenario` (raises :class:`ScenarioError`)."""
+    """Validate one scenario dict and return a :class:`Scenario` (raises :class:`ScenarioError`).
+
+    Fields are checked in the order a reader fixes them: the keys, the name and
+    stage, the goal and counters, the start, the workspace, the obstacles; then
+    the stage's own checks and the goal's reach and workspace.
+    """
     name = raw.get("name") if isinstance(raw, dict) else None
     where = _Where(source, index, name if isinstance(name, str) else None)
+    _check_keys(raw, where)
+    _check_name(name, where)
+    stage = raw["stage"]
+    spec = _stage_spec(stage, where)
+    goal = _vector(raw["goal"], spec.dim, where, "goal")
+    seed = _integer(raw.get("seed", 0), where, "seed", 0, MAX_SEED)
+    max_steps = _integer(raw.get("max_steps", 400), where, "max_steps", 1, MAX_EPISODE_STEPS)
+    start = _start_joints(raw, spec, where)
+    low, high = _workspace(raw, spec, where)
+    workspace_given = "workspace" in raw
+    obstacles = _obstacles(raw.get("obstacles", []), spec.dim, low, high, where)
+    scenario = Scenario(
+        name=name, stage=stage, goal=goal, seed=seed, start_joints=start,
+        workspace_low=low if workspace_given else None,
+        workspace_high=high if workspace_given else None,
+        obstacles=obstacles, max_steps=max_steps,
+    )
+    # the stage's own checks first: "below the floor" says more than "outside the workspace"
+    for fieldname, problem in spec.extra_checks(scenario):
+        raise where.fail(fieldname, problem)
+    _check_goal(goal, spec, low, high, where)
+    return scenario
+
+
+def _check_keys(raw: Any, where: _Where) -> None:
+    """A JSON object with known fields only, and the required ones."""
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where.prefix}: must be a JSON object, got {json.dumps(raw)[:40]}")
     for key in raw:
@@ -160,94 +191,101 @@ def parse_scenario(raw: Any, source: str = "<scenario>", index: int = 0) -> Scen
     for key in ("name", "stage", "goal"):
         if key not in raw:
             raise where.fail(key, "missing (required: name, stage, goal)")
+
+
+def _check_name(name: Any, where: _Where) -> None:
     if not isinstance(name, str) or not name:
         raise where.fail("name", f"must be a non-empty string, got {_shown(name)}")
     if not name.isprintable():   # names are shown in tables and one-line errors, and named on the command line
         raise where.fail("name", f"must be printable (no line breaks or control characters), got {_shown(name)}")
-    stage = raw["stage"]
+
+
+def _stage_spec(stage: Any, where: _Where) -> StageSpec:
+    """The registered stage the scenario names (its dim, joints, workspace and checks)."""
     try:
         spec = get_stage(stage) if isinstance(stage, str) else None
     except ToolkitError as err:
         raise where.fail("stage", str(err)) from None
     if spec is None:
         raise where.fail("stage", f"must be a string, got {_shown(stage)}")
-    dim = spec.dim
+    return spec
 
-    goal = _vector(raw["goal"], dim, where, "goal")
-    seed = _integer(raw.get("seed", 0), where, "seed", 0, MAX_SEED)
-    max_steps = _integer(raw.get("max_steps", 400), where, "max_steps", 1, MAX_EPISODE_STEPS)
 
-    start = None
-    if "start_joints" in raw:
-        start = _vector(raw["start_joints"], spec.n_joints, where, "start_joints")
-        for i, (q, lo, hi) in enumerate(zip(start, spec.joint_low, spec.joint_high)):
-            if not lo <= q <= hi:
-                raise where.fail(f"start_joints[{i}]", f"{q} is outside the joint limits [{lo}, {hi}]")
+def _start_joints(raw: dict, spec: StageSpec, where: _Where) -> tuple[float, ...] | None:
+    """The optional start configuration, within the stage's joint limits."""
+    if "start_joints" not in raw:
+        return None
+    start = _vector(raw["start_joints"], spec.n_joints, where, "start_joints")
+    for i, (q, lo, hi) in enumerate(zip(start, spec.joint_low, spec.joint_high)):
+        if not lo <= q <= hi:
+            raise where.fail(f"start_joints[{i}]", f"{q} is outside the joint limits [{lo}, {hi}]")
+    return start
 
-    low, high = spec.workspace_low, spec.workspace_high
-    if "workspace" in raw:
-        ws = raw["workspace"]
-        if not isinstance(ws, dict) or set(ws) != {"low", "high"}:
-            raise where.fail("workspace", 'must be {"low": [...], "high": [...]}')
-        low = _vector(ws["low"], dim, where, "workspace.low")
-        high = _vector(ws["high"], dim, where, "workspace.high")
-        if any(lo >= hi for lo, hi in zip(low, high)):
-            raise where.fail("workspace", "low must be below high on every axis")
-        for key, corner in (("low", low), ("high", high)):
-            if any(abs(v) > WORKSPACE_LIMIT for v in corner):
-                raise where.fail(f"workspace.{key}", f"{list(corner)} is outside +-{WORKSPACE_LIMIT} m on an "
-                                                     "axis (the range the observation holds)")
-    workspace_given = "workspace" in raw
-    # an obstacle must fit in the workspace it bounces in
-    max_radius = min(hi - lo for lo, hi in zip(low, high)) / 2
 
-    obstacles_raw = raw.get("obstacles", [])
+def _workspace(raw: dict, spec: StageSpec, where: _Where) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The workspace box (low, high): the scenario's own, or the stage's."""
+    if "workspace" not in raw:
+        return spec.workspace_low, spec.workspace_high
+    dim, ws = spec.dim, raw["workspace"]
+    if not isinstance(ws, dict) or set(ws) != {"low", "high"}:
+        raise where.fail("workspace", 'must be {"low": [...], "high": [...]}')
+    low = _vector(ws["low"], dim, where, "workspace.low")
+    high = _vector(ws["high"], dim, where, "workspace.high")
+    if any(lo >= hi for lo, hi in zip(low, high)):
+        raise where.fail("workspace", "low must be below high on every axis")
+    for key, corner in (("low", low), ("high", high)):
+        if any(abs(v) > WORKSPACE_LIMIT for v in corner):
+            raise where.fail(f"workspace.{key}", f"{list(corner)} is outside +-{WORKSPACE_LIMIT} m on an "
+                                                 "axis (the range the observation holds)")
+    return low, high
+
+
+def _obstacles(obstacles_raw: Any, dim: int, low, high, where: _Where) -> tuple[ObstacleSpec, ...]:
+    """The obstacle list: at most what the observation holds, each one checked."""
     if not isinstance(obstacles_raw, list):
         raise where.fail("obstacles", "must be a list")
     if len(obstacles_raw) > MAX_OBSTACLES:
         raise where.fail("obstacles", f"at most {MAX_OBSTACLES} obstacles fit the observation, got {len(obstacles_raw)}")
-    obstacles = []
-    for j, ob in enumerate(obstacles_raw):
-        tag = f"obstacles[{j}]"
-        if not isinstance(ob, dict):
-            raise where.fail(tag, "must be an object with position, radius, velocity")
-        for key in ob:
-            if key not in _OBSTACLE_FIELDS:
-                raise where.fail(f"{tag}.{key}", "unknown field; allowed: position, radius, velocity")
-        for key in ("position", "radius"):
-            if key not in ob:
-                raise where.fail(f"{tag}.{key}", "missing")
-        position = _vector(ob["position"], dim, where, f"{tag}.position")
-        radius = _number(ob["radius"], where, f"{tag}.radius")
-        if radius <= 0:
-            raise where.fail(f"{tag}.radius", f"must be > 0, got {radius}")
-        if radius > max_radius:
-            raise where.fail(f"{tag}.radius", f"must be at most {max_radius:g} m (half the workspace's "
-                                              f"smallest side), got {radius:g}")
-        velocity = _vector(ob.get("velocity", [0.0] * dim), dim, where, f"{tag}.velocity")
-        speed = math.hypot(*velocity)
-        if speed > MAX_OBSTACLE_SPEED:
-            raise where.fail(f"{tag}.velocity", f"speed {speed:g} m/s is above the {MAX_OBSTACLE_SPEED:g} m/s "
-                                                "an obstacle may move (0.1 m a control step)")
-        if any(not lo <= p <= hi for p, lo, hi in zip(position, low, high)):
-            raise where.fail(f"{tag}.position", f"{list(position)} is outside the workspace")
-        obstacles.append(ObstacleSpec(position, radius, velocity))
+    # an obstacle must fit in the workspace it bounces in
+    max_radius = min(hi - lo for lo, hi in zip(low, high)) / 2
+    return tuple(_obstacle(ob, f"obstacles[{j}]", dim, low, high, max_radius, where)
+                 for j, ob in enumerate(obstacles_raw))
 
-    scenario = Scenario(
-        name=name, stage=stage, goal=goal, seed=seed, start_joints=start,
-        workspace_low=low if workspace_given else None,
-        workspace_high=high if workspace_given else None,
-        obstacles=tuple(obstacles), max_steps=max_steps,
-    )
-    # the stage's own checks first: "below the floor" says more than "outside the workspace"
-    for fieldname, problem in spec.extra_checks(scenario):
-        raise where.fail(fieldname, problem)
+
+def _obstacle(ob: Any, tag: str, dim: int, low, high, max_radius: float, where: _Where) -> ObstacleSpec:
+    """One obstacle: a position inside the workspace, a radius that fits it, a speed within the limit."""
+    if not isinstance(ob, dict):
+        raise where.fail(tag, "must be an object with position, radius, velocity")
+    for key in ob:
+        if key not in _OBSTACLE_FIELDS:
+            raise where.fail(f"{tag}.{key}", "unknown field; allowed: position, radius, velocity")
+    for key in ("position", "radius"):
+        if key not in ob:
+            raise where.fail(f"{tag}.{key}", "missing")
+    position = _vector(ob["position"], dim, where, f"{tag}.position")
+    radius = _number(ob["radius"], where, f"{tag}.radius")
+    if radius <= 0:
+        raise where.fail(f"{tag}.radius", f"must be > 0, got {radius}")
+    if radius > max_radius:
+        raise where.fail(f"{tag}.radius", f"must be at most {max_radius:g} m (half the workspace's "
+                                          f"smallest side), got {radius:g}")
+    velocity = _vector(ob.get("velocity", [0.0] * dim), dim, where, f"{tag}.velocity")
+    speed = math.hypot(*velocity)
+    if speed > MAX_OBSTACLE_SPEED:
+        raise where.fail(f"{tag}.velocity", f"speed {speed:g} m/s is above the {MAX_OBSTACLE_SPEED:g} m/s "
+                                            "an obstacle may move (0.1 m a control step)")
+    if any(not lo <= p <= hi for p, lo, hi in zip(position, low, high)):
+        raise where.fail(f"{tag}.position", f"{list(position)} is outside the workspace")
+    return ObstacleSpec(position, radius, velocity)
+
+
+def _check_goal(goal: tuple[float, ...], spec: StageSpec, low, high, where: _Where) -> None:
+    """The goal within the arm's reach and inside the workspace."""
     reach = float(np.linalg.norm(np.subtract(goal, spec.base)))
     if reach > spec.reach:
         raise where.fail("goal", f"{list(goal)} is {reach:.3f} m from the base, beyond the arm's reach of {spec.reach:.3f} m")
     if any(not lo <= g <= hi for g, lo, hi in zip(goal, low, high)):
         raise where.fail("goal", f"{list(goal)} is outside the workspace")
-    return scenario
 
 
 def parse_suite(raw: Any, source: str = "<suite>") -> list[Scenario]:
