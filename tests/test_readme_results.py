@@ -3,6 +3,7 @@ side, or a figure typed outside a results block, is caught."""
 
 import re
 import shutil
+from pathlib import Path
 
 import pytest
 from arl.shared.errors import ToolkitError
@@ -94,3 +95,35 @@ def test_tables_are_read_by_header_and_a_bad_block_is_one_clear_error(capsys):
     assert main(["--check", "--root", "/nonexistent"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("arl: error: ")
+
+
+def test_the_readme_configuration_table_lists_every_section_with_its_field_count():
+    import dataclasses
+    import re
+    import typing
+
+    from arl.shared.control.config import ArmMPCConfig, PointMPCConfig
+    from arl.shared.runs.config import TrainConfig
+
+    sections = {"(top)": [TrainConfig], "hybrid.mpc": [ArmMPCConfig, PointMPCConfig]}
+
+    def walk(cls, path):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            for candidate in (hints[f.name], *getattr(hints[f.name], "__args__", ())):
+                if dataclasses.is_dataclass(candidate) and f"{path}{f.name}" != "hybrid.mpc":
+                    sections[f"{path}{f.name}"] = [candidate]
+                    walk(candidate, f"{path}{f.name}.")
+    walk(TrainConfig, "")
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    block = text[text.index("## Configuration"):]
+    rows = {}
+    for line in block.splitlines():
+        match = re.match(r"\| (`[\w.]+`|\(top\)) \| (.+?) \| ([\d /]+) \|", line)
+        if match:
+            rows[match.group(1).strip("`")] = (match.group(2), match.group(3))
+    assert set(rows) == set(sections), set(rows) ^ set(sections)
+    for key, classes in sections.items():
+        named, counts = rows[key]
+        assert all(f"`{cls.__name__}`" in named for cls in classes), (key, named)
+        assert [int(n) for n in counts.split("/")] == [len(dataclasses.fields(cls)) for cls in classes], key
