@@ -83,6 +83,7 @@ from typing import Any
 import numpy as np
 import torch
 from arl.shared.errors import ToolkitError
+from arl.shared.files import write_json
 from arl.shared.rl.networks import OptionsActorCritic
 from arl.shared.task.observation import observation_labels
 from arl.shared.world.stages import get_stage
@@ -290,7 +291,7 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
     ckpt = out / "checkpoints"
     save_checkpoint(ckpt / "step_00000000.pt", agent, config, counters, extra)
     save_checkpoint(ckpt / "latest.pt", agent, config, counters, extra)
-    (out / "config.json").write_text(json.dumps(config.to_dict(), indent=2) + "\n")
+    write_json(out / "config.json", config.to_dict(), indent=2)
     provenance = {
         "promoted_from": str(source.resolve()),
         "checkpoint": str(Path(state["path"]).resolve()),
@@ -303,7 +304,7 @@ def start_promoted_run(run_2d: str | Path, out: str | Path, timesteps: int | Non
         "observation_index_map": obs_map.tolist(),
         "new_observation_indices": new_observation_indices(extended).tolist(),
     }
-    (out / "promotion.json").write_text(json.dumps(provenance, indent=2) + "\n")
+    write_json(out / "promotion.json", provenance, indent=2)
     return out, provenance
 
 
