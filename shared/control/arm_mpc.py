@@ -87,7 +87,8 @@ built with the same config, sizes and limits as one before shares that work
 so it solves exactly as a newly built one would (tested).
 
 The in-place OSQP layer under it (one canonicalisation, every re-solve an update of OSQP's
-data) is :mod:`arl.shared.control.osqp_layer`.
+data) is :mod:`arl.shared.control.osqp_layer`; the distance rows and the braking fallback are
+:mod:`arl.shared.control.link_constraints`.
 
 You should know
 ---------------
@@ -121,6 +122,7 @@ from dataclasses import dataclass, fields
 import cvxpy as cp
 import numpy as np
 from arl.shared.control.config import ArmMPCConfig
+from arl.shared.control.link_constraints import DistanceRows, braking_joint_rates
 from arl.shared.control.mpc_model import point_model, riccati_terminal_weight, speed_polytope
 from arl.shared.control.osqp_layer import ParametricOSQP
 from arl.shared.world.contract import LinkDistances, ObstacleState
@@ -129,15 +131,9 @@ from arl.shared.world.contract import LinkDistances, ObstacleState
 ACTIVE_TOLERANCE = 1.0e-3
 #: a joint without a limit gets this much room (rad): finite, so OSQP's data stays finite
 _UNLIMITED = 1.0e3
-#: an unused constraint row reads sigma >= -1: met with zero slack
-_INACTIVE_RHS = -1.0
 #: a small quadratic on the weighted slack beside its L1 penalty: the penalty stays exact (the
 #: quadratic has no slope at zero), and OSQP, slow on variables with a purely linear cost, converges
 _SLACK_CURVATURE = 1e-2
-#: the fallback backs away every pair nearer than margin + this (m)
-_ESCAPE_BAND = 0.05
-#: ... at up to this speed (m/s) along the pair's normal
-_ESCAPE_SPEED = 0.3
 
 
 #: controllers built so far, by :meth:`ArmMPC._problem_key`: (problem, its variables and parameters, fast path)
@@ -206,67 +202,6 @@ def arm_terminal_weight(config: ArmMPCConfig, dim: int) -> float:
     return float(weight[0, 0])
 
 
-def predicted_obstacles(obstacles: ObstacleState, seconds: float) -> ObstacleState:
-    """The obstacles ``seconds`` ahead at constant velocity (o + t v)."""
-    return ObstacleState(obstacles.positions + seconds * obstacles.velocities, obstacles.velocities,
-                         obstacles.radii)
-
-
-def braking_joint_rates(distances: LinkDistances | None, obstacles: ObstacleState | None, margin: float,
-                        rate_limits: np.ndarray) -> np.ndarray:
-    """The safe fallback in joint space: stop, and back the links nearer than ``margin + 5 cm`` away.
-
-    Each near pair asks for a speed along its normal n (away from the obstacle)
-    of what closes the gap to ``margin + 5 cm`` in 0.2 s plus the obstacle's
-    approach speed, at most 0.3 m/s; the joint rates are the damped least-squares
-    solution of those rows ``n^T J_c qdot = v`` (zero without near pairs), scaled
-    into the rate limits. Never raises: non-finite data gives zero rates.
-    """
-    n = len(rate_limits)
-    if distances is None or distances.count == 0:
-        return np.zeros(n)
-    d = distances.distance
-    near = np.isfinite(d) & (d < margin + _ESCAPE_BAND)
-    if not near.any():
-        return np.zeros(n)
-    rows = distances.distance_jacobian()[near]
-    speed = (margin + _ESCAPE_BAND - d[near]) / 0.2
-    if obstacles is not None and obstacles.count:
-        index = distances.obstacle[near]
-        moving = index >= 0
-        approach = np.zeros(len(index))
-        velocities = obstacles.velocities[np.clip(index, 0, None)]
-        approach[moving] = np.maximum(np.einsum("md,md->m", velocities, distances.normal[near])[moving], 0.0)
-        speed = speed + approach
-    speed = np.minimum(speed, _ESCAPE_SPEED)
-    if not (np.all(np.isfinite(rows)) and np.all(np.isfinite(speed))):
-        return np.zeros(n)
-    gram = rows @ rows.T + 0.05**2 * np.eye(len(rows))
-    rates = rows.T @ np.linalg.solve(gram, speed)
-    ratio = float(np.max(np.abs(rates) / rate_limits))
-    return rates / ratio if ratio > 1.0 else rates
-
-
-def _drop_shared_points(candidates: np.ndarray, distances: LinkDistances, closest: np.ndarray,
-                        tolerance: float = 1e-3) -> np.ndarray:
-    """Candidates without the duplicates: two links whose closest points to one obstacle coincide.
-
-    Near a joint, both links meeting there have their closest point at the
-    joint itself: the same distance, normal and Jacobian, so the same
-    constraint twice. Identical active constraints have no unique
-    multipliers, which slows OSQP down badly; the nearer pair of each such
-    group is kept.
-    """
-    if len(candidates) < 2:
-        return candidates
-    order = candidates[np.argsort(closest[candidates], kind="stable")]
-    points, obstacle = distances.point[order], distances.obstacle[order]
-    same = (obstacle[:, None] == obstacle[None, :]) & (
-        np.abs(points[:, None, :] - points[None, :, :]).max(axis=-1) < tolerance)
-    duplicate = np.triu(same, k=1).any(axis=0)  # a nearer pair (earlier in order) has the same point
-    return np.sort(order[~duplicate])
-
-
 class ArmMPC:
     """Receding-horizon MPC of the whole arm in joint space (eq. 7), built once per arm.
 
@@ -309,16 +244,7 @@ class ArmMPC:
         self.speed_rows = (speed_polytope(dim, cfg.speed_constraint) if track == "ee"
                            else speed_polytope(n_joints, "box"))
         self.terminal_weight = arm_terminal_weight(cfg, self.track_dim)
-        # the distance queries: one per block of relinearise_every steps, at the block's middle step
-        steps = np.arange(1, self.horizon + 1)
-        self._block_of_step = (steps - 1) // cfg.relinearise_every
-        blocks = [steps[self._block_of_step == b] for b in range(self._block_of_step[-1] + 1)]
-        anchors = np.array([block[(len(block) - 1) // 2] for block in blocks])
-        self._query_times = (anchors * cfg.dt).tolist()
-        self._steps_from_query = (steps - anchors[self._block_of_step]).astype(float)
-        self._gradients = np.zeros((self.horizon, self.pairs, n_joints))
-        self._rhs = np.zeros((self.horizon, self.pairs))
-        self._owner = np.zeros(self.pairs, dtype=int)
+        self._rows = DistanceRows(cfg, self.horizon, self.pairs, n_joints, dim)
         self._adopt_problem()
         self.steps = 0
         self.fallbacks = 0
@@ -432,7 +358,7 @@ class ArmMPC:
         """(Re-)enter from the current state: cold start, the measured joint rates as the previous input."""
         rates = np.asarray(joint_velocities, dtype=float).reshape(-1)
         self._applied = np.where(np.isfinite(rates), np.clip(rates, -self.rate_limits, self.rate_limits), 0.0)
-        self._slots: dict[int, int] = {}
+        self._rows.forget_slots()
         self._free_plan = None
         self.fast.reset_warm_start()
 
@@ -446,62 +372,11 @@ class ArmMPC:
 
         The same ``pairs`` pairs hold the slots at every step (those nearest
         somewhere along the horizon, in the world's row order), so that a
-        slot's slack covers one pair.
+        slot's slack covers one pair (:class:`~arl.shared.control.link_constraints.DistanceRows`).
         """
-        cfg = self.config
-        found = [link_distances(predicted_obstacles(obstacles, seconds)) for seconds in self._query_times]
-        gradients, rhs, owner = self._gradients, self._rhs, self._owner
-        gradients.fill(0.0)
-        rhs.fill(_INACTIVE_RHS)
-        owner.fill(-2)
-        self.obstacle_near = False
-        if found[0].count == 0:
-            return gradients, rhs, owner
-        pair_obstacle = found[0].obstacle
-        velocity = np.zeros((found[0].count, self.dim))
-        moving = pair_obstacle >= 0
-        if obstacles.count:
-            velocity[moving] = obstacles.velocities[pair_obstacle[moving]]
-        # within a block d_k = d_a - n^T (o_k - o_a); the floor (velocity 0) does not move
-        if len(found) == 1:
-            along = (found[0].normal * velocity).sum(axis=1) * cfg.dt
-            distance = found[0].distance[None] - self._steps_from_query[:, None] * along[None]   # (H, P)
-        else:
-            along = np.einsum("bpd,pd->bp", np.stack([f.normal for f in found]), velocity) * cfg.dt
-            distance = (np.stack([f.distance for f in found])[self._block_of_step]
-                        - self._steps_from_query[:, None] * along[self._block_of_step])
-        closest = distance.min(axis=0)
-        candidates = np.flatnonzero(closest <= cfg.influence_distance)
-        self.obstacle_near = bool((pair_obstacle[candidates] >= 0).any())
-        candidates = _drop_shared_points(candidates, found[0], closest)
-        slots = self._assign_slots(candidates, closest)
-        if len(slots):
-            pairs, where = np.array(list(slots)), np.array(list(slots.values()))
-            if len(found) == 1:
-                gradients[:, where] = np.einsum("pd,pdn->pn", found[0].normal[pairs], found[0].jacobian[pairs])
-            else:
-                per_block = np.stack([np.einsum("pd,pdn->pn", f.normal[pairs], f.jacobian[pairs]) for f in found])
-                gradients[:, where] = per_block[self._block_of_step]
-            rhs[:, where] = cfg.obstacle_margin - distance[:, pairs]
-            owner[where] = pair_obstacle[pairs]
-        return gradients, rhs, owner
-
-    def _assign_slots(self, candidates: np.ndarray, closest: np.ndarray) -> dict[int, int]:
-        """Pair (world row) -> constraint slot, for the nearest ``pairs`` candidates.
-
-        A pair keeps its slot from one control step to the next while it stays
-        selected, so OSQP's warm start (the previous multipliers) belongs to
-        the same pair; new pairs take the free slots.
-        """
-        m = self.pairs
-        chosen = candidates[np.argsort(closest[candidates], kind="stable")[:m]].tolist()
-        kept = {pair: slot for pair, slot in self._slots.items() if pair in chosen}
-        free = sorted(set(range(m)) - set(kept.values()))
-        for pair in chosen:
-            if pair not in kept:
-                kept[pair] = free.pop(0)
-        self._slots = kept
-        return kept
+        rows = self._rows(obstacles, link_distances)
+        self.obstacle_near = self._rows.obstacle_near
+        return rows
 
     def _fallback(self, status: str, start: float, joints, ee, jacobian, obstacles, link_distances) -> ArmMPCResult:
         distances = None
@@ -597,14 +472,8 @@ class ArmMPC:
         raises: the result carries the braking fallback and fallback=True.
         """
         start = time.perf_counter()
-        n, dim, fast = self.n, self.track_dim, self.fast
-        joints = np.asarray(joints, dtype=float).reshape(-1)
-        ee = np.asarray(ee_position, dtype=float).reshape(-1)
-        reference = np.asarray(reference, dtype=float).reshape(-1)
-        jacobian = np.asarray(ee_jacobian, dtype=float)
-        if joints.shape != (n,) or ee.shape != (dim,) or reference.shape != (dim,) or jacobian.shape != (dim, n):
-            raise ValueError(f"joints must have shape ({n},), ee_position and reference ({dim},), ee_jacobian "
-                             f"({dim}, {n}); got {joints.shape}, {ee.shape}, {reference.shape}, {jacobian.shape}")
+        fast = self.fast
+        joints, ee, reference, jacobian = self._checked_inputs(joints, ee_position, reference, ee_jacobian)
         if self._free_plan is not None:
             followed = self._follow_free_plan(joints, ee, jacobian, target, clearance, obstacles)
             if followed is not None:
@@ -621,15 +490,7 @@ class ArmMPC:
             gradients, rhs, owner = self.distance_rows(obstacles, link_distances)
             if not np.isfinite(gradients.sum() + rhs.sum()):
                 return self._fallback("invalid_input", start, joints, ee, jacobian, obstacles, link_distances)
-            put = fast.put
-            put(self.jacobian, jacobian)
-            put(self.reference_offset, reference - ee)
-            put(self.previous_rates, self._applied)
-            put(self.room_low, np.minimum(self.joint_low - joints, 0.0))
-            put(self.room_high, np.maximum(self.joint_high - joints, 0.0))
-            put(self.speed_map, self.speed_rows @ jacobian)
-            put(self.gradients, gradients.reshape(self.horizon, -1))
-            put(self.rhs, rhs)
+            self._put_parameters(joints, ee, reference, jacobian, gradients, rhs)
             self.last_rows = (gradients, rhs, owner)  # this step's rows (buffers reused by the next)
             status = fast.solve()
             self.iteration_log.append(fast.iterations)
@@ -648,19 +509,53 @@ class ArmMPC:
             return self._fallback("invalid_solution", start, joints, ee, jacobian, obstacles, link_distances)
         self._applied = rates.copy()
         sigma = np.maximum(fast.value(self.weighted_slack), 0.0) / self.config.slack_penalty
-        if (self.config.free_replan_every > 1 and target is not None and clearance is not None
-                and clearance > self._follow_clearance and float(sigma.sum()) <= 1e-9
-                and (self.config.follow_clearance is not None or not self.obstacle_near)):
+        if self._plan_may_be_followed(target, clearance, sigma):
             # the next steps may follow this plan (rates clipped as the first one is)
             self._free_plan = self._free_space_plan(rates_plan, joints, jacobian, target, obstacles)
-        gap = (gradients * offsets[:, None, :]).sum(axis=2) + sigma[None] - rhs
-        tight = ((gap <= ACTIVE_TOLERANCE).any(axis=0)) & (owner > -2)
-        plan = np.zeros((self.horizon + 1, n))
+        plan = np.zeros((self.horizon + 1, self.n))
         plan[1:] = offsets
         result = ArmMPCResult(
             joint_rates=rates, ee_velocity=jacobian @ rates, status=status, solve_ms=0.0, fallback=False,
-            active_obstacles=len(set(owner[tight].tolist())), slack=float(sigma.sum()),
+            active_obstacles=_active_obstacles(gradients, rhs, owner, offsets, sigma), slack=float(sigma.sum()),
             predicted=ee[None] + plan @ jacobian.T, predicted_joints=joints[None] + plan,
             qp_ms=fast.update_ms + fast.solve_ms,
         )
         return self._finish(result, start)
+
+    def _checked_inputs(self, joints, ee_position, reference, ee_jacobian):
+        """The measurements as float arrays of the shapes the problem was built for (ValueError if not)."""
+        n, dim = self.n, self.track_dim
+        joints = np.asarray(joints, dtype=float).reshape(-1)
+        ee = np.asarray(ee_position, dtype=float).reshape(-1)
+        reference = np.asarray(reference, dtype=float).reshape(-1)
+        jacobian = np.asarray(ee_jacobian, dtype=float)
+        if joints.shape != (n,) or ee.shape != (dim,) or reference.shape != (dim,) or jacobian.shape != (dim, n):
+            raise ValueError(f"joints must have shape ({n},), ee_position and reference ({dim},), ee_jacobian "
+                             f"({dim}, {n}); got {joints.shape}, {ee.shape}, {reference.shape}, {jacobian.shape}")
+        return joints, ee, reference, jacobian
+
+    def _put_parameters(self, joints, ee, reference, jacobian, gradients, rhs) -> None:
+        """Step 1 and 3 of the pseudocode: this step's parameters into OSQP's data, in place."""
+        put = self.fast.put
+        put(self.jacobian, jacobian)
+        put(self.reference_offset, reference - ee)
+        put(self.previous_rates, self._applied)
+        put(self.room_low, np.minimum(self.joint_low - joints, 0.0))
+        put(self.room_high, np.maximum(self.joint_high - joints, 0.0))
+        put(self.speed_map, self.speed_rows @ jacobian)
+        put(self.gradients, gradients.reshape(self.horizon, -1))
+        put(self.rhs, rhs)
+
+    def _plan_may_be_followed(self, target, clearance: float | None, sigma: np.ndarray) -> bool:
+        """Whether the next ``free_replan_every - 1`` steps may follow this solve's plan: free space, no slack."""
+        cfg = self.config
+        return (cfg.free_replan_every > 1 and target is not None and clearance is not None
+                and clearance > self._follow_clearance and float(sigma.sum()) <= 1e-9
+                and (cfg.follow_clearance is not None or not self.obstacle_near))
+
+
+def _active_obstacles(gradients, rhs, owner, offsets, sigma) -> int:
+    """Obstacles (the floor counts as one) with a constraint tight somewhere along the planned horizon."""
+    gap = (gradients * offsets[:, None, :]).sum(axis=2) + sigma[None] - rhs
+    tight = ((gap <= ACTIVE_TOLERANCE).any(axis=0)) & (owner > -2)
+    return len(set(owner[tight].tolist()))
