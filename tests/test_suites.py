@@ -249,3 +249,25 @@ def test_the_suites_readme_commands_write_the_committed_files(tmp_path, capsys):
         assert main(words) == 0, command
         assert (tmp_path / Path(target).name).read_bytes() == (root / Path(target).name).read_bytes(), command
     capsys.readouterr()
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_the_wide_heldout_suites_are_fair_apart_from_every_draw_and_shown_solvable(stage):
+    """heldout_wide_*: fair scenes, none among the tuning suites, the validation suites or fresh draws of the
+    training generator's wide levels, and each one solved by a controller in the generation log."""
+    wide = load_suite(SUITES / f"heldout_wide_{stage}.json")
+    assert len(wide) >= 60 and all(s.stage == stage for s in wide)
+    assert all(rejection_reason(s) is None for s in wide)
+    scenes = {_contents(s) for s in wide}
+    assert len(scenes) == len(wide)
+    others = set()
+    for path in SUITES.glob(f"*_{stage}.json"):
+        if not path.name.startswith("heldout_wide"):
+            others |= {_contents(s) for s in load_suite(path)}
+    for level in (8, 9, 10):
+        others |= {_contents(s) for s in generate_suite(stage, level, 30, seed=0)}
+    others |= {_contents(s) for s in validation_suite(make_preset("standard", "ppo-smdp-mpc", stage))}
+    assert not scenes & others
+    log = (SUITES / f"heldout_wide_{stage}.log").read_text()
+    for scenario in wide:
+        assert f"{scenario.name}: solved by " in log, scenario.name
