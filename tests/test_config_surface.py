@@ -91,7 +91,36 @@ def test_the_walk_finds_the_nested_sections():
         assert key in leaves, key
 
 
-def test_every_config_field_is_set_by_a_preset_a_tutorial_or_a_test():
-    unset = unset_fields()
-    assert not unset, (f"{len(unset)} config fields are set by no preset, tutorial or test: "
-                       + ", ".join(unset))
+#: the knobs kept although no preset, tutorial or test sets them, each with why: what a student explores.
+#: The test below fails on a field missing here and on one listed here that something now sets.
+EXPLORED_ONLY = {
+    **dict.fromkeys(("ppo.anneal_lr", "ppo.clip_vloss", "ppo.gae_lambda", "ppo.max_grad_norm",
+                     "ppo.orthogonal_init", "ppo.vf_coef"),
+                    "CleanRL's PPO details, at CleanRL's values, as switches for ablations"),
+    **dict.fromkeys(("hybrid.mpc.q_track", "hybrid.mpc.joint_effort", "hybrid.mpc.joint_smooth",
+                     "hybrid.mpc.slack_penalty", "hybrid.mpc.terminal_scale", "hybrid.mpc.speed_constraint",
+                     "PointMPCConfig.q_track", "PointMPCConfig.r_effort", "PointMPCConfig.r_smooth",
+                     "PointMPCConfig.slack_penalty", "PointMPCConfig.terminal_scale",
+                     "PointMPCConfig.speed_constraint", "PointMPCConfig.accel_limit"),
+                    "the weights and limits of eq. (7), which tutorial 04 writes out"),
+    **dict.fromkeys(("hybrid.mpc.influence_distance", "hybrid.mpc.joint_target_step", "hybrid.mpc.link_pairs",
+                     "hybrid.mpc.relinearise_every"),
+                    "the whole-arm model's linearisation and constraint budget, the cost/accuracy trade of the MPC"),
+    **dict.fromkeys(("PlannerConfig.blocked_lookahead", "PlannerConfig.check_step", "PlannerConfig.end_tolerance",
+                     "PlannerConfig.ik_damping", "PlannerConfig.ik_iterations", "PlannerConfig.ik_seeds",
+                     "PlannerConfig.ik_tolerance", "PlannerConfig.joint_gain", "PlannerConfig.lookahead",
+                     "PlannerConfig.waypoint_step"),
+                    "the planner row's settings, the baseline a student may tune against the learner"),
+    **dict.fromkeys(("env.perturb.filter_accel", "env.perturb.obstacle_accel"),
+                    "the estimator's process noise and the obstacles' random acceleration beyond the named levels"),
+    "checkpoint_minutes": "a wall-clock checkpoint cadence for long runs",
+    "stats_window": "episodes averaged in the progress bar and progress.csv",
+}
+
+
+def test_every_config_field_is_set_by_a_preset_a_tutorial_or_a_test_or_listed_as_explored_only():
+    unset = set(unset_fields())
+    assert not unset - set(EXPLORED_ONLY), ("config fields set by no preset, tutorial or test, and not listed: "
+                                            + ", ".join(sorted(unset - set(EXPLORED_ONLY))))
+    assert not set(EXPLORED_ONLY) - unset, ("listed as explored only but set now (drop them from the list): "
+                                            + ", ".join(sorted(set(EXPLORED_ONLY) - unset)))

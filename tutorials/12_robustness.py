@@ -226,7 +226,7 @@ for level in ("none", "harsh"):
 
 # %% [markdown]
 # ## Step 3. What the MPC predicts, what a weaving obstacle does, and the grown margin
-# The MPC (`shared/control/arm_mpc.py`, `predicted_obstacles`) assumes every obstacle keeps
+# The MPC (`shared/control/link_constraints.py`, `predicted_obstacles`) assumes every obstacle keeps
 # its velocity, o + k dt v, over its horizon. Suppose an obstacle moves at speed v and turns
 # at rate omega. After t seconds it has left that straight line by about v omega t^2 / 2.
 # The miss is zero at the start and grows with the square of the look-ahead, and its side
