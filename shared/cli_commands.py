@@ -337,18 +337,22 @@ def cmd_bench(args, rest: list[str]) -> int:
 def cmd_demo(args) -> int:
     """The main job on built-in defaults: the 2D quick check of the paper's full system.
 
-    Trains PPO+SMDP+MPC with the ``quick`` preset (its 100k steps, under a minute on 2 cores since its 2D
-    high level trains on the options' P-control; ``--vector`` the faster mode), then evaluates it beside the ``greedy`` and
-    ``mpc`` baselines on the default seeded 2D suite, with pictures.
+    Trains PPO+SMDP+MPC with the ``quick`` preset (its 100k steps, about a minute on 2 cores since its 2D
+    high level trains on the options' P-control; ``--vector`` the faster mode), then evaluates it on the
+    task as defined: the first two scenes of each kind of ``suites/heldout_wide_2d.json`` (any start
+    within the joint limits, any reachable goal), beside the shipped ``standard`` hybrid, the MPC alone,
+    the planner row and greedy, with pictures.
     """
+    from arl.shared.errors import ToolkitError
     from arl.shared.files import write_json
+    from arl.shared.resources import checkpoints_dir, packaged_suite
     from arl.shared.runs.agents import make_policy_controller
     from arl.shared.runs.config import default_vector, make_preset
     from arl.shared.runs.evaluation import evaluate, format_summary_table, run_episode, save_results
     from arl.shared.runs.registry import make_controller
     from arl.shared.runs.training import train
     from arl.shared.task.env import ArmReachEnv
-    from arl.shared.task.suites import default_suite
+    from arl.shared.task.scenario import load_suite_for_stage
     from arl.shared.viz.curves import plot_learning_curves
     from arl.shared.viz.scenes import plot_trajectory
 
@@ -362,24 +366,32 @@ def cmd_demo(args) -> int:
     train(config, run, resume=resume, progress=True)
     plot_learning_curves([run], out / "learning_curve.png", labels=["PPO+SMDP+MPC"])
 
-    suite = default_suite("2d", per_level=5, seed=0)
-    kinds = sorted({scenario.name.rsplit("-", 1)[0] for scenario in suite})
-    print(f"2/3 evaluating on the default 2D suite ({len(suite)} scenarios: {', '.join(kinds)})")
-    controllers = {"greedy": make_controller("greedy", 2), "mpc": make_controller("mpc", 2),
-                   "ppo-smdp-mpc": make_policy_controller(run)}
+    scenes = load_suite_for_stage(packaged_suite("heldout_wide_2d"), "2d")
+    suite = [s for kind in dict.fromkeys(s.group for s in scenes) for s in [x for x in scenes if x.group == kind][:2]]
+    print(f"2/3 evaluating on {len(suite)} scenes of suites/heldout_wide_2d.json (two of each kind: "
+          f"{', '.join(dict.fromkeys(s.group for s in suite))}; any start, any reachable goal)")
+    controllers = {"ppo-smdp-mpc (quick, this run)": make_policy_controller(run),
+                   "ppo-smdp-mpc (standard, shipped)": make_policy_controller(
+                       checkpoints_dir() / "standard_2d_ppo-smdp-mpc_s0.pt"),
+                   "mpc": make_controller("mpc", 2), "greedy": make_controller("greedy", 2)}
+    try:
+        controllers["planner"] = make_controller("planner", 2)
+    except ToolkitError as error:   # the planner row needs OMPL (the test extra)
+        print(f"  (no planner row: {error})")
     summary = {}
     for name, controller in controllers.items():
         results = evaluate(controller, suite, stage="2d")
-        save_results(results, out / f"eval_{name}.json")
+        save_results(results, out / f"eval_{name.split(' ')[0]}{'_shipped' if 'shipped' in name else ''}.json")
         summary[name] = results["summary"]
         print(format_summary_table(results, f"\n{name}"))
 
     print("3/3 drawing trajectories")
     env = ArmReachEnv("2d")
-    for scenario in (suite[6], suite[11]):
+    for scenario in [s for s in suite if s.group in ("blocker", "wall")][::2]:
         for name, controller in controllers.items():
             _, trajectory = run_episode(env, controller, scenario, record=True)
-            plot_trajectory(trajectory, out / f"trajectory_{scenario.name}_{name}.png",
+            short = name.split(" ")[0] + ("_shipped" if "shipped" in name else "")
+            plot_trajectory(trajectory, out / f"trajectory_{scenario.name}_{short}.png",
                             title=f"{name} on {scenario.name}")
     write_json(out / "summary.json", summary)
     print(f"\noutputs: {out}/ (learning_curve.png, eval_*.json, summary.json, trajectory_*.png, run_ppo-smdp-mpc/)")
