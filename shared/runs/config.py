@@ -133,10 +133,9 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
                                         "mpc": {"follow_clearance": 0.05}}},
         },
     },
-    # every scene kind. 2D: the wide family (any start within the joint limits, any reachable goal), from
-    # its open level to every kind mixed, 2M steps, the high level on the options' P-control (chosen on
-    # suites/tune_wide_2d.json and tune_2d.json). 3D: the narrow family from open reaching to every kind
-    # mixed, the MPC in the training loop.
+    # every scene kind of the wide family (any start within the joint limits, any reachable goal), from its
+    # open level to every kind mixed. 2D: 2M steps, the high level on the options' P-control; 3D: 300k steps,
+    # the MPC in the training loop (each chosen on suites/tune_wide_*.json and tune_*.json)
     "standard": {
         "2d": {
             "all": {"total_timesteps": 2_000_000, "num_envs": 2, "n_steps": 1024, "eval_every": 250_000,
@@ -149,12 +148,12 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
             "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64}, "hybrid": {"train_low_level": "option"}},
         },
         "3d": {
-            "all": {"total_timesteps": 100_000, "num_envs": 2, "n_steps": 1024, "eval_every": 50_000,
-                    "eval_episodes": 20, "checkpoint_every": 50_000,
-                    "env": {"reward": "toolkit", "difficulty": 6},
+            "all": {"total_timesteps": 300_000, "num_envs": 2, "n_steps": 1024, "eval_every": 100_000,
+                    "eval_episodes": 20, "checkpoint_every": 100_000,
+                    "env": {"reward": "toolkit", "difficulty": 10},
                     "ppo": {"batch_size": 256, "learning_rate": 3e-4, "normalize_reward": True, "ent_coef": 0.0,
                             "log_std_init": -0.5},
-                    "curriculum": {"levels": [0, 6], "promote_at": 0.8, "window": 40, "min_episodes": 40}},
+                    "curriculum": {"levels": [8, 10], "promote_at": 0.8, "window": 40, "min_episodes": 40}},
             "ppo-smdp": {"n_steps": 64, "ppo": {"batch_size": 64}},
             "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64}, "hybrid": {"train_low_level": "mpc"}},
         },
