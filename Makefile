@@ -73,17 +73,20 @@ gifs: $(STAMP)
 # table, figure and results.json; the comparisons take hours on two cores, results-bench minutes.
 RESULTS := docs/results
 define compare
-	$(BIN)/arl compare $(2) --out outputs/results/$(1)
-	cp outputs/results/$(1)/table.md $(RESULTS)/$(1).md
-	cp outputs/results/$(1)/comparison.png $(RESULTS)/$(1).png
-	cp outputs/results/$(1)/results.json $(RESULTS)/$(1).json
+	$(BIN)/arl compare $(3) --out outputs/results/$(2)
+	cp outputs/results/$(2)/table.md $(RESULTS)/$(1).md
+	cp outputs/results/$(2)/comparison.png $(RESULTS)/$(1).png
+	cp outputs/results/$(2)/results.json $(RESULTS)/$(1).json
 endef
+# the standard comparisons train each learner once per seed and evaluate it on both held-out suites
+STANDARD = --preset standard --seeds 0 1 2 --methods ppo-smdp-mpc mpc greedy planner
 
 results: results-bench
-	$(call compare,compare_standard_2d,--stage 2d --preset standard --seeds 0 1 2 --methods ppo ppo-smdp ppo-smdp-mpc mpc greedy --suite suites/heldout_2d.json)
-	$(call compare,compare_quick_2d,--stage 2d --preset quick --seeds 0 1 2 --methods ppo-smdp-mpc mpc greedy)
-	$(call compare,compare_heldout_2d,--stage 2d --preset quick --timesteps 20000 --seeds 0 1 2 --suite suites/heldout_2d.json)
-	$(call compare,compare_standard_3d,--stage 3d --preset standard --seeds 0 1 2 --suite suites/heldout_3d.json)
+	$(call compare,compare_standard_2d,standard_2d,--stage 2d $(STANDARD) --suite suites/heldout_2d.json)
+	$(call compare,compare_standard_wide_2d,standard_2d,--stage 2d $(STANDARD) --suite suites/heldout_wide_2d.json)
+	$(call compare,compare_standard_3d,standard_3d,--stage 3d $(STANDARD) --suite suites/heldout_3d.json)
+	$(call compare,compare_standard_wide_3d,standard_3d,--stage 3d $(STANDARD) --suite suites/heldout_wide_3d.json)
+	$(call compare,compare_quick_2d,quick_2d,--stage 2d --preset quick --seeds 0 1 2 --methods ppo ppo-smdp ppo-smdp-mpc mpc greedy)
 	$(BIN)/python -m arl.shared.experiments.shipped --record
 	$(BIN)/python -m arl.shared.experiments.readme --write
 
