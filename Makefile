@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 # test processes (pytest-xdist); in `make test` a test file runs in one process, so its module fixtures
-# are built once; the slow tests share none, so they spread test by test
+# are built once; the slow tests spread test by test, but the site tests share one build (one xdist group)
 JOBS ?= 2
 PYTEST := $(BIN)/python -m pytest -n $(JOBS)
 
@@ -34,7 +34,7 @@ test: $(STAMP)
 # the slow tests: short training runs over several seeds, every tutorial in --quick mode as a script and as a
 # notebook, and the documentation site built and loaded in headless Chromium (it needs the docs extra)
 test-slow: $(DOCS_STAMP)
-	$(PYTEST) --dist load -m slow
+	$(PYTEST) --dist loadgroup -m slow
 
 # The documentation site in build/site (open build/site/index.html): the README, every tutorial run as a
 # notebook in quick mode with its outputs and pictures, the paper-to-code map, the glossary, the pitfalls,

@@ -43,7 +43,8 @@ frame.src = "site/" + page;
 document.body.appendChild(frame);
 </script></body></html>"""
 
-pytestmark = [pytest.mark.slow, pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")]
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("site"),   # one process builds build/site
+              pytest.mark.skipif(CHROMIUM is None, reason="needs Debian's chromium (.ci/run installs it)")]
 
 
 @pytest.fixture(scope="module")
