@@ -65,7 +65,9 @@ def test_a_changed_results_file_is_caught(tmp_path):
     path = tmp_path / source
     text = path.read_text()
     row = next(line for line in text.splitlines() if line.startswith("| PPO+SMDP+MPC |"))
-    path.write_text(text.replace(row, row.replace("| PPO+SMDP+MPC | 3 | ", "| PPO+SMDP+MPC | 3 | 1", 1)))
+    cells = row.split(" | ")
+    cells[2] = "1" + cells[2]   # the success rate, after the method and its runs
+    path.write_text(text.replace(row, " | ".join(cells)))
     problems = check_text(readme, tmp_path)
     assert problems and all(source in p for p in problems)
 
