@@ -219,32 +219,35 @@ for strict in (True, False):
             break
     if found is not None:
         break
-if found is None:
+learned_win = found is not None
+if not learned_win:
     print("On these scenes no such scene exists: wherever the hybrid succeeds, it either decides like one of the "
           "fixed scripts or a script does as well. Its gains here are the scripts'.")
+    found = 0
+    print(f"The trained hybrid's own episode on the first scene, {scenes[0].name}, to look at all the same:")
 else:
-    scene = scenes[found]
-    print(f"{scene.name}: {how}.")
-    print(f"  the hybrid decided: {' -> '.join(compressed(hybrid_decisions[found]))}")
-    for name in SEQUENCES:
-        r = rows[name][found]
-        print(f"  script {name:<4} ({' -> '.join(script_decisions(name))}): "
-              f"{'success' if r['success'] else ('collision' if r['collided'] else 'timeout')} after {r['steps']} steps")
-    episode, trajectory = run_episode(env, hybrid, scene, record=True)
-    options = [o for o in trajectory["option"] if o is not None]
-    by_option = {name: options.count(name) for name in OPTION_NAMES if options.count(name)}
-    decided = [o for o, new in zip(trajectory["option"], trajectory["decision"]) if new]
-    print(f"  the replayed episode: {outcome_of(episode)} after {episode['steps']} steps, {episode['decisions']} "
-          f"decisions; steps by option {by_option}; layers {episode.get('layers', {})}")
-    show(plot_trajectory(trajectory, out / f"05_hybrid_{scene.name}.png",
-                         title=f"trained hybrid on {scene.name}: {outcome_of(episode)} after {episode['steps']} steps"),
-         "picture")
-    show(save_replay(trajectory, out / f"05_hybrid_{scene.name}.gif",
-                     title=f"trained hybrid on {scene.name}: {outcome_of(episode)}"),
-         "replay (its caption names the running option at every step)")
-    _, alone_trajectory = run_episode(env, make_controller("mpc", 2), scene, record=True)
-    show(save_replay(alone_trajectory, out / f"05_mpc_alone_{scene.name}.gif",
-                     title=f"MPC alone on {scene.name}: {alone_trajectory['outcome']}"), "replay of the MPC alone")
+    print(f"{scenes[found].name}: {how}.")
+scene = scenes[found]
+print(f"  the hybrid decided: {' -> '.join(compressed(hybrid_decisions[found]))}")
+for name in SEQUENCES:
+    r = rows[name][found]
+    print(f"  script {name:<4} ({' -> '.join(script_decisions(name))}): "
+          f"{'success' if r['success'] else ('collision' if r['collided'] else 'timeout')} after {r['steps']} steps")
+episode, trajectory = run_episode(env, hybrid, scene, record=True)
+options = [o for o in trajectory["option"] if o is not None]
+by_option = {name: options.count(name) for name in OPTION_NAMES if options.count(name)}
+decided = [o for o, new in zip(trajectory["option"], trajectory["decision"]) if new]
+print(f"  the replayed episode: {outcome_of(episode)} after {episode['steps']} steps, {episode['decisions']} "
+      f"decisions; steps by option {by_option}; layers {episode.get('layers', {})}")
+show(plot_trajectory(trajectory, out / f"05_hybrid_{scene.name}.png",
+                     title=f"trained hybrid on {scene.name}: {outcome_of(episode)} after {episode['steps']} steps"),
+     "picture")
+show(save_replay(trajectory, out / f"05_hybrid_{scene.name}.gif",
+                 title=f"trained hybrid on {scene.name}: {outcome_of(episode)}"),
+     "replay (its caption names the running option at every step)")
+_, alone_trajectory = run_episode(env, make_controller("mpc", 2), scene, record=True)
+show(save_replay(alone_trajectory, out / f"05_mpc_alone_{scene.name}.gif",
+                 title=f"MPC alone on {scene.name}: {alone_trajectory['outcome']}"), "replay of the MPC alone")
 env.close()
 options_env.close()
 
@@ -293,18 +296,18 @@ wall_mpc = sum(rows["mpc"][i]["success"] for i in walls)
 see.check(f"on the {len(walls)} wall(s) some fixed configuration script succeeds {wall_scripts} time(s), the MPC "
           f"alone {wall_mpc}", wall_scripts > wall_mpc,
           "Move to Configuration, hand-written, gets round what the reactive MPC cannot: that gain is not learned")
-if found is None:
+if not learned_win:
     see.number("no scene here where the learned choice differs from every script and wins",
                "the hybrid's successes on these scenes are decisions a fixed script also makes")
 else:
     see.check(f"{scenes[found].name}: the learned decisions ({' -> '.join(compressed(hybrid_decisions[found]))}) are "
               f"none of the fixed scripts', and the hybrid wins ({how})", True,
               "what a high level that decides per state can do and a script cannot")
-    per_decision = {name: decided.count(name) for name in dict.fromkeys(decided)}
-    see.check(f"the replay's counts come from the executor's own record: {episode['decisions']} decisions "
-              f"({', '.join(f'{k} {name}' for name, k in per_decision.items())}), {episode['steps']} steps "
-              f"({', '.join(f'{k} {name}' for name, k in by_option.items())})",
-              len(decided) == episode["decisions"] and sum(by_option.values()) == episode["steps"])
+per_decision = {name: decided.count(name) for name in dict.fromkeys(decided)}
+see.check(f"the replay's counts come from the executor's own record: {episode['decisions']} decisions "
+          f"({', '.join(f'{k} {name}' for name, k in per_decision.items())}), {episode['steps']} steps "
+          f"({', '.join(f'{k} {name}' for name, k in by_option.items())})",
+          len(decided) == episode["decisions"] and sum(by_option.values()) == episode["steps"])
 see.number(f"3D: MPC alone {sum(rows_3d['mpc'])}/{n_3d}, best script ({best_3d}) {sum(rows_3d[best_3d])}/{n_3d}, "
            f"trained hybrid {sum(rows_3d['hybrid'])}/{n_3d}, planner {sum(rows_3d['planner'])}/{n_3d}")
 see.noise(f"{n} 2D scenes: one scene = {100 / n:.3g} %; one checkpoint (seed {config.seed}); the best script was "
