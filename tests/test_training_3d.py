@@ -43,12 +43,15 @@ LEARNING_SEEDS_3D = (0, 1, 2, 3)
 @pytest.mark.slow
 def test_short_3d_training_run_beats_random(tmp_path):
     """Flat PPO on open 3D reaching (level 0, no curriculum), 50k steps, with the 2D preset's learning rate 1e-3,
-    which learns this level fastest. It learns on most seeds, not all, so the seeds are tried in turn until
+    which learns this level fastest, on the paper's state (``extended_obs=False``, 21 values): with the
+    60-value default observation (relative vectors, obstacle velocities and radii, joints, clock) 50k steps
+    are too few for flat PPO here. It learns on most seeds, not all, so the seeds are tried in turn until
     one beats random by far: a core that cannot learn in 3D fails on all four, a working one stops after
     the first in most runs, and another machine's rounding moving one seed cannot fail it."""
     base = make_preset("quick", "ppo", "3d")
     cfg = replace(base, total_timesteps=50_000, eval_every=0, eval_episodes=20, checkpoint_every=0,
-                  curriculum=CurriculumConfig(enabled=False, levels=(0,)), ppo=replace(base.ppo, learning_rate=1e-3))
+                  curriculum=CurriculumConfig(enabled=False, levels=(0,)), ppo=replace(base.ppo, learning_rate=1e-3),
+                  env=replace(base.env, extended_obs=False))
     suite, env_config = validation_suite(cfg), cfg.env
     assert {s.stage for s in suite} == {"3d"}
     random_ = evaluate(make_controller("random", 3), suite, env_config, "3d")["summary"]["success_rate"]
