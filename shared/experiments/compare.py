@@ -105,7 +105,13 @@ from typing import Any
 from arl.shared.config import apply_overrides, config_from_dict, config_to_dict, require
 from arl.shared.errors import ToolkitError
 from arl.shared.experiments import report
-from arl.shared.experiments.scheduler import BACKENDS, Job, RaySession, emit, run_jobs
+from arl.shared.experiments.scheduler import (
+    Job,
+    RaySession,
+    check_job_settings,
+    emit,
+    run_jobs,
+)
 from arl.shared.runs.provenance import (
     code_fingerprint,
     machine_fingerprint,
@@ -185,12 +191,8 @@ class CompareConfig:
         require(len(set(self.seeds)) == len(self.seeds), "--seeds",
                 f"has duplicates: {' '.join(map(str, self.seeds))}")
         require(self.timesteps is None or self.timesteps >= 1, "--timesteps", f"must be >= 1, got {self.timesteps}")
-        require(self.workers >= 1, "--workers", f"must be >= 1, got {self.workers}")
+        check_job_settings(self)
         require(self.per_level >= 1, "--per-level", f"must be >= 1, got {self.per_level}")
-        require(self.backend in BACKENDS, "--backend", f"must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        require(self.address is None or self.backend == "ray", "--address", "needs --backend ray")
-        require(self.bootstrap_reps >= 100, "bootstrap_reps", f"must be >= 100, got {self.bootstrap_reps}")
-        require(0.0 < self.confidence < 1.0, "confidence", f"must be in (0, 1), got {self.confidence}")
         unknown = [m for m in self.methods if m not in METHODS]
         require(not unknown, "--methods", f"has unknown {' '.join(unknown)}; known: {', '.join(METHODS)}")
         require(len(set(self.methods)) == len(self.methods), "--methods", "has duplicates")

@@ -58,7 +58,13 @@ from typing import Any
 from arl.shared.config import apply_overrides, config_from_dict, config_to_dict, require
 from arl.shared.errors import ToolkitError
 from arl.shared.experiments import report
-from arl.shared.experiments.scheduler import BACKENDS, Job, RaySession, emit, run_jobs
+from arl.shared.experiments.scheduler import (
+    Job,
+    RaySession,
+    check_job_settings,
+    emit,
+    run_jobs,
+)
 from arl.shared.world.perturbation import LEVEL_NAMES, PERTURBATION_LEVELS
 
 #: the controllers that need ``--checkpoint``
@@ -117,11 +123,7 @@ class RobustnessConfig:
         bad = [level for level in self.levels if level not in PERTURBATION_LEVELS]
         require(not bad, "--levels", f"has unknown level(s) {' '.join(bad)}; known: {' '.join(LEVEL_NAMES)}")
         require(len(set(self.levels)) == len(self.levels), "--levels", "has duplicates")
-        require(self.workers >= 1, "--workers", f"must be >= 1, got {self.workers}")
-        require(self.backend in BACKENDS, "--backend", f"must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
-        require(self.address is None or self.backend == "ray", "--address", "needs --backend ray")
-        require(self.bootstrap_reps >= 100, "bootstrap_reps", f"must be >= 100, got {self.bootstrap_reps}")
-        require(0.0 < self.confidence < 1.0, "confidence", f"must be in (0, 1), got {self.confidence}")
+        check_job_settings(self)
 
 
 # -- what is evaluated ---------------------------------------------------------------------------

@@ -42,11 +42,22 @@ from concurrent.futures import (
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from arl.shared.config import require
 from arl.shared.errors import ToolkitError
 
 BACKENDS = ("local", "ray")
 #: the thread settings every job runs with, on every backend (identical inputs give identical numbers)
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
+
+
+def check_job_settings(config) -> None:
+    """The scheduling and interval settings every experiment config has (``workers``, ``backend``,
+    ``address``, ``bootstrap_reps``, ``confidence``), each refused in one line naming its flag."""
+    require(config.workers >= 1, "--workers", f"must be >= 1, got {config.workers}")
+    require(config.backend in BACKENDS, "--backend", f"must be one of {', '.join(BACKENDS)}, got {config.backend!r}")
+    require(config.address is None or config.backend == "ray", "--address", "needs --backend ray")
+    require(config.bootstrap_reps >= 100, "bootstrap_reps", f"must be >= 100, got {config.bootstrap_reps}")
+    require(0.0 < config.confidence < 1.0, "confidence", f"must be in (0, 1), got {config.confidence}")
 
 
 @dataclass
