@@ -8,6 +8,9 @@ STAMP := $(VENV)/.installed
 # are built once; the slow tests spread test by test, but the site tests share one build (one xdist group)
 JOBS ?= 2
 PYTEST := $(BIN)/python -m pytest -n $(JOBS)
+# the docs extra, installed once on top of the test install (make docs, make test-slow); defined before the
+# rules that name it, since make expands a prerequisite when it reads the rule
+DOCS_STAMP := $(VENV)/.docs-installed
 
 .PHONY: demo test test-slow lint install bench results results-bench clean docs
 
@@ -40,7 +43,6 @@ test-slow: $(DOCS_STAMP)
 # notebook in quick mode with its outputs and pictures, the paper-to-code map, the glossary, the pitfalls,
 # the problem set, the results and an API reference from the docstrings; mkdocs --strict, so a broken link
 # fails the build. Executed notebooks are reused while newer than their tutorial (build/notebooks).
-DOCS_STAMP := $(VENV)/.docs-installed
 $(DOCS_STAMP): $(STAMP) pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -c constraints.txt -e ".[docs]"
 	touch $(DOCS_STAMP)
