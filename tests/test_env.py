@@ -1,6 +1,7 @@
 import gymnasium as gym
 import numpy as np
 import pytest
+from arl.shared.errors import ToolkitError
 from arl.shared.task.env import ArmReachEnv, EnvConfig
 from arl.shared.task.observation import observation_labels, observation_size, unpack_observation
 from arl.shared.task.reward import PAPER
@@ -122,3 +123,22 @@ def test_the_observation_holds_the_joint_configuration_and_the_time_left(stage):
         assert obs[s["time_left"]][0] == pytest.approx(1.0 - k / 40)
     assert env.observation_space.contains(obs)
     env.close()
+
+
+@pytest.mark.parametrize("limit", [40, 100, 500])
+def test_the_time_left_in_steps_means_the_same_seconds_whatever_the_episode_limit(limit):
+    from arl.shared.task.observation import observation_slices
+
+    env = ArmReachEnv("2d", EnvConfig(max_steps=limit, time_left_steps=400))
+    obs, _ = env.reset(seed=5)
+    slot = observation_slices(env.dim, True, env.world.n_joints)["time_left"]
+    assert obs[slot][0] == pytest.approx(min(limit / 400, 1.0))
+    obs, *_ = env.step(env.action_space.sample())
+    assert obs[slot][0] == pytest.approx(min((limit - 1) / 400, 1.0))
+    assert env.observation_space.contains(obs)
+    env.close()
+
+
+def test_a_time_left_scale_below_one_step_is_refused():
+    with pytest.raises(ToolkitError, match="time_left_steps"):
+        EnvConfig(time_left_steps=0)

@@ -46,6 +46,10 @@ class EnvConfig(Section):
     extended_obs: bool = True
     """Append relative vectors, obstacle velocities and radii to the observation (False: the paper's
     state and the mask only, in which a moving obstacle's velocity and every radius are unobservable)."""
+    time_left_steps: int | None = None
+    """The extended observation's last slot: None, the fraction of the episode's steps left (1 at every
+    reset, whatever the limit); N, the steps left over N, capped at 1, so that one value means the same
+    seconds in every scene (a 100-step scene starts at 0.25 with N = 400, a 400-step one at 1)."""
     difficulty: int = 9
     """Level of the generated scenarios when no suite is given (see ``arl.shared.task.suites.LEVELS``;
     9, ``wide-starter``: any start pose, any reachable goal, and open scenes, a static blocker, or one or
@@ -69,6 +73,8 @@ class EnvConfig(Section):
             require(math.isfinite(value) and 0 < value <= top, name, f"must be a number > 0 and <= {top}, got {value}")
         require(self.max_steps is None or self.max_steps >= 1, "max_steps",
                 f"must be null (each scenario's own) or >= 1 control step, got {self.max_steps}")
+        require(self.time_left_steps is None or self.time_left_steps >= 1, "time_left_steps",
+                f"must be null (the fraction of the episode left) or >= 1 control step, got {self.time_left_steps}")
         require(0 <= self.difficulty < len(LEVELS), "difficulty",
                 f"must be a level 0..{len(LEVELS) - 1}, got {self.difficulty}")
 
@@ -93,7 +99,7 @@ class ArmReachEnv(gym.Env):
     | 13d+3 .. 13d+5     | obstacle 1..3 radius (0 if absent)     | 0    | 5   | m    |
     | 13d+6 .. 13d+n+5   | sin of joint 1..n                      | -1   | 1   |      |
     | 13d+n+6 .. 13d+2n+5| cos of joint 1..n                      | -1   | 1   |      |
-    | 13d+2n+6           | fraction of the episode's steps left   | 0    | 1   |      |
+    | 13d+2n+6           | time left (``time_left_steps``)        | 0    | 1   |      |
 
     The first ``6d`` values are the paper's state (section III-A). With
     ``extended_obs=False`` the observation stops after the mask (``6d + 3``
@@ -373,4 +379,10 @@ class ArmReachEnv(gym.Env):
         world = self.world
         return build_observation(world.ee_position if ee is None else ee, world.ee_velocity, self.goal,
                                  world.obstacles, self.config.extended_obs, world.joint_positions,
-                                 max(self.max_steps - self.steps, 0) / self.max_steps)
+                                 self._time_left())
+
+    def _time_left(self) -> float:
+        """The observation's time left (``EnvConfig.time_left_steps``): a fraction of the episode or of N steps."""
+        left = max(self.max_steps - self.steps, 0)
+        scale = self.config.time_left_steps
+        return left / self.max_steps if scale is None else min(left / scale, 1.0)

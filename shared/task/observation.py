@@ -28,7 +28,8 @@ macro-actions depends on:
 ``radii``                  K           obstacle radii (m)
 ``joints_sin``             n           sin of every joint angle (n joints)
 ``joints_cos``             n           cos of every joint angle
-``time_left``              1           fraction of the episode's steps left (1 at reset)
+``time_left``              1           fraction of the episode's steps left (1 at reset), or
+                                       steps left over ``EnvConfig.time_left_steps``
 =========================  ==========  ======================================
 
 Which way round a wall works depends on the arm's configuration, which the
