@@ -271,8 +271,6 @@ def test_free_replan_settings_are_checked_and_training_alone_uses_the_hybrids_se
 
     with pytest.raises(ToolkitError, match="free_replan_every"):
         ArmMPCConfig(free_replan_every=0)
-    with pytest.raises(ToolkitError, match="free_plan_tolerance"):
-        ArmMPCConfig(free_plan_tolerance=0.0)
     with pytest.raises(ToolkitError, match="train_free_replan_every"):
         HybridConfig(train_free_replan_every=0)
     config = make_preset("quick", "ppo-smdp-mpc", "3d")

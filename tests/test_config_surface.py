@@ -124,3 +124,25 @@ def test_every_config_field_is_set_by_a_preset_a_tutorial_or_a_test_or_listed_as
                                             + ", ".join(sorted(unset - set(EXPLORED_ONLY))))
     assert not set(EXPLORED_ONLY) - unset, ("listed as explored only but set now (drop them from the list): "
                                             + ", ".join(sorted(set(EXPLORED_ONLY) - unset)))
+
+
+def _sections(config, seen: dict) -> dict:
+    """Every config dataclass reachable from ``config`` (its own class and its sections'), by name."""
+    seen[type(config).__name__] = type(config)
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if is_dataclass(value):
+            _sections(value, seen)
+    return seen
+
+
+def test_no_config_class_has_more_than_twenty_fields():
+    from arl.shared.control.config import ArmMPCConfig
+
+    classes = _sections(TrainConfig(), {})
+    for config in (*STANDALONE, ArmMPCConfig):
+        _sections(config(), classes)
+    sizes = {name: len(fields(cls)) for name, cls in classes.items()}
+    assert len(sizes) >= 8 and "ArmMPCConfig" in sizes and "EnvConfig" in sizes, sorted(sizes)
+    too_big = {name: n for name, n in sizes.items() if n > 20}
+    assert not too_big, f"config classes over 20 fields: {too_big}"

@@ -77,7 +77,7 @@ to be followed: the next k - 1 steps (at most H - 1) execute qdot_1, qdot_2,
 ... without solving, each scaled into the EE speed limit at the current J (the
 QP bounds it on the executed step only), for as long as the target is the
 same, the measured clearance stays beyond ``influence_distance`` and every
-joint is within ``free_plan_tolerance`` of where the plan put it; any
+joint is within ``FREE_PLAN_TOLERANCE`` of where the plan put it; any
 failure, a reseed or a fallback solves again. Near an obstacle it solves every
 step.
 
@@ -129,6 +129,9 @@ from arl.shared.world.contract import LinkDistances, ObstacleState
 
 #: an obstacle constraint counts as active when within this many metres of tight
 ACTIVE_TOLERANCE = 1.0e-3
+#: a free-space plan is followed unsolved only while every joint is within this many radians of where the
+#: plan put it (``ArmMPCConfig.free_replan_every`` > 1)
+FREE_PLAN_TOLERANCE = 0.02
 #: a joint without a limit gets this much room (rad): finite, so OSQP's data stays finite
 _UNLIMITED = 1.0e3
 #: a small quadratic on the weighted slack beside its L1 penalty: the penalty stays exact (the
@@ -431,7 +434,7 @@ class ArmMPC:
         since the solve than ``free_replan_every`` (and the horizon), the same
         target, the measured clearance beyond ``follow_clearance``, the obstacles
         moving as predicted (the velocities the plan assumed) and every joint
-        within ``free_plan_tolerance`` of where the plan put it.
+        within ``FREE_PLAN_TOLERANCE`` of where the plan put it.
         """
         plan = self._free_plan
         if plan is None:
@@ -442,7 +445,7 @@ class ArmMPC:
                 or not clearance > self._follow_clearance or target is None
                 or not np.array_equal(target, plan["target"])
                 or obstacles is None or not np.array_equal(obstacles.velocities, plan["velocities"])
-                or not np.all(np.abs(joints - plan["joints"][age]) <= cfg.free_plan_tolerance)):
+                or not np.all(np.abs(joints - plan["joints"][age]) <= FREE_PLAN_TOLERANCE)):
             self._free_plan = None
             return None
         plan["age"] = age

@@ -121,16 +121,13 @@ class ArmMPCConfig(MPCConfig):
     """in free space -- no obstacle within ``influence_distance`` of any link along the plan, nor at the
     current step -- solve only every this many control steps and execute the plan's next joint rates in
     between (an event-triggered MPC: same target, the arm on its planned joints within
-    ``free_plan_tolerance``); near an obstacle, or as soon as any condition fails, it solves every step.
+    ``arm_mpc.FREE_PLAN_TOLERANCE``); near an obstacle, or as soon as any condition fails, it solves every step.
     1 (default) solves every step everywhere."""
     follow_clearance: float | None = None
     """``free_replan_every`` > 1 only: a plan is followed without solving only while the measured
     arm-obstacle clearance exceeds this (m), the obstacles keep the velocities the plan predicted them
     with and the plan needed no slack; None: ``influence_distance``, and no obstacle within it anywhere
     along the plan (free space only)"""
-    free_plan_tolerance: float = 0.02
-    """``free_replan_every`` > 1 only: largest deviation (rad) of a joint from the plan for the plan to be
-    followed without solving"""
 
     def __post_init__(self):
         super().__post_init__()
@@ -138,9 +135,8 @@ class ArmMPCConfig(MPCConfig):
         for name in ("link_pairs", "relinearise_every", "free_replan_every"):
             value = getattr(self, name)
             require(value >= 1, name, f"must be at least 1, got {value}")
-        for name in ("joint_target_step", "free_plan_tolerance"):
-            value = getattr(self, name)
-            require(math.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        require(math.isfinite(self.joint_target_step) and self.joint_target_step > 0, "joint_target_step",
+                f"must be a number > 0, got {self.joint_target_step}")
         for name in ("joint_effort", "joint_smooth", "influence_distance"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
