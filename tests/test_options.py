@@ -279,3 +279,44 @@ def test_move_to_configuration_ends_when_it_stops_getting_closer_and_leaves_time
     _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
     assert info["chosen_duration"] <= cfg.configuration_time_share * 60
     env.close()
+
+
+def test_move_to_configuration_starts_only_where_it_can_arrive_in_its_time_share():
+    """Its initiation set: the end effector's path of the move at the speed limit must fit in
+    ``configuration_time_share`` of the time left; elsewhere the decision runs the default, the goal itself."""
+    from arl.shared.control.options import (
+        MOVE_TO_CONFIGURATION,
+        configuration_seconds,
+        configuration_target,
+    )
+
+    cfg = OptionsConfig(configuration_initiation=True)
+    env = OptionsWrapper(ArmReachEnv("2d"), cfg)
+    start, goal = (0.3, 1.0, 0.8), (-0.3, 0.7)
+    env.reset(options={"scenario": Scenario("open-01", "2d", goal, start_joints=start, max_steps=400)})
+    need = configuration_seconds(env.unwrapped, configuration_target(env.unwrapped, np.array([1.0, -1.0])),
+                                 cfg.configuration_rate)
+    assert 0.5 < need < cfg.configuration_time_share * 400 * 0.05
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
+    assert info["option"] == MOVE_TO_CONFIGURATION and env.executor.substituted == 0
+    # too short an episode for the same move: Move to Waypoint with parameter 0 runs for d steps instead
+    steps = int(need / (cfg.configuration_time_share * 0.05)) - 1
+    env.reset(options={"scenario": Scenario("open-01", "2d", goal, start_joints=start, max_steps=steps)})
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 5.0]))
+    assert info["option"] == MOVE_TO_WAYPOINT and env.executor.substituted == 1
+    np.testing.assert_allclose(info["waypoint"], goal)
+    assert info["chosen_duration"] == 5
+    env.close()
+
+
+def test_the_least_time_of_a_configuration_move_is_its_arc_at_the_speed_limit():
+    from arl.shared.control.options import configuration_seconds
+
+    env = ArmReachEnv("2d")
+    env.reset(options={"scenario": Scenario("open-01", "2d", (0.0, 0.6), start_joints=(0.0, 0.0, 0.0))})
+    reach = float(np.linalg.norm(env.stage.link_points(np.zeros(3))[-1] - np.asarray(env.stage.base)))
+    turn = np.array([np.pi / 2, 0.0, 0.0])           # the straight arm swung a quarter turn about its base
+    seconds = configuration_seconds(env, turn, rate=10.0, samples=64)
+    assert seconds == pytest.approx(reach * np.pi / 2 / env.config.speed_limit, rel=1e-3)
+    assert configuration_seconds(env, turn, rate=0.1) == pytest.approx(np.pi / 2 / 0.1)   # the joints' cap
+    env.close()

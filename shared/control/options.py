@@ -120,6 +120,11 @@ class OptionsConfig(Section):
     configuration_time_share: float = 0.5
     """... and runs at most this share of the episode's steps left when it starts, leaving the rest for
     the reach."""
+    configuration_initiation: bool = False
+    """Move to Configuration starts only where it can arrive within its time share: the end effector's
+    path along the straight joint-space move at the speed limit (and the joints at ``configuration_rate``)
+    must fit in ``configuration_time_share`` of the time left (the option's initiation set); elsewhere the
+    decision runs Move to Waypoint with parameter 0, the goal itself (under the hybrid: the MPC alone)."""
     default_bias: float = 1.0
     """Logit of Move to Waypoint over the other options in the untrained selector; with the parameter
     heads' zero initial weights the untrained policy's decision is Move to Waypoint with parameter 0, the
@@ -259,6 +264,16 @@ def configuration_target(env, param: np.ndarray) -> np.ndarray:
     return q
 
 
+def configuration_seconds(env, joints: np.ndarray, rate: float, samples: int = 16) -> float:
+    """The least time (s) a move of the joints to ``joints`` takes: the end effector's path along the straight
+    joint-space move at the env's speed limit, or the joints at ``rate`` (rad/s, L2), whichever is longer."""
+    start = np.asarray(env.world.joint_positions, dtype=float)
+    path = start + np.linspace(0.0, 1.0, samples + 1)[:, None] * (np.asarray(joints, dtype=float) - start)
+    ee = np.array([np.asarray(env.stage.link_points(q), dtype=float)[-1] for q in path])
+    length = float(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum())
+    return max(length / env.config.speed_limit, float(np.linalg.norm(path[-1] - start)) / rate)
+
+
 def proportional_low_level(env, option: int, waypoint, gain: float) -> np.ndarray:
     """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action.
 
@@ -302,6 +317,7 @@ class OptionExecutor:
         self.layer = "option"
         self.ended_by = ""
         self.env = None
+        self.substituted = 0           # Move to Configuration decisions outside its initiation set
         self._best_distance = np.inf   # Move to Configuration: the closest the joints came to the target ...
         self._best_at = 0              # ... and at which step
 
@@ -342,9 +358,16 @@ class OptionExecutor:
         obstacles = world.obstacles
         self.obstacle = nearest_obstacle(world.ee_position, obstacles.positions, obstacles.radii)
         self.joint_target = None
+        cfg = self.config
         if self.option == MOVE_TO_CONFIGURATION:
-            cfg = self.config
-            self.joint_target = JointTarget(configuration_target(env, self.param), cfg.configuration_rate)
+            joints = configuration_target(env, self.param)
+            budget = cfg.configuration_time_share * max(env.max_steps - env.steps, 1) * env.stage.control_period
+            if cfg.configuration_initiation and configuration_seconds(env, joints, cfg.configuration_rate) > budget:
+                # outside the option's initiation set: the default decision, the goal itself
+                self.option, self.param = MOVE_TO_WAYPOINT, np.zeros_like(self.param)
+                self.substituted += 1
+        if self.option == MOVE_TO_CONFIGURATION:
+            self.joint_target = JointTarget(joints, cfg.configuration_rate)
             # its own termination decides, not d: a change of configuration cut short leaves the arm between
             # two sides, and the high level would have to choose the same side again to finish it
             self.duration = max(1, int(cfg.configuration_time_share * max(env.max_steps - env.steps, 1)))
