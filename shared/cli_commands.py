@@ -325,12 +325,13 @@ def cmd_bench(args, rest: list[str]) -> int:
     for what in targets:
         if what not in names:
             raise ToolkitError(f"unknown benchmark {what!r}; known: {', '.join(names)}, all")
-        try:
-            module = importlib.import_module(names[what])
+        try:   # a benchmark imports its optional packages (stable-baselines3, ...) when it reaches them
+            importlib.import_module(names[what]).main(rest)
         except ModuleNotFoundError as err:
+            if (err.name or "").split(".")[0] == "arl":
+                raise
             raise ToolkitError(f"benchmark {what!r} needs the {err.name!r} package: "
                                "pip install -e '.[bench]' (or `make bench`)") from None
-        module.main(rest)
     return 0
 
 

@@ -79,3 +79,24 @@ def test_a_benchmark_count_below_one_is_a_usage_error(argv, capsys):
         bench_throughput.main(argv)
     assert exit_.value.code == 2
     assert "error: argument" in capsys.readouterr().err
+
+
+def test_a_benchmark_whose_optional_package_is_missing_ends_in_one_line(monkeypatch, capsys):
+    """``arl bench throughput`` without stable-baselines3 installed: the one-line error naming the extra."""
+    import builtins
+
+    from arl.shared import cli
+
+    real_import = builtins.__import__
+
+    def no_sb3(name, *args, **kwargs):
+        if name.split(".")[0] == "stable_baselines3":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_sb3)
+    monkeypatch.setattr(bench_throughput, "run_ours", lambda *a, **k: (1.0, 1.0, 1))
+    code = cli.main(["bench", "throughput", "--rounds", "1", "--steps", "64"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1
+    assert "stable_baselines3" in err[0] and ".[bench]" in err[0]
