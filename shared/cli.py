@@ -190,6 +190,9 @@ def _add_suite_parser(sub) -> None:
                          "narrow (start near home, goal near the start: the held-out suites heldout_2d/3d)")
     su.add_argument("-n", type=int, default=5, help="scenarios (per level without --level, per kind with --kind)")
     su.add_argument("--seed", type=int, default=0)
+    su.add_argument("--max-steps", type=int, default=400,
+                    help="each scene's time limit in control steps (default 400; a wide collision course draws "
+                         "its own, 100-200, up to this)")
     su.add_argument("--out", required=True)
     su.set_defaults(func=cmd_suite)
 

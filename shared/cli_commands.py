@@ -88,7 +88,7 @@ def cmd_evaluate(args) -> int:
 
 
 def cmd_suite(args) -> int:
-    from arl.shared.task.scenario import save_suite
+    from arl.shared.task.scenario import MAX_EPISODE_STEPS, save_suite
     from arl.shared.task.suites import default_suite, generate_suite, kind_suite
 
     if args.kind and args.level is not None:
@@ -96,19 +96,21 @@ def cmd_suite(args) -> int:
     from arl.shared.task.suites import LEVELS
 
     check_count("-n", args.n, MAX_SCENARIOS)
+    check_count("--max-steps", args.max_steps, MAX_EPISODE_STEPS)
     check_seed("--seed", args.seed)
     if args.level is not None and not 0 <= args.level < len(LEVELS):
         raise ToolkitError(f"--level must be 0..{len(LEVELS) - 1} (arl.shared.task.suites.LEVELS), got {args.level}")
     check_out_file(args.out)
     if args.kind:
         kinds = "all" if "all" in args.kind else args.kind
-        suite = kind_suite(args.stage, kinds, per_kind=args.n, seed=args.seed, distribution=args.family)
+        suite = kind_suite(args.stage, kinds, per_kind=args.n, seed=args.seed, max_steps=args.max_steps,
+                           distribution=args.family)
     elif args.family != "wide":
         raise ToolkitError("--family goes with --kind (a level names its own family)")
     elif args.level is None:
-        suite = default_suite(args.stage, per_level=args.n, seed=args.seed)
+        suite = default_suite(args.stage, per_level=args.n, seed=args.seed, max_steps=args.max_steps)
     else:
-        suite = generate_suite(args.stage, args.level, args.n, seed=args.seed)
+        suite = generate_suite(args.stage, args.level, args.n, seed=args.seed, max_steps=args.max_steps)
     save_suite(suite, args.out)
     print(f"wrote {len(suite)} scenarios to {args.out}")
     return 0
