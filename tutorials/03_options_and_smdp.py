@@ -55,12 +55,14 @@ from arl.shared.control.hybrid import HybridLowLevel  # noqa: E402
 from arl.shared.control.options import (  # noqa: E402
     AVOID_OBSTACLE,
     MOVE_TO_CONFIGURATION,
+    MOVE_TO_WAYPOINT,
     OPTION_NAMES,
     STALL_PROGRESS,
     OptionExecutor,
     OptionsConfig,
     OptionsWrapper,
     avoid_obstacle_target,
+    configuration_seconds,
     configuration_target,
     move_to_waypoint_target,
 )
@@ -347,6 +349,20 @@ for _ in range(40):
 late = run_macro_action(env, executor, asked)
 print(f"started with {short.max_steps - 40} of {short.max_steps} steps left: ran {len(late['rewards'])} steps, "
       f"ended by {late['ended_by']!r} (its share, {config.configuration_time_share:g} x {short.max_steps - 40})")
+# an option is a triple (I, pi, beta) (Sutton, Precup and Singh 1999): where it may start, what it does, when
+# it ends. With its initiation set on (options.configuration_initiation), Move to Configuration starts only
+# where the end effector's path of the move at the speed limit fits in its share of the time left; the same
+# late decision then runs the default, Move to Waypoint with parameter 0 (the goal itself)
+env.reset(seed=short.seed, options={"scenario": short})
+for _ in range(40):
+    env.step(np.zeros(2))
+need = configuration_seconds(env, configuration_target(env, np.asarray(asked[1:3], dtype=float)),
+                             config.configuration_rate)
+budget = config.configuration_time_share * (short.max_steps - 40) * env.stage.control_period
+initiation_executor = OptionExecutor(replace(config, configuration_initiation=True), 2)
+refused = run_macro_action(env, initiation_executor, asked)
+print(f"with its initiation set: the move needs at least {need:.2f} s, its share of the time left is {budget:.2f} s; "
+      f"the decision ran {OPTION_NAMES[refused['option']]} for {len(refused['rewards'])} steps instead")
 env.close()
 wrapped.close()
 
@@ -448,6 +464,9 @@ see.check(f"started with {short.max_steps - 40} steps left it ran {len(late['rew
           f"({config.configuration_time_share:g} of them)",
           late["ended_by"] == "duration" and len(late["rewards"]) == int(config.configuration_time_share * (short.max_steps - 40)),
           "leaving the rest of the episode for the reach")
+see.check(f"with the initiation set the same late decision ran {OPTION_NAMES[refused['option']]}: the move needs "
+          f"{need:.2f} s, more than its {budget:.2f} s", need > budget and refused["option"] == MOVE_TO_WAYPOINT,
+          "a move it cannot finish is never started; the arm heads for the goal instead")
 targets = np.array([v["target"] for v in sides.values()])
 see.check(f"the four sides give {len({tuple(np.round(t, 2)) for t in targets})} different joint targets, each "
           f"putting the end effector on the goal (largest miss "
