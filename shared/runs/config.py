@@ -134,15 +134,13 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
         },
     },
     # every scene kind of the wide family (any start within the joint limits, any reachable goal), from its
-    # open level to every kind mixed. 2D: 2M steps, the high level on the options' P-control, Move to
-    # Configuration within its initiation set; 3D: 300k steps, the MPC in the training loop (each chosen on
-    # suites/tune_wide_*.json and tune_*.json)
+    # open level to every kind mixed. 2D: 2M steps, the high level on the options' P-control; 3D: 300k steps,
+    # the MPC in the training loop (each chosen on suites/tune_wide_*.json and tune_*.json)
     "standard": {
         "2d": {
             "all": {"total_timesteps": 2_000_000, "num_envs": 2, "n_steps": 1024, "eval_every": 250_000,
                     "eval_episodes": 20, "checkpoint_every": 250_000,
                     "env": {"reward": "toolkit", "difficulty": 10},
-                    "options": {"configuration_initiation": True},
                     "ppo": {"batch_size": 256, "learning_rate": 3e-4, "normalize_reward": True, "ent_coef": 0.0,
                             "log_std_init": -0.5},
                     "curriculum": {"levels": [8, 10], "promote_at": 0.8, "window": 40, "min_episodes": 40}},
