@@ -27,8 +27,13 @@ deterministic policy on 40 episodes after 60k and 240k steps, per seed:
 * former defaults (commit d8132d0: plain 15-value observation, ``toolkit``
   reward, difficulty 2 = two or three moving obstacles, 400 steps), seeds 0, 1,
   2: 10, 0, 2.5 % / 40, 65, 32.5 %, then 5, 0, 0 % / 37.5, 55, 72.5 %;
-* current defaults (extended observation, ``shaped`` reward, ``starter`` mix,
-  the scenarios' 400 steps), seeds 0, 1, 2: 55, 35, 27.5 % / 17.5, 20, 12.5 %,
+* the defaults now (the 39-value observation with the joints and the time
+  left, ``shaped`` reward, level 9 ``wide-starter``: any start pose, any
+  reachable goal; 400 steps), seed 0 (``arl bench sb3 --seeds 0 --json
+  docs/results/bench_sb3_defaults_2d.json``): 10 % / 60 %, then 22.5 % /
+  57.5 %: most episodes end in a collision;
+* the earlier defaults (extended observation, ``shaped`` reward, ``starter``
+  mix of the narrow family, 400 steps), seeds 0, 1, 2: 55, 35, 27.5 % / 17.5, 20, 12.5 %,
   then 82.5, 35, 30 % / 17.5, 17.5, 15 %;
 * one default changed back at a time, seed 0 (``--set`` / ``--reward`` /
   ``--max-episode-steps``): plain observation 17.5 % / 15 %, then 32.5 % / 15 %
