@@ -89,7 +89,7 @@ def test_tables_are_read_by_header_and_a_bad_block_is_one_clear_error(capsys):
     assert tables == [[["method", "a (%)"], ["X", "1.0"]], [["k", "v"], ["y", "2"]]]
     for spec, says in (("nope docs/results/compare_quick_2d.md", "unknown view"),
                        ("table docs/results/compare_quick_2d.md | no such column", "no column 'no such column'"),
-                       ("table docs/results/compare_quick_2d.md | success rate (%) | rows: PPO", "no method PPO"),
+                       ("table docs/results/compare_quick_2d.md | success rate (%) | rows: SAC", "no method SAC"),
                        ("table docs/results/missing.md | success rate (%)", "cannot read the results file"),
                        ("speed docs/results/compare_quick_2d.md", "not JSON")):
         with pytest.raises(ToolkitError, match=re.escape(says)):
