@@ -74,7 +74,15 @@ from arl.shared.viz.replay import save_replay  # noqa: E402
 from by_hand import discounted_return  # noqa: E402
 from expected_output import PPO_HEALTHY, WhatYouShouldSee, verdict_line  # noqa: E402
 from matplotlib.patches import FancyBboxPatch  # noqa: E402
-from tutorial_setup import arguments, describe_curve, parser, read_curve, shipped_curve, show  # noqa: E402
+from tutorial_setup import (  # noqa: E402
+    arguments,
+    describe_curve,
+    drop_unloadable_run,
+    parser,
+    read_curve,
+    shipped_curve,
+    show,
+)
 
 SHIPPED = Path(shipped_curve("2d")).with_name("standard_2d_ppo-smdp-mpc_s0.pt")
 
@@ -318,6 +326,7 @@ def short_run(out: Path, quick: bool) -> Path:
     config = make_preset("quick", "ppo", "2d")
     config = replace(config, total_timesteps=steps, n_steps=512, eval_every=10 ** 9, eval_episodes=10,
                      checkpoint_every=10 ** 9)
+    drop_unloadable_run(run)
     latest = run / "checkpoints" / "latest.pt"
     if latest.exists() and read_checkpoint(latest)["timesteps"] >= steps:
         print(f"  reusing {run} ({read_checkpoint(latest)['timesteps']:,} steps; delete it to retrain)")

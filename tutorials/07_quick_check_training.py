@@ -56,6 +56,7 @@ from expected_output import WhatYouShouldSee, compare_counts, sample, verdict_li
 from tutorial_setup import (
     arguments,
     describe_curve,
+    drop_unloadable_run,
     parser,
     plot_curve,
     read_curve,
@@ -66,6 +67,7 @@ from tutorial_setup import (
 
 def prepare_run(run: Path, config) -> tuple[bool, str]:
     """``(resume, what)``: reuse a finished run, resume an unfinished one, or start afresh."""
+    drop_unloadable_run(run)
     latest = run / "checkpoints" / "latest.pt"
     if not latest.exists():
         if run.exists():

@@ -59,6 +59,7 @@ from expected_output import WhatYouShouldSee, compare_counts, sample
 from tutorial_setup import (
     arguments,
     describe_curve,
+    drop_unloadable_run,
     parser,
     plot_curve,
     read_curve,
@@ -76,6 +77,7 @@ def source_2d_run(out: Path, quick: bool) -> tuple[Path, str]:
     config = make_preset("quick", "ppo-smdp", "2d")
     if quick:  # a few updates (64 decisions per update and copy): the promotion needs a run, not a trained one
         config = replace(config, total_timesteps=3_000, n_steps=64, eval_every=1_500, eval_episodes=4)
+    drop_unloadable_run(run)
     latest = run / "checkpoints" / "latest.pt"
     if latest.exists() and read_checkpoint(latest)["timesteps"] >= config.total_timesteps:
         return run, "the 2D run this tutorial trained before"

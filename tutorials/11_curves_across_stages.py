@@ -56,10 +56,11 @@ from arl.shared.task.suites import default_suite  # noqa: E402
 from arl.shared.viz.curves import read_progress, smooth  # noqa: E402
 from arl.shared.viz.replay import save_replay  # noqa: E402
 from expected_output import WhatYouShouldSee, compare_counts, sample  # noqa: E402
-from tutorial_setup import arguments, parser, show  # noqa: E402
+from tutorial_setup import arguments, drop_unloadable_run, parser, show  # noqa: E402
 
 
 def finished(run: Path, steps: int) -> bool:
+    drop_unloadable_run(run)
     latest = run / "checkpoints" / "latest.pt"
     return latest.exists() and read_checkpoint(latest)["timesteps"] >= steps
 

@@ -67,7 +67,7 @@ from arl.shared.viz.curves import read_progress  # noqa: E402
 from arl.shared.viz.replay import save_replay  # noqa: E402
 from arl.shared.world.perturbation import LEVEL_NAMES, PERTURBATION_FIELDS, PERTURBATION_LEVELS  # noqa: E402
 from expected_output import WhatYouShouldSee, compare_counts, sample  # noqa: E402
-from tutorial_setup import arguments, parser, show  # noqa: E402
+from tutorial_setup import arguments, drop_unloadable_run, parser, show  # noqa: E402
 
 LEVEL_COLOURS = {"none": "tab:green", "mild": "tab:blue", "moderate": "tab:orange", "harsh": "tab:red"}
 
@@ -91,6 +91,7 @@ def draw_path(ax, trajectory, title):
 
 def fresh_run(run, config):
     """``(reuse, what)``: a finished run of the same budget is reused; anything else is trained again."""
+    drop_unloadable_run(run)
     latest = run / "checkpoints" / "latest.pt"
     if latest.exists() and read_checkpoint(latest)["timesteps"] >= config.total_timesteps:
         return True, f"reusing the finished run (delete {run} to train again)"

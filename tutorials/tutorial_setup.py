@@ -22,6 +22,7 @@ import argparse
 import base64
 import os
 import shlex
+import shutil
 import sys
 from pathlib import Path
 
@@ -29,6 +30,23 @@ from pathlib import Path
 ARGS_VARIABLE = "ARL_TUTORIAL_ARGS"
 #: the repository the tutorials live in (exercise commands are written relative to it)
 REPOSITORY = Path(__file__).resolve().parent.parent
+
+
+def drop_unloadable_run(run: Path) -> None:
+    """Delete the run folder ``run`` when this toolkit cannot load its checkpoint (a run saved by another
+    version of it, its config naming a field that is gone), so that a tutorial re-run trains it again
+    instead of failing on the folder it reuses."""
+    latest = Path(run) / "checkpoints" / "latest.pt"
+    if not latest.exists():
+        return
+    from arl.shared.errors import ToolkitError
+    from arl.shared.runs.agents import load_agent
+
+    try:
+        load_agent(latest)
+    except ToolkitError as err:
+        print(f"  {run} cannot be reused ({err}); training it again")
+        shutil.rmtree(run)
 
 
 def default_out() -> Path:
