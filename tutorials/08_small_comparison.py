@@ -50,6 +50,7 @@ from pathlib import Path
 import numpy as np
 from arl.shared.control.config import HybridConfig
 from arl.shared.control.options import OPTION_NAMES
+from arl.shared.errors import ToolkitError
 from arl.shared.experiments.compare import (
     LABELS,
     LEARNED,
@@ -139,7 +140,12 @@ if config.overrides:
 # %%
 t0 = time.perf_counter()
 with SpawnedWorkersSkipThisFile():  # the jobs run in worker processes (tutorial_setup says why this is needed)
-    results = run_comparison(config, target, progress=False)
+    try:
+        results = run_comparison(config, target, progress=False)
+    except ToolkitError as err:   # a folder from an earlier execution with other settings or another version
+        print(f"  {target} cannot be reused ({err}); running the comparison again")
+        shutil.rmtree(target)
+        results = run_comparison(config, target, progress=False)
 print(f"into {target}: done in {time.perf_counter() - t0:.0f} s, {results['jobs_run']} jobs run, "
       f"{results['jobs_reused']} reused")
 updates = {m: [len(read_progress(target / "runs" / f"{m}_s{r['seed']}")["timesteps"]) for r in results["methods"][m]["runs"]]
