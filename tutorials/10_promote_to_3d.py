@@ -133,6 +133,7 @@ print("  action (or option-parameter) heads: x, y rows copied, z row 0; the new 
 print("  of the 2D ones; hidden layers, critics, option selector and duration head copied unchanged.")
 steps_3d = 3_000 if args.quick else make_preset("quick", config_2d.algo, "3d").total_timesteps
 run = out / ("run_10_promoted_quick" if args.quick else "run_10_promoted")
+drop_unloadable_run(run)
 latest = run / "checkpoints" / "latest.pt"
 if not latest.exists():
     start_promoted_run(run_2d, run, timesteps=steps_3d)

@@ -88,11 +88,13 @@ def the_runs(out: Path, quick: bool) -> tuple[Path, Path, Path, str]:
             config = replace(config, total_timesteps=3_000, n_steps=64, eval_every=1_000, eval_episodes=4)
         if not finished(run_2d, config.total_timesteps):
             train(config, run_2d, resume=(run_2d / "checkpoints" / "latest.pt").exists(), progress=False)
+        drop_unloadable_run(promoted)
         if not (promoted / "checkpoints" / "latest.pt").exists():
             start_promoted_run(run_2d, promoted, timesteps=steps_3d)
         how = "runs made here (tutorial 10's are not in --out)"
     train_to(promoted, steps_3d)
     scratch = out / ("run_11_scratch_quick" if quick else "run_11_scratch")
+    drop_unloadable_run(scratch)
     if not (scratch / "checkpoints" / "latest.pt").exists():
         start_promoted_run(run_2d, scratch, timesteps=steps_3d, from_scratch=True)
     train_to(scratch, steps_3d)

@@ -36,14 +36,15 @@ def drop_unloadable_run(run: Path) -> None:
     """Delete the run folder ``run`` when this toolkit cannot load its checkpoint (a run saved by another
     version of it, its config naming a field that is gone), so that a tutorial re-run trains it again
     instead of failing on the folder it reuses."""
-    latest = Path(run) / "checkpoints" / "latest.pt"
-    if not latest.exists():
+    saved = sorted((Path(run) / "checkpoints").glob("*.pt"))
+    if not saved:
         return
     from arl.shared.errors import ToolkitError
     from arl.shared.runs.agents import load_agent
 
     try:
-        load_agent(latest)
+        for checkpoint in saved:
+            load_agent(checkpoint)
     except ToolkitError as err:
         print(f"  {run} cannot be reused ({err}); training it again")
         shutil.rmtree(run)
