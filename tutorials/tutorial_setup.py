@@ -36,15 +36,14 @@ def drop_unloadable_run(run: Path) -> None:
     """Delete the run folder ``run`` when this toolkit cannot load its checkpoint (a run saved by another
     version of it, its config naming a field that is gone), so that a tutorial re-run trains it again
     instead of failing on the folder it reuses."""
-    saved = sorted((Path(run) / "checkpoints").glob("*.pt"))
+    saved = sorted((Path(run) / "checkpoints").glob("*.pt"))   # every one holds the run's config
     if not saved:
         return
     from arl.shared.errors import ToolkitError
     from arl.shared.runs.agents import load_agent
 
     try:
-        for checkpoint in saved:
-            load_agent(checkpoint)
+        load_agent(saved[-1])
     except ToolkitError as err:
         print(f"  {run} cannot be reused ({err}); training it again")
         shutil.rmtree(run)

@@ -359,9 +359,10 @@ class OptionExecutor:
         self.obstacle = nearest_obstacle(world.ee_position, obstacles.positions, obstacles.radii)
         self.joint_target = None
         cfg = self.config
+        steps_left = max(env.max_steps - env.steps, 1)
         if self.option == MOVE_TO_CONFIGURATION:
             joints = configuration_target(env, self.param)
-            budget = cfg.configuration_time_share * max(env.max_steps - env.steps, 1) * env.stage.control_period
+            budget = cfg.configuration_time_share * steps_left * env.stage.control_period
             if cfg.configuration_initiation and configuration_seconds(env, joints, cfg.configuration_rate) > budget:
                 # outside the option's initiation set: the default decision, the goal itself
                 self.option, self.param = MOVE_TO_WAYPOINT, np.zeros_like(self.param)
@@ -370,7 +371,7 @@ class OptionExecutor:
             self.joint_target = JointTarget(joints, cfg.configuration_rate)
             # its own termination decides, not d: a change of configuration cut short leaves the arm between
             # two sides, and the high level would have to choose the same side again to finish it
-            self.duration = max(1, int(cfg.configuration_time_share * max(env.max_steps - env.steps, 1)))
+            self.duration = max(1, int(cfg.configuration_time_share * steps_left))
             self.waypoint = np.asarray(env.goal, dtype=float).copy()   # where the configuration puts the EE
             self._best_distance, self._best_at = self._configuration_distance(), 0
         else:
