@@ -229,6 +229,9 @@ def _add_robustness_parser(sub) -> None:
                     help=f"perturbation levels ({', '.join(LEVEL_NAMES)})")
     ro.add_argument("--suite", help="JSON suite file (default: the stage's held-out suite)")
     ro.add_argument("--seed", type=int, default=0, help="controller seed of random and planner")
+    ro.add_argument("--draws", type=int, default=1,
+                    help="evaluations of every perturbed level, each with independent noise and obstacle motion "
+                         "(perturb.draw 0..N-1; default 1)")
     ro.add_argument("--set", nargs="+", action="extend", metavar="KEY=VALUE",
                     help="set an EnvConfig field at every level, e.g. perturb.obstacle_noise=0.02")
     ro.add_argument("--backend", default="local", choices=("local", "ray"),

@@ -112,6 +112,7 @@ def test_a_level_and_a_field_are_set_through_the_one_override_syntax():
     ("env.perturb.obstacle_noise=-0.01", "env.perturb.obstacle_noise"),
     ('env.perturb.randomize=["mild","bogus"]', "env.perturb.randomize"),
     ("env.perturb.mass_spread=1.5", "env.perturb.mass_spread"),
+    ("env.perturb.draw=-1", "env.perturb.draw"),
 ])
 def test_bad_levels_and_fields_are_refused_in_one_line_naming_them(assignment, named):
     with pytest.raises(ToolkitError) as err:
@@ -145,6 +146,22 @@ def test_domain_randomisation_draws_a_level_per_episode_from_the_episode_seed():
                                ['env.perturb.randomize=["none","mild","moderate","harsh"]'])
     assert not make_preset("standard", "ppo-smdp-mpc", "2d").env.perturb.enabled
     assert standard.env.perturb.randomize == LEVEL_NAMES
+
+
+def test_another_draw_is_other_noise_on_the_same_scene_and_draw_zero_is_the_episode_seeds():
+    """``perturb.draw`` k > 0: the same episode seed, independent noise; 0 unchanged; nothing at none."""
+    def sensed(draw, level="moderate"):
+        env = ArmReachEnv("2d", EnvConfig(perturb=PerturbConfig(level=level, draw=draw)))
+        env.reset(seed=7, options={"scenario": SCENES[0]})
+        return env.world.joint_positions.copy(), env.simulator.joint_positions.copy()
+
+    zero, default = sensed(0), ArmReachEnv("2d", EnvConfig(perturb="moderate"))
+    default.reset(seed=7, options={"scenario": SCENES[0]})
+    np.testing.assert_array_equal(zero[0], default.world.joint_positions)
+    np.testing.assert_array_equal(sensed(1)[0], sensed(1)[0])           # a draw is reproducible ...
+    assert not np.array_equal(sensed(1)[0], zero[0]) and not np.array_equal(sensed(2)[0], sensed(1)[0])
+    np.testing.assert_array_equal(sensed(1)[1], zero[1])                # ... the scene itself the same
+    assert not PerturbConfig(draw=3).enabled                            # nothing to draw without a perturbation
 
 
 def test_a_perturbed_env_passes_the_env_checker():

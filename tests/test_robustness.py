@@ -13,6 +13,7 @@ from arl.shared.runs.evaluation import evaluate
 from arl.shared.runs.registry import make_controller
 from arl.shared.task.env import EnvConfig
 from arl.shared.task.scenario import load_suite, save_suite
+from arl.shared.world.perturbation import PerturbConfig
 
 
 @pytest.fixture(scope="module")
@@ -94,6 +95,30 @@ def test_a_second_run_reuses_every_evaluation_and_a_changed_input_redoes_it(swep
     assert run_robustness(changed, out, progress=False)["jobs_run"] == len(LEVELS)
 
 
+def test_draws_are_per_draw_evaluations_pooled_and_an_unperturbed_level_runs_once(tiny, swept, tmp_path):
+    """--draws 2: the perturbed level is evaluated with draw 0 (the one-draw sweep's file) and draw 1, and
+    its cell pools both; none runs once."""
+    _, suite = tiny
+    config = RobustnessConfig(controllers=("greedy",), levels=LEVELS, suite_file=str(tiny[0]), workers=1,
+                              bootstrap_reps=500, draws=2)
+    results = run_robustness(config, tmp_path / "draws", progress=False)
+    assert results["jobs_run"] == 3 and results["draws"] == 2
+    evals = tmp_path / "draws" / "evals"
+    assert sorted(p.name for p in evals.iterdir()) == ["greedy_moderate.json", "greedy_moderate_d1.json",
+                                                       "greedy_none.json"]
+    one_draw = json.loads((swept[1] / "evals" / "greedy_moderate.json").read_text())
+    assert json.loads((evals / "greedy_moderate.json").read_text())["episodes"] == one_draw["episodes"]
+    direct = evaluate(make_controller("greedy", 2), suite,
+                      EnvConfig(perturb=PerturbConfig(level="moderate", draw=1)), "2d")
+    assert json.loads((evals / "greedy_moderate_d1.json").read_text())["episodes"] == \
+        json.loads(json.dumps(direct["episodes"]))
+    pooled = (one_draw["summary"]["success_rate"] + direct["summary"]["success_rate"]) / 2
+    cell = results["controllers"]["greedy"]["levels"]
+    assert cell["moderate"]["success_rate"]["mean"] == pytest.approx(pooled)
+    assert cell["moderate"]["episodes"] == 2 * len(suite) and cell["none"]["episodes"] == len(suite)
+    assert "2 draws" in (tmp_path / "draws" / "table.md").read_text()
+
+
 def test_the_code_fingerprint_covers_shared_and_the_stage(monkeypatch):
     assert robustness.code_fingerprint("2d") == robustness.code_fingerprint("2d")
     assert robustness.code_fingerprint("2d") != robustness.code_fingerprint("3d")
@@ -105,6 +130,7 @@ def test_the_code_fingerprint_covers_shared_and_the_stage(monkeypatch):
     ({"controllers": ("mpc", "ppo-smdp-mpc")}, "--checkpoint"),
     ({"levels": ("mild", "mild")}, "duplicates"),
     ({"backend": "cloud"}, "--backend"),
+    ({"draws": 0}, "--draws"),
 ])
 def test_bad_settings_are_refused_in_one_line(changes, named):
     with pytest.raises(ToolkitError) as err:

@@ -20,7 +20,8 @@ What the pieces are::
 Outputs of ``run_robustness(config, DIR)``::
 
     DIR/suite.json                       the suite evaluated
-    DIR/evals/<controller>_<level>.json  one evaluation each (``arl.shared.runs.evaluation.evaluate``), cached
+    DIR/evals/<controller>_<level>.json  one evaluation each (``arl.shared.runs.evaluation.evaluate``), cached;
+                                         ``<controller>_<level>_d<k>.json`` the further draws (``--draws``)
     DIR/results.json                     everything below, with the level table and the machine
     DIR/table.md, DIR/table.csv          success and collision rate per controller and level, 95 % intervals
     DIR/robustness.png                   the two rates against level, intervals shaded
@@ -32,8 +33,15 @@ Choices
   scenario's own ``max_steps``, for every controller alike; the level replaces
   the perturbation (a randomised training's ``randomize`` does not apply), and
   ``--set`` assignments (``perturb.obstacle_noise=0.02``) apply at every level.
-* **Intervals.** One run per (controller, level): the interval is over
-  scenarios (:func:`arl.shared.experiments.report.stratified_bootstrap`).
+* **Intervals.** One run per (controller, level) and draw: the interval is
+  over scenarios and, with ``--draws N``, the N draws of each scenario's
+  perturbation resampled within it, as ``arl compare`` resamples seeds
+  (:func:`arl.shared.experiments.report.stratified_bootstrap`). One draw of a
+  60-scene suite moves a rate by whole scenes: a scene the controller solves
+  only now and then counts as 0 or 1 by the luck of its one draw, so the gap
+  between two levels carries that luck twice. More draws average it out
+  (``PerturbConfig.draw``: the same scene seen through independent noise and
+  obstacle motion); an unperturbed level is one draw, as it is the same every time.
 * **Caching.** An evaluation is reused only when its inputs are the same: the
   suite's hash, the env settings, the controller and its seed, the
   checkpoint file's hash, and the code (a hash of every source file of
@@ -93,6 +101,9 @@ class RobustnessConfig:
     """JSON suite to evaluate on; None: the stage's held-out suite."""
     seed: int = 0
     """Controller seed of the seeded controllers (random, planner)."""
+    draws: int = 1
+    """Draws of every perturbed level's random streams (``PerturbConfig.draw`` 0..draws-1), each one
+    evaluation of the whole suite; an unperturbed level is evaluated once."""
     overrides: tuple[str, ...] = ()
     """``KEY=VALUE`` assignments to the EnvConfig of every level (e.g. ``perturb.filter_accel=1.0``)."""
     backend: str = "local"
@@ -123,6 +134,8 @@ class RobustnessConfig:
         bad = [level for level in self.levels if level not in PERTURBATION_LEVELS]
         require(not bad, "--levels", f"has unknown level(s) {' '.join(bad)}; known: {' '.join(LEVEL_NAMES)}")
         require(len(set(self.levels)) == len(self.levels), "--levels", "has duplicates")
+        require(isinstance(self.draws, int) and 1 <= self.draws <= 100, "--draws",
+                f"must be a whole number from 1 to 100, got {self.draws!r}")
         check_job_settings(self)
 
 
@@ -162,12 +175,24 @@ def base_env_config(config: RobustnessConfig):
     return replace(train.env, max_steps=None), state["path"]
 
 
-def level_env_config(config: RobustnessConfig, level: str, base=None):
-    """The EnvConfig of one level: the base, the ``--set`` assignments, then the level (no randomisation)."""
+def level_env_config(config: RobustnessConfig, level: str, base=None, draw: int = 0):
+    """The EnvConfig of one level and draw: the base, the ``--set`` assignments, then the level (no
+    randomisation) and the draw."""
     base = base if base is not None else base_env_config(config)[0]
     env = apply_overrides(base, list(config.overrides), where="--set")
-    perturb = replace(env.perturb, level=level, randomize=())
+    perturb = replace(env.perturb, level=level, randomize=(), draw=draw)
     return replace(env, perturb=perturb)
+
+
+def level_draws(config: RobustnessConfig, level: str, base=None) -> range:
+    """The draws evaluated at ``level``: ``config.draws`` of a perturbed level, one of an unperturbed one."""
+    perturbed = level_env_config(config, level, base).perturb.enabled
+    return range(config.draws if perturbed else 1)
+
+
+def eval_key(controller: str, level: str, draw: int) -> str:
+    """An evaluation's file name (without .json): draw 0 is ``<controller>_<level>``."""
+    return f"{controller}_{level}" + (f"_d{draw}" if draw else "")
 
 
 def sweep_suite(config: RobustnessConfig) -> list:
@@ -226,12 +251,13 @@ def evaluate_at_level(job: Job) -> str:
 
 
 def job_inputs(config: RobustnessConfig, controller: str, level: str, digest: str, code: str,
-               base, checkpoint_hash: str | None) -> dict[str, Any]:
+               base, checkpoint_hash: str | None, draw: int = 0) -> dict[str, Any]:
     """Everything an evaluation's numbers depend on: what a cached one must match to be reused."""
     return _plain({"stage": config.stage, "controller": controller, "level": level,
                    "seed": config.seed if controller not in LEARNED else None,
                    "checkpoint_sha256": checkpoint_hash if controller in LEARNED else None,
-                   "suite_sha256": digest, "env": config_to_dict(level_env_config(config, level, base)), "code": code})
+                   "suite_sha256": digest, "env": config_to_dict(level_env_config(config, level, base, draw)),
+                   "code": code})
 
 
 def plan_jobs(config: RobustnessConfig, out: Path, suite_path: Path, digest: str) -> tuple[list[Job], int]:
@@ -243,26 +269,28 @@ def plan_jobs(config: RobustnessConfig, out: Path, suite_path: Path, digest: str
     jobs, reused = [], 0
     for controller in config.controllers:
         for level in config.levels:
-            key = f"{controller}_{level}"
-            eval_path = out / "evals" / f"{key}.json"
-            inputs = job_inputs(config, controller, level, digest, code, base, checkpoint_hash)
-            cached = _read_json(eval_path)
-            if cached is not None and cached.get("inputs") == inputs:
-                reused += 1
-                continue
-            weight = n * _EVAL_S_PER_EPISODE.get(controller, 0.1) * (1.0 + LEVEL_NAMES.index(level) * 0.2)
-            jobs.append(Job(key, controller, config.seed, evaluate_at_level, 0.0, weight,
-                            {"suite_path": str(suite_path), "eval_path": str(eval_path), "level": level,
-                             "checkpoint": checkpoint, "inputs": inputs}))
+            for draw in level_draws(config, level, base):
+                key = eval_key(controller, level, draw)
+                eval_path = out / "evals" / f"{key}.json"
+                inputs = job_inputs(config, controller, level, digest, code, base, checkpoint_hash, draw)
+                cached = _read_json(eval_path)
+                if cached is not None and cached.get("inputs") == inputs:
+                    reused += 1
+                    continue
+                weight = n * _EVAL_S_PER_EPISODE.get(controller, 0.1) * (1.0 + LEVEL_NAMES.index(level) * 0.2)
+                jobs.append(Job(key, controller, config.seed, evaluate_at_level, 0.0, weight,
+                                {"suite_path": str(suite_path), "eval_path": str(eval_path), "level": level,
+                                 "checkpoint": checkpoint, "inputs": inputs}))
     jobs.sort(key=lambda j: -j.weight)
     return jobs, reused
 
 
 # -- the table ---------------------------------------------------------------------------------------
-def level_estimates(record: dict[str, Any], name: str, config: RobustnessConfig) -> dict[str, Any]:
-    """Success and collision rate of one evaluation: mean and bootstrap interval over its scenarios."""
-    matrices, _, _ = report.score_matrices([record])
-    seed = report.method_seed(f"{name}@{record['level']}", config.bootstrap_seed)
+def level_estimates(records: list[dict[str, Any]], name: str, config: RobustnessConfig) -> dict[str, Any]:
+    """Success and collision rate of one level's evaluations (its draws): mean and bootstrap interval
+    over the scenarios, the draws resampled within each."""
+    matrices, _, _ = report.score_matrices(records)
+    seed = report.method_seed(f"{name}@{records[0]['level']}", config.bootstrap_seed)
     return report.stratified_bootstrap({k: matrices[k] for k in RATES}, config.bootstrap_reps, config.confidence,
                                        seed, statistics=("mean",))
 
@@ -282,26 +310,34 @@ def machine() -> dict[str, Any]:
 
 def collect_results(config: RobustnessConfig, out: Path, digest: str, suite: list) -> dict[str, Any]:
     controllers: dict[str, Any] = {}
+    base = base_env_config(config)[0]
     for name in config.controllers:
         levels = {}
         for level in config.levels:
-            record = _read_json(out / "evals" / f"{name}_{level}.json")
-            if record is None or record["inputs"]["suite_sha256"] != digest:
-                raise ToolkitError(f"the evaluation of {name} at {level} is missing; run `arl robustness` again "
-                                   "with the same --out to finish it")
-            levels[level] = {**level_estimates(record, name, config), "summary": record["summary"],
-                             "eval_time_s": record["eval_time_s"], "episodes": len(record["episodes"])}
+            records = []
+            for draw in level_draws(config, level, base):
+                record = _read_json(out / "evals" / f"{eval_key(name, level, draw)}.json")
+                if record is None or record["inputs"]["suite_sha256"] != digest:
+                    raise ToolkitError(f"the evaluation of {name} at {level} (draw {draw}) is missing; run "
+                                       "`arl robustness` again with the same --out to finish it")
+                records.append(record)
+            summary = dict(records[0]["summary"])
+            summary["average_reward"] = sum(r["summary"]["average_reward"] for r in records) / len(records)
+            levels[level] = {**level_estimates(records, name, config), "summary": summary, "draws": len(records),
+                             "eval_time_s": sum(r["eval_time_s"] for r in records),
+                             "episodes": sum(len(r["episodes"]) for r in records)}
         controllers[name] = {"label": LABELS.get(name, name), "levels": levels}
     return {
         "stage": config.stage, "levels": list(config.levels),
         "level_table": {level: PERTURBATION_LEVELS[level] for level in config.levels},
         "filter_accel": level_env_config(config, config.levels[0]).perturb.filter_accel,
-        "controllers": controllers, "checkpoint": config.checkpoint, "seed": config.seed,
+        "controllers": controllers, "checkpoint": config.checkpoint, "seed": config.seed, "draws": config.draws,
         "overrides": list(config.overrides),
         "suite": {"source": config.suite_file or f"heldout_{config.stage}.json", "scenarios": len(suite),
                   "groups": report.group_counts([s.group for s in suite]), "sha256": digest},
         "bootstrap": {"reps": config.bootstrap_reps, "confidence": config.confidence, "seed": config.bootstrap_seed,
-                      "method": "bootstrap over scenarios (one run per controller and level), percentile interval"},
+                      "method": "bootstrap over scenarios (the draws of each resampled within it; one run per "
+                                "controller, level and draw), percentile interval"},
         "machine": machine(),
     }
 
@@ -309,8 +345,11 @@ def collect_results(config: RobustnessConfig, out: Path, digest: str, suite: lis
 def format_table_md(results: dict[str, Any]) -> str:
     levels = results["levels"]
     suite = results["suite"]
+    draws = results.get("draws", 1)
+    over = "the scenarios" if draws == 1 else (f"the scenarios and {draws} draws of each perturbed level's noise "
+                                               "and obstacle motion (an unperturbed level: one)")
     lines = [f"# Robustness on stage {results['stage']}: {suite['scenarios']} scenarios of {suite['source']}", "",
-             f"Each cell: mean [{100 * results['bootstrap']['confidence']:.0f} % CI] over the scenarios "
+             f"Each cell: mean [{100 * results['bootstrap']['confidence']:.0f} % CI] over {over} "
              f"({results['bootstrap']['reps']:,} bootstrap replicates); levels as in the README's perturbation table"
              + (f", with {' '.join(results['overrides'])}" if results["overrides"] else "") + ".", ""]
     for key, title in (("success_rate", "Success rate (%)"), ("collision_rate", "Collision rate (%)")):
@@ -405,7 +444,7 @@ def config_from_args(args) -> RobustnessConfig:
     return RobustnessConfig(stage=args.stage, controllers=tuple(args.controllers), checkpoint=args.checkpoint,
                             levels=tuple(args.levels), suite_file=args.suite, seed=args.seed,
                             overrides=tuple(args.set or ()), backend=args.backend, address=args.address,
-                            workers=args.workers)
+                            workers=args.workers, draws=getattr(args, "draws", 1))
 
 
 def run_robustness_from_args(args) -> dict[str, Any]:

@@ -136,6 +136,10 @@ class PerturbConfig(Section):
     filter_accel: float = 0.5
     """The Kalman filter's process noise: the acceleration (m/s^2, standard deviation) it allows an
     obstacle; larger follows turns sooner and smooths the noise less."""
+    draw: int = 0
+    """Which draw of the perturbation's random streams (noise, tracking error, obstacle motion, the
+    randomised level): 0 the one the episode's seed gives; another number an independent one, so the
+    same scene can be seen through other noise (``arl robustness --draws``)."""
 
     def __post_init__(self):
         self.randomize = tuple(self.randomize)
@@ -156,6 +160,8 @@ class PerturbConfig(Section):
         for name in ("rate_gain_error", "mass_spread", "damping_spread"):
             value = getattr(self, name)
             require(value is None or value < 1.0, name, f"must be < 1 (a factor 1 +- it stays positive), got {value}")
+        require(isinstance(self.draw, int) and not isinstance(self.draw, bool) and self.draw >= 0, "draw",
+                f"must be a whole number >= 0, got {self.draw!r}")
         require(math.isfinite(self.filter_accel) and self.filter_accel > 0, "filter_accel",
                 f"must be a number > 0 (m/s^2), got {self.filter_accel}")
 
