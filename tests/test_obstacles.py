@@ -125,3 +125,28 @@ def test_turning_in_3d_is_a_rotation_about_the_axis():
     turned = turn_about(v, np.array([0.0, 0.0, 1.0]), math.pi / 2)
     np.testing.assert_allclose(turned, [0.0, 0.2, 0.0], atol=1e-12)
     np.testing.assert_allclose(turn_about(v[:2], np.zeros(2), math.pi / 2), [0.0, 0.2], atol=1e-12)
+
+
+def test_a_perturbed_obstacle_bounces_off_the_fixed_base_and_no_course_sweeps_it():
+    """Heading at the base, an obstacle is mirrored off it, as the scene generator's rule keeps every
+    unperturbed course off it; elsewhere its velocity is untouched."""
+    from arl.shared.task.feasibility import BASE_MARGIN, base_keep_out
+    from arl.shared.world.geometry import points_to_segments_distance
+    from arl.shared.world.obstacles import bounce_off_segment
+    from arl.shared.world.stages import get_stage
+
+    a, b, keep = base_keep_out(get_stage("2d"))
+    radius, dt = 0.08, 0.05
+    motion = ObstacleMotion(np.random.default_rng(0), turn_rate=math.radians(45.0), base=(a, b, keep))
+    p, v = np.array([[0.5, 0.0]]), np.array([[-0.3, 0.0]])   # straight at the base
+    motion.reset(v, np.array([radius]))
+    gaps = []
+    for _ in range(120):
+        v = motion.step(p, v, dt, np.zeros(2))
+        p = p + dt * v
+        gaps.append(float(points_to_segments_distance(p, a[None], b[None])[0, 0]) - radius)
+    assert min(gaps) >= keep - BASE_MARGIN - 1e-9 and gaps[-1] > gaps[int(np.argmin(gaps))]
+    far = np.array([0.2, 0.1])
+    np.testing.assert_array_equal(bounce_off_segment(np.array([0.9, 0.0]), far, dt, radius, a, b, keep), far)
+    np.testing.assert_array_equal(bounce_off_segment(np.array([0.15, 0.0]), np.array([0.3, 0.0]), dt, radius,
+                                                     a, b, keep), [0.3, 0.0])  # heading out: unchanged

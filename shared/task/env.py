@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 from arl.shared.config import Section, require
 from arl.shared.errors import ToolkitError
+from arl.shared.task.feasibility import base_keep_out
 from arl.shared.task.observation import build_observation, observation_size, observation_slices
 from arl.shared.task.reward import SHAPED, RewardConfig, VisitCounter, reward_terms, total_reward
 from arl.shared.task.scenario import Scenario, parse_scenario
@@ -210,7 +211,7 @@ class ArmReachEnv(gym.Env):
         self.simulator = self.stage.make_world(render_mode=render_mode, **self.config.world)
         #: what the controllers read: the simulator itself, or its sensed view under a perturbation
         self.world = self.simulator
-        self._sensed = SensedWorld(self.simulator) if self.config.perturb.enabled else None
+        self._sensed = SensedWorld(self.simulator, base=base_keep_out(self.stage)) if self.config.perturb.enabled else None
         #: the episode's perturbation (None when unperturbed)
         self.perturbation = None
         slices = observation_slices(self.dim, self.config.extended_obs, self.world.n_joints)

@@ -80,6 +80,13 @@ def base_segment(spec: StageSpec) -> tuple[np.ndarray, np.ndarray, float]:
     return a, np.asarray(spec.base, dtype=float), float(spec.link_radius)
 
 
+def base_keep_out(spec: StageSpec) -> tuple[np.ndarray, np.ndarray, float]:
+    """:func:`base_segment` with the distance (m) an obstacle's surface keeps from its axis: the base's
+    radius plus ``BASE_MARGIN``, as the scene generator's rule; what perturbed obstacles bounce off."""
+    a, b, radius = base_segment(spec)
+    return a, b, radius + BASE_MARGIN
+
+
 class ArmProbe:
     """One world of the stage, kept per process, that measures the arm at a pose against given obstacles.
 

@@ -27,6 +27,13 @@ by up to ``W T / 2 pi`` (up to 43 degrees at 45 degrees a second), which is what
 constant-velocity prediction gets wrong. The sudden turns and the pursuers are what rewrite courses.
 
 An obstacle that starts at rest stays at rest (a wall stays a wall).
+
+Given the arm's fixed base (``base``: a segment and the distance to keep from it), a moving obstacle
+bounces off it as off the workspace's walls: its velocity is mirrored about the normal from the base
+whenever its next position would come within that distance and it is heading in. The scene generator
+rejects every scene whose obstacles sweep the base (no joint can move it out of the way); without the
+bounce, a perturbed course would put such collisions back, the same for every controller, and a
+sweep would count them against all of them.
 """
 
 from __future__ import annotations
@@ -163,13 +170,18 @@ class ObstacleMotion:
     """
 
     def __init__(self, rng: np.random.Generator, accel: float = 0.0, turn_rate: float = 0.0,
-                 sudden_rate: float = 0.0, pursuers: int = 0):
+                 sudden_rate: float = 0.0, pursuers: int = 0,
+                 base: tuple[np.ndarray, np.ndarray, float] | None = None):
         self.rng = rng
         self.accel, self.turn_rate, self.sudden_rate, self.pursuers = accel, turn_rate, sudden_rate, pursuers
+        #: the fixed base as a segment ``a b`` and the distance (m) an obstacle's surface keeps from it
+        self.base = base
         self.moving = np.zeros(0, dtype=bool)
+        self.radii = np.zeros(0)
 
-    def reset(self, velocities: np.ndarray) -> None:
+    def reset(self, velocities: np.ndarray, radii: np.ndarray | None = None) -> None:
         velocities = np.asarray(velocities, dtype=float)
+        self.radii = np.zeros(len(velocities)) if radii is None else np.asarray(radii, dtype=float)
         n, dim = velocities.shape
         rng = self.rng
         speed = np.linalg.norm(velocities, axis=1)
@@ -219,8 +231,32 @@ class ObstacleMotion:
                     v = turn_about(v, self.axis[i], math.radians(turn) * (1.0 if side < 0.5 else -1.0))
                 else:
                     v = rotate_toward(v, _perpendicular_of(v, side), math.radians(turn))
+            if self.base is not None:
+                v = bounce_off_segment(positions[i], v, dt, self.radii[i], *self.base)
             out[i] = v
         return out
+
+
+def bounce_off_segment(position: np.ndarray, v: np.ndarray, dt: float, radius: float, a: np.ndarray,
+                       b: np.ndarray, keep: float) -> np.ndarray:
+    """``v`` mirrored about the normal from segment ``a b`` when the ball (centre ``position``, ``radius``)
+    would come within ``keep`` of it in ``dt`` heading in; else ``v`` unchanged."""
+    ab = b - a
+    length2 = float(ab @ ab)
+
+    def closest(p):
+        t = 0.0 if length2 == 0.0 else min(max(float((p - a) @ ab) / length2, 0.0), 1.0)
+        return a + t * ab
+
+    ahead = position + dt * v
+    if float(np.linalg.norm(ahead - closest(ahead))) - radius >= keep:
+        return v
+    away = position - closest(position)
+    norm = float(np.linalg.norm(away))
+    if norm == 0.0 or float(v @ away) >= 0.0:
+        return v
+    n = away / norm
+    return v - 2.0 * float(v @ n) * n
 
 
 def turn_about(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:

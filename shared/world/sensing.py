@@ -101,8 +101,10 @@ class SensedWorld:
     does not depend on how the arm moved, nor the sensing noise on the commands).
     """
 
-    def __init__(self, simulator):
+    def __init__(self, simulator, base: tuple[np.ndarray, np.ndarray, float] | None = None):
         self.simulator = simulator
+        #: the arm's fixed base (a segment and the distance to keep), which perturbed obstacles bounce off
+        self.base = base
         self.dim = simulator.dim
         self.n_joints = simulator.n_joints
         self.control_period = simulator.control_period
@@ -130,8 +132,8 @@ class SensedWorld:
         self.motion = None
         if p.moves_obstacles:
             self.motion = ObstacleMotion(self._motion_rng, p.obstacle_accel, math.radians(p.turn_rate_deg),
-                                         p.sudden_rate, p.pursuers)
-            self.motion.reset(sim.obstacles.velocities)
+                                         p.sudden_rate, p.pursuers, base=self.base)
+            self.motion.reset(sim.obstacles.velocities, sim.obstacles.radii)
         self.joint_filter = None
         if p.joint_noise_deg:
             self.joint_filter = JointFilter(self.control_period, math.radians(p.joint_noise_deg))
