@@ -12,7 +12,7 @@ PYTEST := $(BIN)/python -m pytest -n $(JOBS)
 # rules that name it, since make expands a prerequisite when it reads the rule
 DOCS_STAMP := $(VENV)/.docs-installed
 
-.PHONY: demo test test-slow lint install bench results results-bench clean docs
+.PHONY: demo test test-slow lint install bench results results-bench results-robustness clean docs
 
 $(STAMP): pyproject.toml constraints.txt
 	test -d $(VENV) || $(PYTHON) -m venv $(VENV)
@@ -83,7 +83,7 @@ endef
 # the standard comparisons train each learner once per seed and evaluate it on both held-out suites
 STANDARD = --preset standard --seeds 0 1 2 --methods ppo-smdp-mpc mpc greedy planner
 
-results: results-bench
+results: results-bench results-robustness
 	$(call compare,compare_standard_2d,standard_2d,--stage 2d $(STANDARD) --suite suites/heldout_2d.json)
 	$(call compare,compare_standard_wide_2d,standard_2d,--stage 2d $(STANDARD) --suite suites/heldout_wide_2d.json)
 	$(call compare,compare_standard_3d,standard_3d,--stage 3d $(STANDARD) --suite suites/heldout_3d.json)
@@ -91,6 +91,19 @@ results: results-bench
 	$(call compare,compare_quick_2d,quick_2d,--stage 2d --preset quick --seeds 0 1 2 --methods ppo ppo-smdp ppo-smdp-mpc mpc greedy)
 	$(BIN)/python -m arl.shared.experiments.shipped --record
 	$(BIN)/python -m arl.shared.experiments.readme --write
+
+# the robustness sweeps of the shipped hybrids (docs/results/robustness_{2d,3d}.md and .png), three draws
+# of every perturbed level; resumable like the comparisons
+define robustness
+	$(BIN)/arl robustness $(2) --draws 3 --out outputs/results/$(1)
+	cp outputs/results/$(1)/table.md $(RESULTS)/$(1).md
+	cp outputs/results/$(1)/robustness.png $(RESULTS)/$(1).png
+endef
+results-robustness: $(STAMP)
+	$(call robustness,robustness_2d,--stage 2d --controllers mpc ppo-smdp-mpc greedy planner \
+		--checkpoint checkpoints/standard_2d_ppo-smdp-mpc_s0.pt --levels none mild moderate harsh)
+	$(call robustness,robustness_3d,--stage 3d --controllers mpc ppo-smdp-mpc \
+		--checkpoint checkpoints/standard_3d_ppo-smdp-mpc_s0.pt --levels none moderate harsh)
 
 # the speed figures of the README (each benchmark reports medians; run them on an otherwise idle machine)
 results-bench: $(STAMP)
