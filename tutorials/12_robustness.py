@@ -460,21 +460,16 @@ see.noise(f"{n} scenes and one seed per run, one episode = {100 / n:.3g} %; a le
           "over several seeds")
 
 shipped = CHECKPOINT_DIR / "standard_2d_ppo-smdp-mpc_s0.pt"
-see.exercise("the scenes: every controller without learning on the whole held-out suite at every level.",
+see.exercise("the scenes: every controller without learning on the whole held-out suite at every level, "
+             "each perturbed level seen through three independent draws of its noise and obstacle motion.",
              "the MPC alone loses some success as the level rises; greedy, which ignores obstacles, collides at "
-             "every level; the planner plans against one snapshot of the obstacles and suffers most where they weave.",
+             "every level; the planner plans against one snapshot of the obstacles and suffers most where they weave. "
+             "Guess first how far apart one level's three draws are: a scene solved only now and then counts 0 or 1 "
+             "by its draw's luck, which is why the table pools them.",
              f"arl robustness --stage 2d --controllers mpc greedy planner --suite suites/heldout_2d.json "
-             f"--workers 1 --out {out / 'ex12_rob_2d'}",
-             f"{out / 'ex12_rob_2d'}/table.md and robustness.png with Step 2's single scene.")
-see.exercise("the luck of one draw: the same scenes seen through five independent draws of the noise and the "
-             "obstacles' motion (perturb.draw 0-4).",
-             "guess first: how far apart are the best and the worst draw's success at moderate? Every draw is the "
-             "same suite, yet a scene the MPC alone solves only now and then counts 0 or 1 by its draw's luck; the "
-             "five-draw mean is the figure to compare levels with, and the spread is why one draw is not.",
-             f"arl robustness --stage 2d --controllers mpc --levels none moderate --draws 5 "
-             f"--suite suites/tune_2d.json --workers 1 --out {out / 'ex12_draws'}",
-             f"the per-draw files {out / 'ex12_draws'}/evals/mpc_moderate*.json (their summary's success_rate) "
-             "against table.md's pooled cell.")
+             f"--draws 3 --workers 1 --out {out / 'ex12_rob_2d'}",
+             f"{out / 'ex12_rob_2d'}/table.md and robustness.png with Step 2's single scene, and the per-draw files "
+             f"{out / 'ex12_rob_2d'}/evals/mpc_moderate*.json against the pooled cell.")
 see.exercise(f"the weave of Step 3: harsh's turn rate, {PERTURBATION_LEVELS['harsh']['turn_rate_deg']:g} deg/s.",
              "the weave's prediction error about doubles (v omega t^2 / 2 is linear in omega), while the growth "
              "stays where it was: it comes from the filter's filter_accel, not from the turn rate.",
