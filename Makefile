@@ -104,6 +104,10 @@ results-robustness: $(STAMP)
 		--checkpoint checkpoints/standard_2d_ppo-smdp-mpc_s0.pt --levels none mild moderate harsh)
 	$(call robustness,robustness_3d,--stage 3d --controllers mpc ppo-smdp-mpc \
 		--checkpoint checkpoints/standard_3d_ppo-smdp-mpc_s0.pt --levels none moderate harsh)
+	$(call robustness,robustness_wide_2d,--stage 2d --controllers mpc ppo-smdp-mpc --suite suites/heldout_wide_2d.json \
+		--checkpoint checkpoints/standard_2d_ppo-smdp-mpc_s0.pt --levels none moderate)
+	$(call robustness,robustness_wide_3d,--stage 3d --controllers mpc ppo-smdp-mpc --suite suites/heldout_wide_3d.json \
+		--checkpoint checkpoints/standard_3d_ppo-smdp-mpc_s0.pt --levels none moderate)
 
 # the speed figures of the README (each benchmark reports medians; run them on an otherwise idle machine)
 results-bench: $(STAMP)
