@@ -309,6 +309,8 @@ def machine() -> dict[str, Any]:
 
 
 def collect_results(config: RobustnessConfig, out: Path, digest: str, suite: list) -> dict[str, Any]:
+    from arl.shared.runs.evaluation import summarize
+
     controllers: dict[str, Any] = {}
     base = base_env_config(config)[0]
     for name in config.controllers:
@@ -321,11 +323,10 @@ def collect_results(config: RobustnessConfig, out: Path, digest: str, suite: lis
                     raise ToolkitError(f"the evaluation of {name} at {level} (draw {draw}) is missing; run "
                                        "`arl robustness` again with the same --out to finish it")
                 records.append(record)
-            summary = dict(records[0]["summary"])
-            summary["average_reward"] = sum(r["summary"]["average_reward"] for r in records) / len(records)
-            levels[level] = {**level_estimates(records, name, config), "summary": summary, "draws": len(records),
-                             "eval_time_s": sum(r["eval_time_s"] for r in records),
-                             "episodes": sum(len(r["episodes"]) for r in records)}
+            episodes = [e for r in records for e in r["episodes"]]
+            levels[level] = {**level_estimates(records, name, config), "summary": summarize(episodes),
+                             "draws": len(records), "eval_time_s": sum(r["eval_time_s"] for r in records),
+                             "episodes": len(episodes)}
         controllers[name] = {"label": LABELS.get(name, name), "levels": levels}
     return {
         "stage": config.stage, "levels": list(config.levels),

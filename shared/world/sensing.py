@@ -311,7 +311,7 @@ def episode_perturbation(config: PerturbConfig, rng: np.random.Generator) -> tup
     ``config.draw`` other than 0 mixes into the seed: the same episode seed, independent streams."""
     seed = int(rng.integers(2**63))
     if config.draw:
-        seed = int(np.random.SeedSequence([seed, config.draw]).generate_state(2, np.uint64)[0] >> np.uint64(1))
+        seed = int(np.random.SeedSequence([seed, config.draw]).generate_state(1, np.uint64)[0] >> np.uint64(1))
     level = None
     if config.randomize:
         level = config.randomize[int(np.random.default_rng(seed).integers(len(config.randomize)))]
