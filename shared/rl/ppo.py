@@ -40,11 +40,12 @@ You should know
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 from arl.shared.config import Section, require
+from arl.shared.rl.imitation import ImitationConfig
 from arl.shared.rl.networks import ACTIVATIONS, ActorCritic, IdentityNormalizer, RunningMeanStd
 
 
@@ -90,6 +91,8 @@ class PPOConfig(Section):
     """Hidden activation of the flat MLPs: "tanh" (default) or "relu"."""
     log_std_init: float = 0.0
     """Initial log standard deviation of the Gaussian policy."""
+    imitation: ImitationConfig = field(default_factory=ImitationConfig)
+    """Demonstrations cloned into the options policy before PPO starts (off unless ``scenes`` > 0)."""
 
     def __post_init__(self):
         for name in ("learning_rate", "clip_coef"):
@@ -349,8 +352,12 @@ class PPOAgent:
             for group in self.optimizer.param_groups:
                 group["lr"] = progress_remaining * self.cfg.learning_rate
         stats = ppo_update(self.policy, self.optimizer, buf.batch(), self.cfg, self.generator)
-        self._snapshot = self._rollout_snapshot = None
+        self.weights_changed()
         return stats
+
+    def weights_changed(self) -> None:
+        """Forget the numpy copies of the weights (rollouts make new ones): call after changing the policy."""
+        self._snapshot = self._rollout_snapshot = None
 
     def state_dict(self) -> dict:
         return {"policy": self.policy.state_dict(), "optimizer": self.optimizer.state_dict(),

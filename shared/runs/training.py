@@ -209,6 +209,11 @@ def _start_locked(config, out, resume, stage, progress, tensorboard, notify, loc
         run.curriculum = run.extra["curriculum"] = Curriculum(config.curriculum)
     if state is not None:
         _restore(run, state)
+    elif config.smdp and config.ppo.imitation.scenes:   # demonstrations cloned into the untrained policy before PPO starts
+        from arl.shared.runs.demonstrations import warm_start
+
+        warm_start(agent, config, out, notify if progress else (lambda message: None), progress)
+        write_checkpoint(run)   # step 0: the cloned policy, before PPO (and what a restart resumes from)
     if run.curriculum is not None:
         copies.set_difficulty(run.curriculum.difficulty)
     # steps each copy has trained so far; on resume the counters are split the same way

@@ -1,0 +1,199 @@
+"""Demonstrations: a warm start for the high level before PPO (behaviour cloning of option sequences).
+
+Background
+----------
+On the wide family (any start within the joint limits, any reachable goal) what
+the high level has to get right is mostly one choice per scene: which way round
+the arm goes. The macro-actions can already make it: one of five fixed option
+sequences solves nearly every scene (``python -m arl.bench.bench_options``),
+but PPO, starting from the default decision (the MPC alone), finds that choice
+slowly and seed by seed. So before PPO starts, the high level can learn it from
+demonstrations (``ppo.imitation``, :class:`arl.shared.rl.imitation.ImitationConfig`):
+
+1. draw ``scenes`` training scenes from the run's last curriculum level (the
+   training generator, the run's own seed; never a suite file);
+2. run each under every sequence below, with the low level the agent is
+   evaluated with (for ``ppo-smdp-mpc`` the MPC, whatever it trains on);
+3. label the scene with the sequence that reached the goal in the fewest steps
+   (:func:`label`; a scene no sequence solves is left out);
+4. behaviour cloning: maximise eq. (5)'s ``log pi(o, a, d | s)`` of the label's
+   decisions at the observations where they were taken
+   (:func:`arl.shared.rl.imitation.behaviour_clone`).
+
+========================  ====================================================================
+sequence                  decisions
+========================  ====================================================================
+``goal``                  Move to Waypoint with parameter 0 (the goal itself), the longest
+                          duration: under the hybrid, the MPC alone
+``configuration++`` ...   Move to Configuration with parameter (+-1, +-1) (which way the base
+                          turns, which way the elbow bends), decided again until the option ends
+                          at its target, then as ``goal``
+========================  ====================================================================
+
+PPO then trains the cloned policy as it would an untrained one; the cloned
+policy is the run's step-0 checkpoint. The run folder keeps what the
+demonstrations found, per scene kind, and the primitive steps they ran
+(``demonstrations.json``): those steps are not counted in ``total_timesteps``,
+which counts PPO's.
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT, OptionsWrapper
+from arl.shared.files import write_json
+from arl.shared.rl.imitation import behaviour_clone
+from arl.shared.runs.config import TrainConfig, training_levels
+from arl.shared.runs.processes import die_with_parent
+from arl.shared.runs.vector_env import options_for
+from arl.shared.task.env import ArmReachEnv
+from arl.shared.task.scenario import Scenario
+from arl.shared.task.suites import sample_scenario
+
+#: the fixed option sequences: None is the goal itself throughout, a pair the signs of Move to Configuration's
+#: first two parameters (base turn, elbow side) before it
+SEQUENCES: dict[str, tuple[float, float] | None] = {
+    "goal": None, "configuration++": (1.0, 1.0), "configuration+-": (1.0, -1.0),
+    "configuration-+": (-1.0, 1.0), "configuration--": (-1.0, -1.0)}
+#: the stream of the demonstration scenes beside the run's seed (the env copies draw from others)
+DEMONSTRATION_STREAM = 5531
+#: scenes per run of :func:`demonstrate` (one env each)
+CHUNK = 10
+
+
+@dataclass
+class Demonstration:
+    """One scene run under one fixed sequence: its outcome and the high level's (observation, decision) pairs."""
+
+    success: bool
+    collision: bool
+    steps: int
+    observations: np.ndarray
+    decisions: np.ndarray
+
+
+def run_sequence(env: OptionsWrapper, scenario: Scenario, sides: tuple[float, float] | None) -> Demonstration:
+    """Run ``scenario`` in ``env`` (the options env with the hybrid's low level) under one fixed sequence."""
+    dim, longest = env.unwrapped.dim, float(env.config.max_duration)
+    reach = np.array([MOVE_TO_WAYPOINT, *np.zeros(dim), longest], dtype=np.float32)
+    decision = reach
+    if sides is not None:
+        param = np.zeros(dim)
+        param[:2] = sides
+        decision = np.array([MOVE_TO_CONFIGURATION, *param, longest], dtype=np.float32)
+    obs, _ = env.reset(options={"scenario": scenario})
+    observations, decisions = [], []
+    while True:
+        observations.append(np.asarray(obs, dtype=np.float32))
+        decisions.append(decision)
+        obs, _, terminated, truncated, info = env.step(decision)
+        if info["option"] != MOVE_TO_CONFIGURATION or info["ended_by"] == "configuration":
+            decision = reach
+        if terminated or truncated:
+            return Demonstration(bool(info["is_success"]), bool(info["collision"]), int(info["primitive_steps"]),
+                                 np.array(observations), np.array(decisions))
+
+
+def label(demonstrations: dict[str, Demonstration]) -> str | None:
+    """The scene's label: the sequence that reached the goal in the fewest steps (ties: ``SEQUENCES``' order),
+    or None when none did."""
+    solved = [name for name in SEQUENCES if demonstrations[name].success]
+    return min(solved, key=lambda name: demonstrations[name].steps) if solved else None
+
+
+def demonstration_scenes(config: TrainConfig) -> list[Scenario]:
+    """``config.ppo.imitation.scenes`` scenes of the run's last training level, drawn from the run's seed."""
+    rng = np.random.default_rng([config.seed, DEMONSTRATION_STREAM])
+    top = training_levels(config)[-1]
+    scenes = [sample_scenario(config.stage, top, rng, max_steps=config.env.max_steps or 400)
+              for _ in range(config.ppo.imitation.scenes)]
+    return [replace(scene, name=f"{scene.name}-{i + 1:04d}") for i, scene in enumerate(scenes)]
+
+
+def _demonstrate_all(job: tuple[dict, list[Scenario]]) -> list[dict[str, Demonstration]]:
+    """Every sequence on each of ``scenes``, in order, in one new env (one run of scenes)."""
+    config_dict, scenes = job
+    torch.set_num_threads(1)
+    config = TrainConfig.from_dict(config_dict)
+    env = OptionsWrapper(ArmReachEnv(config.stage, config.env), options_for(config))
+    try:
+        return [{name: run_sequence(env, scene, sides) for name, sides in SEQUENCES.items()} for scene in scenes]
+    finally:
+        env.close()
+
+
+def demonstrate(config: TrainConfig, scenes: list[Scenario], workers: int = 1,
+                progress: bool = False) -> list[dict[str, Demonstration]]:
+    """:func:`run_sequence` of every sequence on every scene, in ``workers`` processes.
+
+    The scenes go out in runs of ``CHUNK``, each run in an env of its own, so the result does not depend
+    on how many processes there are or how they are scheduled (the MPC keeps solver state from one episode
+    to the next). ``progress`` shows a bar of the scenes done.
+    """
+    jobs = [(config.to_dict(), scenes[i:i + CHUNK]) for i in range(0, len(scenes), CHUNK)]
+    bar = tqdm(total=len(scenes), desc="demonstrations", unit="scene", disable=not progress, leave=False)
+    out: list[dict[str, Demonstration]] = []
+    if mp.current_process().daemon:   # a daemonic worker (a pool's) may not start processes of its own
+        workers = 1
+    try:
+        if workers <= 1 or len(jobs) <= 1:
+            done = map(_demonstrate_all, jobs)
+            for share in done:
+                out += share
+                bar.update(len(share))
+            return out
+        with mp.get_context("fork").Pool(min(workers, len(jobs)), initializer=die_with_parent) as pool:
+            for share in pool.imap(_demonstrate_all, jobs, chunksize=1):
+                out += share
+                bar.update(len(share))
+        return out
+    finally:
+        bar.close()
+
+
+def summary(scenes: list[Scenario], demonstrations: list[dict[str, Demonstration]]) -> dict:
+    """Per scene kind: scenes, what each sequence solved, the labels chosen (``demonstrations.json``)."""
+    kinds: dict[str, dict] = {}
+    for scene, demos in zip(scenes, demonstrations):
+        row = kinds.setdefault(scene.group, {"scenes": 0, "solved": {n: 0 for n in SEQUENCES}, "unsolved": 0,
+                                             "labels": {n: 0 for n in SEQUENCES}})
+        row["scenes"] += 1
+        for name in SEQUENCES:
+            row["solved"][name] += demos[name].success
+        chosen = label(demos)
+        if chosen is None:
+            row["unsolved"] += 1
+        else:
+            row["labels"][chosen] += 1
+    return kinds
+
+
+def warm_start(agent, config: TrainConfig, out: Path, notify: Callable[[str], None], progress: bool = False) -> None:
+    """Demonstrate, label and clone (module docstring) into ``agent``; write ``out/demonstrations.json``."""
+    cfg = config.ppo.imitation
+    scenes = demonstration_scenes(config)
+    notify(f"demonstrations: {len(scenes)} scenes x {len(SEQUENCES)} option sequences, {config.num_envs} "
+           "process(es) ...")
+    demonstrations = demonstrate(config, scenes, workers=config.num_envs, progress=progress)
+    chosen = [(demos, label(demos)) for demos in demonstrations]
+    pairs = [demos[name] for demos, name in chosen if name is not None]
+    kinds = summary(scenes, demonstrations)
+    if not pairs:
+        notify("demonstrations: no scene was solved by any sequence; PPO starts from the untrained policy")
+        write_json(out / "demonstrations.json", {"kinds": kinds, "primitive_steps": sum(
+            d.steps for demos in demonstrations for d in demos.values()), "losses": []}, indent=2)
+        return
+    losses = behaviour_clone(agent, np.concatenate([d.observations for d in pairs]),
+                             np.concatenate([d.decisions for d in pairs]), cfg, config.seed)
+    steps = sum(d.steps for demos in demonstrations for d in demos.values())
+    write_json(out / "demonstrations.json", {"kinds": kinds, "primitive_steps": steps, "losses": losses}, indent=2)
+    notify(f"demonstrations: {len(pairs)} of {len(scenes)} scenes solved; cloned "
+           f"{sum(len(d.decisions) for d in pairs)} decisions in {cfg.epochs} epochs "
+           f"(loss {losses[0]:.2f} -> {losses[-1]:.2f})")
