@@ -96,6 +96,8 @@ def test_a_hybrid_trained_on_the_options_p_control_trains_as_ppo_smdp_and_is_exe
         config = make_preset("standard", algo, "2d", total_timesteps=1500, eval_episodes=0,
                              checkpoint_every=10**12)
         assert config.hybrid.train_low_level == ("option" if algo == "ppo-smdp-mpc" else "mpc")  # 2D standard
+        # the same PPO settings for both (the standard hybrid's own, a warm start and a smaller step, differ)
+        config = replace(config, ppo=make_preset("standard", "ppo-smdp", "2d").ppo)
         train(config, tmp_path / algo, progress=False)
         curves[algo] = read_progress(tmp_path / algo)
     for column in ("timesteps", "return_mean", "policy_loss", "value_loss", "option_share_move_to_configuration"):

@@ -145,6 +145,10 @@ print(f"The whole-arm MPC executes every step of them (mpc_role {config.hybrid.m
 print(f"Avoid Obstacle give it an end-effector reference (layer mpc-filter; the goal itself within "
       f"{config.hybrid.goal_radius} m, layer mpc-goal), Move to Configuration a joint target (layer mpc-configuration).")
 print(f"It trained with {config.hybrid.train_low_level!r} under its options (hybrid.train_low_level).")
+if config.ppo.imitation.scenes:
+    print(f"Before PPO its high level was cloned from {config.ppo.imitation.scenes} demonstrated training scenes "
+          "(ppo.imitation): each scene run under the fixed scripts of Step 2, the fastest one that reached the goal "
+          "imitated; PPO then trained on at learning rate " f"{config.ppo.learning_rate:g}.")
 
 # %% [markdown]
 # ## Step 2. The four rows on the same held-out scenes
@@ -321,11 +325,11 @@ see.exercise("the fixed scripts on the tuning suite, where a script should be pi
              "the best script there need not be the best here: choosing on one suite and scoring on another is fair.",
              "python -m arl.bench.bench_options --stage 2d --suite suites/tune_2d.json",
              "its best column with Step 2's best script.")
-see.exercise("what the high level trains on: the MPC in the training loop (hybrid.train_low_level=mpc).",
-             "fewer walls than the shipped hybrid: nothing collides under the MPC, so a waypoint against the wall "
-             "only costs time, and PPO settles for waypoints.",
-             "arl train --algo ppo-smdp-mpc --preset standard --set hybrid.train_low_level=mpc "
-             f"--out {out / 'ex05_mpc_loop'}",
-             f"python tutorials/05_hybrid_controller.py --checkpoint {out / 'ex05_mpc_loop'} against the shipped "
+see.exercise("what the warm start does: the same run without its demonstrations, at the paper's step size.",
+             "PPO alone finds the side round a wall later and not on every seed: fewer walls and blockers than "
+             "the shipped hybrid; the run's own step-0 checkpoint (cloned, before PPO) is already close to it.",
+             "arl train --algo ppo-smdp-mpc --preset standard --set ppo.imitation.scenes=0 ppo.learning_rate=3e-4 "
+             f"--out {out / 'ex05_no_demos'}",
+             f"python tutorials/05_hybrid_controller.py --checkpoint {out / 'ex05_no_demos'} against the shipped "
              "checkpoint's Step 2.")
 see.show()
