@@ -18,36 +18,22 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
 from arl.bench import write_json
 from arl.shared.control.hybrid import HybridLowLevel
-from arl.shared.control.options import (
-    MOVE_TO_CONFIGURATION,
-    MOVE_TO_WAYPOINT,
-    OptionsConfig,
-    OptionsWrapper,
-)
+from arl.shared.control.options import OptionsConfig, OptionsWrapper
+from arl.shared.runs import demonstrations
 from arl.shared.task.env import ArmReachEnv, EnvConfig
 from arl.shared.task.scenario import load_suite_for_stage
 
-SEQUENCES = {"mpc": None, "c++": (1.0, 1.0), "c+-": (1.0, -1.0), "c-+": (-1.0, 1.0), "c--": (-1.0, -1.0)}
+#: the demonstrations' sequences (:data:`arl.shared.runs.demonstrations.SEQUENCES`) under this table's short names
+SEQUENCES = dict(zip(("mpc", "c++", "c+-", "c-+", "c--"), demonstrations.SEQUENCES.values()))
 
 
 def episode(env: OptionsWrapper, scenario, sides) -> tuple[bool, bool, int]:
-    dim = env.unwrapped.dim
-    reach = np.array([MOVE_TO_WAYPOINT] + [0.0] * dim + [8.0])
-    decision = reach
-    if sides is not None:
-        param = np.zeros(dim)
-        param[:2] = sides
-        decision = np.array([MOVE_TO_CONFIGURATION, *param, 8.0])
-    env.reset(options={"scenario": scenario})
-    while True:
-        _, _, terminated, truncated, info = env.step(decision)
-        if info["option"] != MOVE_TO_CONFIGURATION or info["ended_by"] == "configuration":
-            decision = reach
-        if terminated or truncated:
-            return bool(info["is_success"]), bool(info["collision"]), int(info["primitive_steps"])
+    """One scene under one fixed sequence (:func:`arl.shared.runs.demonstrations.run_sequence`):
+    ``(success, collision, primitive steps)``."""
+    run = demonstrations.run_sequence(env, scenario, sides)
+    return run.success, run.collision, run.steps
 
 
 def run(stage: str = "2d", suite: str | None = None, kinds: list[str] | None = None) -> dict:

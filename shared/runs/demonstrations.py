@@ -40,6 +40,7 @@ which counts PPO's.
 from __future__ import annotations
 
 import multiprocessing as mp
+from contextlib import nullcontext
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Callable
@@ -135,27 +136,20 @@ def demonstrate(config: TrainConfig, scenes: list[Scenario], workers: int = 1,
 
     The scenes go out in runs of ``CHUNK``, each run in an env of its own, so the result does not depend
     on how many processes there are or how they are scheduled (the MPC keeps solver state from one episode
-    to the next). ``progress`` shows a bar of the scenes done.
+    to the next). ``progress`` shows a bar of the scenes done. A daemonic process (a pool's worker) may not
+    start processes of its own, and runs them all itself.
     """
     jobs = [(config.to_dict(), scenes[i:i + CHUNK]) for i in range(0, len(scenes), CHUNK)]
-    bar = tqdm(total=len(scenes), desc="demonstrations", unit="scene", disable=not progress, leave=False)
+    serial = workers <= 1 or len(jobs) <= 1 or mp.current_process().daemon
+    pool = nullcontext() if serial else mp.get_context("fork").Pool(min(workers, len(jobs)),
+                                                                     initializer=die_with_parent)
     out: list[dict[str, Demonstration]] = []
-    if mp.current_process().daemon:   # a daemonic worker (a pool's) may not start processes of its own
-        workers = 1
-    try:
-        if workers <= 1 or len(jobs) <= 1:
-            done = map(_demonstrate_all, jobs)
-            for share in done:
-                out += share
-                bar.update(len(share))
-            return out
-        with mp.get_context("fork").Pool(min(workers, len(jobs)), initializer=die_with_parent) as pool:
-            for share in pool.imap(_demonstrate_all, jobs, chunksize=1):
-                out += share
-                bar.update(len(share))
-        return out
-    finally:
-        bar.close()
+    with pool, tqdm(total=len(scenes), desc="demonstrations", unit="scene", disable=not progress,
+                    leave=False) as bar:
+        for share in (map if serial else pool.imap)(_demonstrate_all, jobs):
+            out += share
+            bar.update(len(share))
+    return out
 
 
 def summary(scenes: list[Scenario], demonstrations: list[dict[str, Demonstration]]) -> dict:
@@ -182,18 +176,15 @@ def warm_start(agent, config: TrainConfig, out: Path, notify: Callable[[str], No
     notify(f"demonstrations: {len(scenes)} scenes x {len(SEQUENCES)} option sequences, {config.num_envs} "
            "process(es) ...")
     demonstrations = demonstrate(config, scenes, workers=config.num_envs, progress=progress)
-    chosen = [(demos, label(demos)) for demos in demonstrations]
-    pairs = [demos[name] for demos, name in chosen if name is not None]
-    kinds = summary(scenes, demonstrations)
-    if not pairs:
-        notify("demonstrations: no scene was solved by any sequence; PPO starts from the untrained policy")
-        write_json(out / "demonstrations.json", {"kinds": kinds, "primitive_steps": sum(
-            d.steps for demos in demonstrations for d in demos.values()), "losses": []}, indent=2)
-        return
-    losses = behaviour_clone(agent, np.concatenate([d.observations for d in pairs]),
-                             np.concatenate([d.decisions for d in pairs]), cfg, config.seed)
+    labelled = [demos[name] for demos in demonstrations if (name := label(demos)) is not None]
+    losses = behaviour_clone(agent, np.concatenate([d.observations for d in labelled]),
+                             np.concatenate([d.decisions for d in labelled]), cfg, config.seed) if labelled else []
     steps = sum(d.steps for demos in demonstrations for d in demos.values())
-    write_json(out / "demonstrations.json", {"kinds": kinds, "primitive_steps": steps, "losses": losses}, indent=2)
-    notify(f"demonstrations: {len(pairs)} of {len(scenes)} scenes solved; cloned "
-           f"{sum(len(d.decisions) for d in pairs)} decisions in {cfg.epochs} epochs "
+    write_json(out / "demonstrations.json", {"kinds": summary(scenes, demonstrations), "primitive_steps": steps,
+                                            "losses": losses}, indent=2)
+    if not labelled:
+        notify("demonstrations: no scene was solved by any sequence; PPO starts from the untrained policy")
+        return
+    notify(f"demonstrations: {len(labelled)} of {len(scenes)} scenes solved; cloned "
+           f"{sum(len(d.decisions) for d in labelled)} decisions in {cfg.epochs} epochs "
            f"(loss {losses[0]:.2f} -> {losses[-1]:.2f})")
