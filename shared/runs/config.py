@@ -136,18 +136,18 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # every scene kind of the wide family (any start within the joint limits, any reachable goal), from its
     # open level to every kind mixed. 2D: the hybrid's high level cloned from 600 demonstrated scenes, then 3M
     # PPO steps on the options' P-control at a tenth of the paper's step size; 3D: 300k steps, the MPC in the
-    # training loop (each chosen on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md)
+    # training loop (each chosen on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every
+    # learner of a stage gets the same budget, as `arl compare` assumes
     "standard": {
         "2d": {
-            "all": {"total_timesteps": 2_000_000, "num_envs": 2, "n_steps": 1024, "eval_every": 250_000,
+            "all": {"total_timesteps": 3_000_000, "num_envs": 2, "n_steps": 1024, "eval_every": 250_000,
                     "eval_episodes": 20, "checkpoint_every": 250_000,
                     "env": {"reward": "toolkit", "difficulty": 10},
                     "ppo": {"batch_size": 256, "learning_rate": 3e-4, "normalize_reward": True, "ent_coef": 0.0,
                             "log_std_init": -0.5},
                     "curriculum": {"levels": [8, 10], "promote_at": 0.8, "window": 40, "min_episodes": 40}},
             "ppo-smdp": {"n_steps": 64, "ppo": {"batch_size": 64}},
-            "ppo-smdp-mpc": {"total_timesteps": 3_000_000, "n_steps": 64,
-                             "ppo": {"batch_size": 64, "learning_rate": 3e-5, "imitation": {"scenes": 600}},
+            "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64, "learning_rate": 3e-5, "imitation": {"scenes": 600}},
                              "hybrid": {"train_low_level": "option"}},
         },
         "3d": {
