@@ -133,6 +133,17 @@ def test_all_learners_trained_the_same_number_of_steps(tiny):
     assert f"| {TIMESTEPS} each |" in (root / "out" / "table.md").read_text()
 
 
+
+@pytest.mark.parametrize("preset", ["quick", "standard", "paper"])
+@pytest.mark.parametrize("stage", ["2d", "3d"])
+def test_every_learner_of_a_preset_is_asked_for_the_same_budget(preset, stage):
+    """A comparison states one budget per table (its heading and budget section), so no learner may
+    get more steps than another from its preset."""
+    from arl.shared.runs.config import make_preset
+
+    budgets = {algo: make_preset(preset, algo, stage).total_timesteps for algo in ("ppo", "ppo-smdp", "ppo-smdp-mpc")}
+    assert len(set(budgets.values())) == 1, budgets
+
 # -- Ray ------------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def local_ray():
