@@ -148,7 +148,7 @@ print(f"It trained with {config.hybrid.train_low_level!r} under its options (hyb
 if config.ppo.imitation.scenes:
     print(f"Before PPO its high level was cloned from {config.ppo.imitation.scenes} demonstrated training scenes "
           "(ppo.imitation): each scene run under the fixed scripts of Step 2, the fastest one that reached the goal "
-          "imitated; PPO then trained on at learning rate " f"{config.ppo.learning_rate:g}.")
+          f"imitated; PPO then trained it at learning rate {config.ppo.learning_rate:g}.")
 
 # %% [markdown]
 # ## Step 2. The four rows on the same held-out scenes
