@@ -157,6 +157,7 @@ def _without_budget(table_md: str) -> str:
     return table_md.split("## Budget")[0]
 
 
+@pytest.mark.slow  # it starts a local Ray cluster
 def test_ray_backend_gives_the_local_table_and_resumes_a_local_sweep(tiny, local_ray, tmp_path):
     root, _ = tiny
     local = json.loads((root / "out" / "results.json").read_text())

@@ -155,6 +155,7 @@ def test_from_scratch_has_the_same_config_and_seed_but_fresh_weights(runs_2d, tm
         assert {k: v for k, v in a.items() if k not in skip} == {k: v for k, v in b.items() if k not in skip}
 
 
+@pytest.mark.slow  # the whole promotion from the command line, half a minute
 def test_arl_promote_end_to_end_then_resume_and_evaluate(runs_2d, tmp_path):
     out = tmp_path / "promoted"
     proc = subprocess.run([*ARL, "promote", str(runs_2d["ppo"]), "--out", str(out), "--timesteps", "512"],

@@ -151,6 +151,7 @@ def test_the_cli_refuses_bad_input_in_one_line_and_writes_nothing(tiny, tmp_path
     assert not out.exists()
 
 
+@pytest.mark.slow  # it starts a local Ray cluster
 def test_the_ray_backend_gives_the_local_table(tiny, swept, tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="WARNING")

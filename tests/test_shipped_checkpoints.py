@@ -109,7 +109,11 @@ def test_the_start_pose_hook_moves_every_joint_by_exactly_what_it_is_asked():
     assert perturb_start_pose(scenario, PERTURBATION_RAD, seed=3) == perturb_start_pose(scenario, PERTURBATION_RAD, seed=3)
 
 
-@pytest.mark.parametrize("path", CHECKPOINTS, ids=IDS)
+# the 3D record's perturbed evaluation takes half a minute: it runs with the slow tests
+PERTURBED = [pytest.param(p, marks=pytest.mark.slow) if "_3d_" in p.name else p for p in CHECKPOINTS]
+
+
+@pytest.mark.parametrize("path", PERTURBED, ids=IDS)
 def test_a_record_holds_under_perturbed_start_poses_as_long_as_the_outcomes_hold(path, evaluations):
     """Other rounding, as on another CPU: the record passes on 'another machine' while the slice's outcomes hold.
 
