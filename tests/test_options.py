@@ -282,7 +282,7 @@ def test_move_to_configuration_ends_when_it_stops_getting_closer_and_leaves_time
 
 
 def test_move_to_configuration_starts_only_where_it_can_arrive_in_its_time_share():
-    """Its initiation set: the end effector's path of the move at the speed limit must fit in
+    """Its initiation set: the joints' distance at ``configuration_rate`` must fit in
     ``configuration_time_share`` of the time left; elsewhere the decision runs the default, the goal itself."""
     from arl.shared.control.options import (
         MOVE_TO_CONFIGURATION,
@@ -309,14 +309,33 @@ def test_move_to_configuration_starts_only_where_it_can_arrive_in_its_time_share
     env.close()
 
 
-def test_the_least_time_of_a_configuration_move_is_its_arc_at_the_speed_limit():
+def test_the_least_time_of_a_configuration_move_is_the_joints_distance_at_its_rate():
+    """Not the end effector's arc at the speed limit: a configuration move's joint rates are capped by
+    their norm only, and the 2D arm swung about its base moves its tip faster than the speed limit."""
     from arl.shared.control.options import configuration_seconds
 
     env = ArmReachEnv("2d")
     env.reset(options={"scenario": Scenario("open-01", "2d", (0.0, 0.6), start_joints=(0.0, 0.0, 0.0))})
-    reach = float(np.linalg.norm(env.stage.link_points(np.zeros(3))[-1] - np.asarray(env.stage.base)))
     turn = np.array([np.pi / 2, 0.0, 0.0])           # the straight arm swung a quarter turn about its base
-    seconds = configuration_seconds(env, turn, rate=10.0, samples=64)
-    assert seconds == pytest.approx(reach * np.pi / 2 / env.config.speed_limit, rel=1e-3)
-    assert configuration_seconds(env, turn, rate=0.1) == pytest.approx(np.pi / 2 / 0.1)   # the joints' cap
+    assert configuration_seconds(env, turn, rate=0.8) == pytest.approx(np.pi / 2 / 0.8)
+    assert configuration_seconds(env, turn, rate=0.1) == pytest.approx(np.pi / 2 / 0.1)
+    env.close()
+
+
+def test_a_configuration_move_takes_at_least_its_least_time():
+    from arl.shared.control.options import (
+        MOVE_TO_CONFIGURATION,
+        configuration_seconds,
+        configuration_target,
+    )
+
+    cfg = OptionsConfig()
+    env = OptionsWrapper(ArmReachEnv("2d"), cfg)
+    env.reset(options={"scenario": Scenario("open-01", "2d", (-0.3, 0.7), start_joints=(0.3, 1.0, 0.8))})
+    need = configuration_seconds(env.unwrapped, configuration_target(env.unwrapped, np.array([1.0, -1.0])),
+                                 cfg.configuration_rate)
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
+    assert info["ended_by"] in ("configuration", "success")
+    # it ends within configuration_reached of the target, so it may save that much of the distance
+    assert info["duration"] * 0.05 >= need - cfg.configuration_reached / cfg.configuration_rate
     env.close()

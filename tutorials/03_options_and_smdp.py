@@ -351,7 +351,7 @@ print(f"started with {short.max_steps - 40} of {short.max_steps} steps left: ran
       f"ended by {late['ended_by']!r} (its share, {config.configuration_time_share:g} x {short.max_steps - 40})")
 # an option is a triple (I, pi, beta) (Sutton, Precup and Singh 1999): where it may start, what it does, when
 # it ends. With its initiation set on (options.configuration_initiation), Move to Configuration starts only
-# where the end effector's path of the move at the speed limit fits in its share of the time left; the same
+# where the joints' distance at its rate fits in its share of the time left; the same
 # late decision then runs the default, Move to Waypoint with parameter 0 (the goal itself)
 env.reset(seed=short.seed, options={"scenario": short})
 for _ in range(40):

@@ -121,10 +121,10 @@ class OptionsConfig(Section):
     """... and runs at most this share of the episode's steps left when it starts, leaving the rest for
     the reach."""
     configuration_initiation: bool = False
-    """Move to Configuration starts only where it can arrive within its time share: the end effector's
-    path along the straight joint-space move at the speed limit (and the joints at ``configuration_rate``)
-    must fit in ``configuration_time_share`` of the time left (the option's initiation set); elsewhere the
-    decision runs Move to Waypoint with parameter 0, the goal itself (under the hybrid: the MPC alone)."""
+    """Move to Configuration starts only where it can arrive within its time share: the joints' distance to
+    the target at ``configuration_rate`` must fit in ``configuration_time_share`` of the time left (the
+    option's initiation set); elsewhere the decision runs Move to Waypoint with parameter 0, the goal itself
+    (under the hybrid: the MPC alone)."""
     default_bias: float = 1.0
     """Logit of Move to Waypoint over the other options in the untrained selector; with the parameter
     heads' zero initial weights the untrained policy's decision is Move to Waypoint with parameter 0, the
@@ -264,14 +264,13 @@ def configuration_target(env, param: np.ndarray) -> np.ndarray:
     return q
 
 
-def configuration_seconds(env, joints: np.ndarray, rate: float, samples: int = 16) -> float:
-    """The least time (s) a move of the joints to ``joints`` takes: the end effector's path along the straight
-    joint-space move at the env's speed limit, or the joints at ``rate`` (rad/s, L2), whichever is longer."""
+def configuration_seconds(env, joints: np.ndarray, rate: float) -> float:
+    """The least time (s) a move of the joints to ``joints`` takes: their distance at ``rate`` (rad/s, L2).
+
+    That norm is the cap a configuration move obeys, under P-control and under the MPC alike; its joint
+    rates are not held to the end-effector speed limit, so the end effector's path is no bound on its time."""
     start = np.asarray(env.world.joint_positions, dtype=float)
-    path = start + np.linspace(0.0, 1.0, samples + 1)[:, None] * (np.asarray(joints, dtype=float) - start)
-    ee = np.array([np.asarray(env.stage.link_points(q), dtype=float)[-1] for q in path])
-    length = float(np.linalg.norm(np.diff(ee, axis=0), axis=1).sum())
-    return max(length / env.config.speed_limit, float(np.linalg.norm(path[-1] - start)) / rate)
+    return float(np.linalg.norm(np.asarray(joints, dtype=float) - start)) / rate
 
 
 def proportional_low_level(env, option: int, waypoint, gain: float) -> np.ndarray:

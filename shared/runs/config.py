@@ -135,7 +135,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     },
     # every scene kind of the wide family (any start within the joint limits, any reachable goal), from its
     # open level to every kind mixed. 2D: the hybrid's high level cloned from 600 demonstrated scenes, then 3M
-    # PPO steps on the options' P-control at a tenth of the paper's step size; 3D: 300k steps, the MPC in the
+    # PPO steps on the options' P-control at a tenth of the paper's step size, Move to Configuration started
+    # only where it can arrive before the episode ends; 3D: 300k steps, the MPC in the
     # training loop (each chosen on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every
     # learner of a stage gets the same budget, as `arl compare` assumes
     "standard": {
@@ -148,7 +149,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
                     "curriculum": {"levels": [8, 10], "promote_at": 0.8, "window": 40, "min_episodes": 40}},
             "ppo-smdp": {"n_steps": 64, "ppo": {"batch_size": 64}},
             "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64, "learning_rate": 3e-5, "imitation": {"scenes": 600}},
-                             "hybrid": {"train_low_level": "option"}},
+                             "hybrid": {"train_low_level": "option"},
+                             "options": {"configuration_initiation": True, "configuration_time_share": 1.0}},
         },
         "3d": {
             "all": {"total_timesteps": 300_000, "num_envs": 2, "n_steps": 1024, "eval_every": 100_000,
