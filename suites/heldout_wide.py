@@ -178,20 +178,28 @@ def solved_by(scene: Scenario) -> str | None:
     return None
 
 
+def keep_solvable(draw_one, names, what: str) -> tuple[list[Scenario], list[str]]:
+    """One scene of ``draw_one(name)`` per name, redrawn until :func:`solved_by` solves it, and the log of what
+    was kept and dropped (``what``: the family, for the log)."""
+    suite, log = [], []
+    for name in names:
+        scene = draw_one(name)
+        while (who := solved_by(scene)) is None:
+            log.append(f"dropped a {what} scene no controller solved (goal {list(scene.goal)})")
+            scene = draw_one(name)
+        log.append(f"{scene.name}: solved by {who}")
+        suite.append(scene)
+    return suite, log
+
+
 def build(stage: str, seed: int) -> tuple[list[Scenario], list[str]]:
     rng = np.random.default_rng([seed, 7, 2024])
     suite, log = [], []
     for kind, count in COUNTS[stage].items():
-        k = 0
-        while k < count:
-            scene = draw(stage, kind, rng, f"{kind}-{k + 1:02d}")
-            who = solved_by(scene)
-            if who is None:
-                log.append(f"dropped a {kind} scene no controller solved (goal {list(scene.goal)})")
-                continue
-            log.append(f"{scene.name}: solved by {who}")
-            suite.append(scene)
-            k += 1
+        kept, said = keep_solvable(lambda name, kind=kind: draw(stage, kind, rng, name),
+                                   [f"{kind}-{k + 1:02d}" for k in range(count)], kind)
+        suite += kept
+        log += said
     return suite, log
 
 

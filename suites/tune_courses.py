@@ -11,7 +11,8 @@ keep only scenes that a controller solves (the same check as the wide held-out s
 
 * ``--spread 40``: the training generator's own courses (:func:`arl.shared.task.suites.sample_kind`, the wide
   family, 100 steps): the obstacle comes from the goal's side, within 40 degrees of the straight line;
-* ``--spread 180``: the same draw with the obstacle's heading turned up to 180 degrees, so it comes from any
+* ``--spread 180``: the same draw with the obstacle's heading turned up to 180 degrees
+  (``COURSE_HEADING_DEG`` of the generator, for the draw only), so it comes from any
   direction (a family the training generator does not draw).
 
 What was dropped is written beside the suite (``.log``). These are tuning suites: recipes are chosen on
@@ -32,46 +33,18 @@ STEPS = 100
 SEED = 4242
 
 
-def course_builder(spread_deg: float):
-    """The generator's collision-course obstacle with its heading turned up to ``spread_deg`` off the line."""
-
-    def course(f, rng):
-        r, v = f.radius(rng), f.speed(rng)
-        _, b, _ = generator.base_segment(f.spec)
-        first = int(np.flatnonzero(np.linalg.norm(f.arm - b, axis=1) < 1e-6).max())
-        j = int(rng.integers(first, f.arm.shape[0] - 1))
-        aim = f.arm[j] + rng.uniform(0.2, 0.8) * (f.arm[j + 1] - f.arm[j])
-        if np.linalg.norm(aim - f.start) < r + 0.1:
-            return None
-        heading = -generator._turned(f.u, np.radians(rng.uniform(0.0, spread_deg)), rng)
-        seconds = rng.uniform(0.2, 0.5) / v
-        obstacle = f.timed(aim, heading, seconds, v, r) if seconds < generator.COURSE_HIT_BY else None
-        return None if obstacle is None else [obstacle]
-
-    return course
-
-
 def build(spread_deg: float, n: int, seed: int = SEED):
-    """``n`` solvable 2D collision courses and the log of what was kept and dropped."""
-    from arl.suites.heldout_wide import solved_by
+    """``n`` solvable 2D collision courses, the obstacle's heading up to ``spread_deg`` off the line, and the
+    log of what was kept and dropped."""
+    from arl.suites.heldout_wide import keep_solvable
 
-    original = generator._BUILDERS["collision-course"]
-    generator._BUILDERS["collision-course"] = course_builder(spread_deg)
+    rng = np.random.default_rng(seed)
+    spread, generator.COURSE_HEADING_DEG = generator.COURSE_HEADING_DEG, spread_deg
     try:
-        rng = np.random.default_rng(seed)
-        suite, log = [], []
-        while len(suite) < n:
-            scene = generator.sample_kind("2d", "collision-course", rng, f"collision-course-{len(suite) + 1:02d}",
-                                          STEPS, "wide")
-            who = solved_by(scene)
-            if who is None:
-                log.append(f"dropped a scene no controller solved (goal {list(scene.goal)})")
-                continue
-            log.append(f"{scene.name}: solved by {who}")
-            suite.append(scene)
+        return keep_solvable(lambda name: generator.sample_kind("2d", "collision-course", rng, name, STEPS, "wide"),
+                             [f"collision-course-{i + 1:02d}" for i in range(n)], "collision-course")
     finally:
-        generator._BUILDERS["collision-course"] = original
-    return suite, log
+        generator.COURSE_HEADING_DEG = spread
 
 
 def main(argv=None) -> None:

@@ -86,6 +86,8 @@ COURSE_STEPS = (100, 200)
 COURSE_PATH_SHARE = 0.6
 #: a collision-course obstacle touches the resting arm within this many seconds
 COURSE_HIT_BY = 4.0
+#: ... coming from the goal's side, its heading at most this many degrees off the line toward the start
+COURSE_HEADING_DEG = 40.0
 #: draws of a whole scene (start pose, goal, obstacles) before a kind gives up
 MAX_ATTEMPTS = 500
 
@@ -339,7 +341,7 @@ def _collision_course(f: _Frame, rng) -> list[ObstacleSpec] | None:
     if np.linalg.norm(aim - f.start) < r + 0.1:       # that would be the end effector's collision
         return None
     # it comes from the goal's side, against the way the arm will move: reaching straight runs into it
-    heading = -_turned(f.u, np.radians(rng.uniform(0.0, 40.0)), rng)
+    heading = -_turned(f.u, np.radians(rng.uniform(0.0, COURSE_HEADING_DEG)), rng)
     seconds = rng.uniform(0.2, 0.5) / v                # it starts 0.2-0.5 m from the link's axis
     obstacle = f.timed(aim, heading, seconds, v, r) if seconds < COURSE_HIT_BY else None
     return None if obstacle is None else [obstacle]
