@@ -339,3 +339,59 @@ def test_a_configuration_move_takes_at_least_its_least_time():
     # it ends within configuration_reached of the target, so it may save that much of the distance
     assert info["duration"] * 0.05 >= need - cfg.configuration_reached / cfg.configuration_rate
     env.close()
+
+
+def _swept_arm(obstacles, ahead: float = 2.0) -> bool:
+    """The straight 2D arm (along +x) swung a quarter turn about its base at 0.8 rad/s (1.96 s), then held."""
+    from arl.shared.control.options import configuration_path_clear
+
+    env = ArmReachEnv("2d")
+    env.reset(options={"scenario": Scenario("sweep-test", "2d", (0.0, 0.6), start_joints=(0.0, 0.0, 0.0),
+                                            obstacles=tuple(obstacles))})
+    clear = configuration_path_clear(env, np.array([np.pi / 2, 0.0, 0.0]), 0.8, ahead)
+    env.close()
+    return clear
+
+
+def test_a_configuration_move_is_checked_against_the_moving_obstacles_beyond_the_mpc_horizon():
+    """An obstacle that comes down onto the swinging arm after 1 s fails the check; the same obstacle
+    standing still is left to the MPC, and so is one the arm meets within the MPC's horizon; an obstacle
+    reaching the raised arm only after the move fails only when the check looks that far ahead."""
+    from arl.shared.control.options import SWEEP_FROM
+
+    onto_the_arm = ObstacleSpec((0.418, 0.630), 0.06, (0.0, -0.2))   # where the arm's middle is after 1 s
+    assert not _swept_arm([onto_the_arm])
+    assert _swept_arm([ObstacleSpec((0.418, 0.630), 0.06, (0.0, 0.0))])
+    assert _swept_arm([])
+    soon = ObstacleSpec((0.52, 0.15), 0.06, (0.0, -0.2))              # meets the arm 0.1-0.4 s from now
+    assert SWEEP_FROM >= 0.4 and _swept_arm([soon])
+    late = ObstacleSpec((0.0, 1.8), 0.06, (0.0, -0.2))                # reaches the raised tip after 2.5 s
+    assert _swept_arm([late], ahead=2.0)
+    assert not _swept_arm([late], ahead=5.0)
+
+
+def test_a_configuration_move_into_a_moving_obstacle_runs_the_default_decision():
+    from arl.shared.control.options import MOVE_TO_CONFIGURATION
+
+    cfg = OptionsConfig(configuration_sweep=3.0)
+    env = OptionsWrapper(ArmReachEnv("2d"), cfg)
+    start, goal = (0.3, 1.0, 0.8), (-0.3, 0.7)
+    env.reset(options={"scenario": Scenario("open-01", "2d", goal, start_joints=start, max_steps=400)})
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 8.0]))
+    assert info["option"] == MOVE_TO_CONFIGURATION and env.executor.substituted == 0
+    # an obstacle falling onto the base's side of the arm: the same decision is refused
+    falling = ObstacleSpec((0.0, 1.2), 0.1, (0.0, -0.3))
+    env.reset(options={"scenario": Scenario("crossing-01", "2d", goal, start_joints=start, max_steps=400,
+                                            obstacles=(falling,))})
+    _, _, _, _, info = env.step(np.array([MOVE_TO_CONFIGURATION, 1.0, -1.0, 5.0]))
+    assert info["option"] == MOVE_TO_WAYPOINT and env.executor.substituted == 1
+    np.testing.assert_allclose(info["waypoint"], goal)
+    env.close()
+
+
+def test_the_sweep_setting_is_checked():
+    from arl.shared.errors import ToolkitError
+
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ToolkitError, match="configuration_sweep"):
+            OptionsConfig(configuration_sweep=bad)

@@ -125,6 +125,12 @@ class OptionsConfig(Section):
     the target at ``configuration_rate`` must fit in ``configuration_time_share`` of the time left (the
     option's initiation set); elsewhere the decision runs Move to Waypoint with parameter 0, the goal itself
     (under the hybrid: the MPC alone)."""
+    configuration_sweep: float | None = None
+    """Move to Configuration also starts only where its move keeps clear of the moving obstacles from the
+    MPC's horizon (``SWEEP_FROM``) to this many seconds ahead: the straight joint-space path at
+    ``configuration_rate``, held at the target once there, against every moving obstacle predicted at
+    constant velocity (:func:`configuration_path_clear`); elsewhere the decision runs Move to Waypoint with
+    parameter 0. None: no check."""
     default_bias: float = 1.0
     """Logit of Move to Waypoint over the other options in the untrained selector; with the parameter
     heads' zero initial weights the untrained policy's decision is Move to Waypoint with parameter 0, the
@@ -144,6 +150,9 @@ class OptionsConfig(Section):
         require(0.0 < self.configuration_time_share <= 1.0, "configuration_time_share",
                 f"must be in (0, 1], got {self.configuration_time_share}")
         require(np.isfinite(self.default_bias), "default_bias", f"must be a number, got {self.default_bias}")
+        require(self.configuration_sweep is None or (np.isfinite(self.configuration_sweep)
+                                                      and self.configuration_sweep >= 0),
+                "configuration_sweep", f"must be a number >= 0 (seconds) or null, got {self.configuration_sweep}")
         for name in ("configuration_reached", "configuration_rate"):
             value = getattr(self, name)
             require(np.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
@@ -273,6 +282,43 @@ def configuration_seconds(env, joints: np.ndarray, rate: float) -> float:
     return float(np.linalg.norm(np.asarray(joints, dtype=float) - start)) / rate
 
 
+#: a configuration move's path is checked at this spacing (s) along its prediction ...
+SWEEP_STEP = 0.1
+#: ... from this many seconds ahead: the whole-arm MPC's horizon (``MPCConfig``: 10 steps of 0.05 s), within
+#: which the MPC that executes the move plans around what is coming
+SWEEP_FROM = 0.5
+
+
+def configuration_path_clear(env, joints: np.ndarray, rate: float, ahead: float) -> bool:
+    """Whether the move to ``joints`` keeps every link clear of every moving obstacle, as predicted now,
+    from ``SWEEP_FROM`` to ``ahead`` seconds from now.
+
+    The prediction: the joints along the straight line to ``joints`` at ``rate`` (rad/s, L2), held there
+    once they arrive; each moving obstacle at constant velocity, ``o + t v``. The arm is the planner's
+    capsules (:func:`arl.shared.control.planner.arm_geometry`), checked every ``SWEEP_STEP`` seconds.
+    Static obstacles are not checked, nor the first ``SWEEP_FROM`` seconds: the MPC that executes the move
+    bends it around what its horizon sees. Beyond its horizon it does not see a moving obstacle coming, and
+    a link near the base cannot get out of its way fast.
+    """
+    from arl.shared.control.planner import arm_geometry
+
+    obstacles = env.world.obstacles
+    moving = np.linalg.norm(obstacles.velocities, axis=1) > 0.0 if obstacles.count else np.zeros(0, bool)
+    if not moving.any():
+        return True
+    start = np.asarray(env.world.joint_positions, dtype=float)
+    joints = np.asarray(joints, dtype=float)
+    seconds = configuration_seconds(env, joints, rate)
+    geometry = arm_geometry(env.stage)
+    positions, velocities = obstacles.positions[moving], obstacles.velocities[moving]
+    radii = obstacles.radii[moving].tolist()
+    for t in np.arange(SWEEP_FROM, ahead + 1e-9, SWEEP_STEP):
+        q = start + (joints - start) * (min(t / seconds, 1.0) if seconds > 0 else 1.0)
+        if geometry.clearance(q, (positions + t * velocities).tolist(), radii) <= 0.0:
+            return False
+    return True
+
+
 def proportional_low_level(env, option: int, waypoint, gain: float) -> np.ndarray:
     """``v = gain * (waypoint - ee)`` with its norm capped at the speed limit, as a normalised action.
 
@@ -362,7 +408,10 @@ class OptionExecutor:
         if self.option == MOVE_TO_CONFIGURATION:
             joints = configuration_target(env, self.param)
             budget = cfg.configuration_time_share * steps_left * env.stage.control_period
-            if cfg.configuration_initiation and configuration_seconds(env, joints, cfg.configuration_rate) > budget:
+            late = cfg.configuration_initiation and configuration_seconds(env, joints, cfg.configuration_rate) > budget
+            swept = cfg.configuration_sweep is not None and not configuration_path_clear(
+                env, joints, cfg.configuration_rate, cfg.configuration_sweep)
+            if late or swept:
                 # outside the option's initiation set: the default decision, the goal itself
                 self.option, self.param = MOVE_TO_WAYPOINT, np.zeros_like(self.param)
                 self.substituted += 1

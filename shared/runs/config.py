@@ -150,7 +150,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
             "ppo-smdp": {"n_steps": 64, "ppo": {"batch_size": 64}},
             "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64, "learning_rate": 3e-5, "imitation": {"scenes": 600}},
                              "hybrid": {"train_low_level": "option"},
-                             "options": {"configuration_initiation": True, "configuration_time_share": 1.0}},
+                             "options": {"configuration_initiation": True, "configuration_time_share": 1.0,
+                                         "configuration_sweep": 3.0}},
         },
         "3d": {
             "all": {"total_timesteps": 300_000, "num_envs": 2, "n_steps": 1024, "eval_every": 100_000,
