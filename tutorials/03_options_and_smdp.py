@@ -58,10 +58,12 @@ from arl.shared.control.options import (  # noqa: E402
     MOVE_TO_WAYPOINT,
     OPTION_NAMES,
     STALL_PROGRESS,
+    SWEEP_FROM,
     OptionExecutor,
     OptionsConfig,
     OptionsWrapper,
     avoid_obstacle_target,
+    configuration_path_clear,
     configuration_seconds,
     configuration_target,
     move_to_waypoint_target,
@@ -363,6 +365,24 @@ initiation_executor = OptionExecutor(replace(config, configuration_initiation=Tr
 refused = run_macro_action(env, initiation_executor, asked)
 print(f"with its initiation set: the move needs at least {need:.2f} s, its share of the time left is {budget:.2f} s; "
       f"the decision ran {OPTION_NAMES[refused['option']]} for {len(refused['rewards'])} steps instead")
+# its second condition (options.configuration_sweep, on in the 2D standard hybrid): the move's straight joint
+# path, with every moving obstacle predicted at constant velocity, keeps clear from the MPC's horizon
+# (SWEEP_FROM) to configuration_sweep seconds ahead. The MPC executing the move sees only its horizon ahead,
+# and a link near the base cannot get out of the way of an obstacle crossing the base's side once it comes.
+# Here an obstacle falls onto the middle of the first link where the move will have put it after 1 s:
+env.reset(seed=scenario.seed, options={"scenario": scenario})
+target = configuration_target(env, np.asarray(asked[1:3], dtype=float))
+move_seconds = configuration_seconds(env, target, config.configuration_rate)
+after_one_second = start_joints + (target - start_joints) * min(1.0 / move_seconds, 1.0)
+link_middle = 0.5 * get_stage("2d").link_points(after_one_second)[1]
+for speed in (0.3, 0.0):
+    obstacle = ObstacleSpec((float(link_middle[0]), float(link_middle[1] + 0.3)), 0.05, (0.0, -speed))
+    falling = replace(scenario.resolved(), name="falling", obstacles=(obstacle,))
+    env.reset(seed=falling.seed, options={"scenario": falling})
+    clear = configuration_path_clear(env, target, config.configuration_rate, 3.0)
+    swept = run_macro_action(env, OptionExecutor(replace(config, configuration_sweep=3.0), 2), asked)
+    print(f"an obstacle 0.3 m above the link's place at 1 s, falling at {speed} m/s: path clear {clear} from "
+          f"{SWEEP_FROM} s to 3 s ahead, the decision ran {OPTION_NAMES[swept['option']]}")
 env.close()
 wrapped.close()
 
@@ -483,7 +503,7 @@ see.exercise("the Avoid Obstacle parameter, e.g. --avoid-param -0.5 0.5 (tilt to
              "sketch the circle and the tangent first: does the tilt send the arm round the obstacle or into it?",
              "python tutorials/03_options_and_smdp.py --avoid-param -0.5 0.5",
              "Step 5's outcome line and 03_plan_1.gif.")
-see.exercise("Move to Configuration's share of the time left (configuration_time_share 0.5 -> 0.2) in training.",
+see.exercise("Move to Configuration's share of the time left (configuration_time_share 1.0 in the 2D standard preset -> 0.2) in training.",
              "a configuration change that needs more than a fifth of the remaining steps now ends by 'duration' "
              "half-way between two sides; the hybrid solves fewer walls.",
              "arl train --algo ppo-smdp-mpc --preset standard --set options.configuration_time_share=0.2 "
