@@ -74,6 +74,7 @@ from typing import Any, Callable
 import gymnasium as gym
 import numpy as np
 from arl.shared.config import Section, require
+from arl.shared.control.config import MPCConfig
 from arl.shared.task.reward import smdp_return
 from arl.shared.world.kinematics import DEFAULT_GAIN, inverse_kinematics, proportional_command
 from gymnasium import spaces
@@ -284,9 +285,9 @@ def configuration_seconds(env, joints: np.ndarray, rate: float) -> float:
 
 #: a configuration move's path is checked at this spacing (s) along its prediction ...
 SWEEP_STEP = 0.1
-#: ... from this many seconds ahead: the whole-arm MPC's horizon (``MPCConfig``: 10 steps of 0.05 s), within
-#: which the MPC that executes the move plans around what is coming
-SWEEP_FROM = 0.5
+#: ... from this many seconds ahead: the default MPC's horizon (``MPCConfig.horizon`` steps of ``dt``, 0.5 s),
+#: within which the MPC that executes the move plans around what is coming
+SWEEP_FROM = MPCConfig.horizon * MPCConfig.dt
 
 
 def configuration_path_clear(env, joints: np.ndarray, rate: float, ahead: float) -> bool:
@@ -303,7 +304,7 @@ def configuration_path_clear(env, joints: np.ndarray, rate: float, ahead: float)
     from arl.shared.control.planner import arm_geometry
 
     obstacles = env.world.obstacles
-    moving = np.linalg.norm(obstacles.velocities, axis=1) > 0.0 if obstacles.count else np.zeros(0, bool)
+    moving = np.linalg.norm(obstacles.velocities, axis=1) > 0.0
     if not moving.any():
         return True
     start = np.asarray(env.world.joint_positions, dtype=float)
@@ -409,9 +410,8 @@ class OptionExecutor:
             joints = configuration_target(env, self.param)
             budget = cfg.configuration_time_share * steps_left * env.stage.control_period
             late = cfg.configuration_initiation and configuration_seconds(env, joints, cfg.configuration_rate) > budget
-            swept = cfg.configuration_sweep is not None and not configuration_path_clear(
-                env, joints, cfg.configuration_rate, cfg.configuration_sweep)
-            if late or swept:
+            if late or (cfg.configuration_sweep is not None and not configuration_path_clear(
+                    env, joints, cfg.configuration_rate, cfg.configuration_sweep)):
                 # outside the option's initiation set: the default decision, the goal itself
                 self.option, self.param = MOVE_TO_WAYPOINT, np.zeros_like(self.param)
                 self.substituted += 1
