@@ -10,6 +10,10 @@ Each scene of the suite runs under fixed option sequences through the real
   the base turns, which way the elbow bends), chosen again until the option ends at its target, then
   Move to Waypoint to the goal.
 
+* with ``--detours``: ``d-left``, ``d-right`` (and in 3D ``d-over``, ``d-under``): first Move to Waypoint
+  beside the goal on that side of the straight path, then to the goal
+  (:func:`arl.shared.runs.demonstrations.detour_parameter`).
+
 ``best`` counts the scenes that at least one sequence solves: what a high level that picks the right
 sequence per scene would score. Run it on the tuning suite, not on the held-out one.
 """
@@ -36,20 +40,33 @@ def episode(env: OptionsWrapper, scenario, sides) -> tuple[bool, bool, int]:
     return run.success, run.collision, run.steps
 
 
-def run(stage: str = "2d", suite: str | None = None, kinds: list[str] | None = None) -> dict:
+#: the detours under this table's short names
+DETOURS = {f"d-{side}": side for side in demonstrations.DETOURS.values()}
+
+
+def sequences(stage: str, detours: bool) -> dict:
+    """The sequences a run of the table compares: :data:`SEQUENCES`, with ``detours`` the stage's detours too."""
+    planar = ("left", "right")
+    return {**SEQUENCES, **{name: side for name, side in DETOURS.items()
+                            if detours and (stage != "2d" or side in planar)}}
+
+
+def run(stage: str = "2d", suite: str | None = None, kinds: list[str] | None = None,
+        detours: bool = False) -> dict:
     path = suite or f"suites/tune_{stage}.json"
+    names = sequences(stage, detours)
     scenarios = [s for s in load_suite_for_stage(path, stage) if kinds is None or s.group in kinds]
     env = OptionsWrapper(ArmReachEnv(stage, EnvConfig()), OptionsConfig(low_level=HybridLowLevel()))
     table: dict[str, dict[str, list]] = {}
     for scenario in scenarios:
-        row = table.setdefault(scenario.group, {name: [] for name in SEQUENCES})
-        for name, sides in SEQUENCES.items():
+        row = table.setdefault(scenario.group, {name: [] for name in names})
+        for name, sides in names.items():
             row[name].append(episode(env, scenario, sides))
     env.close()
-    out = {"stage": stage, "suite": path, "kinds": {}}
+    out = {"stage": stage, "suite": path, "sequences": list(names), "kinds": {}}
     for kind, row in table.items():
         n = len(next(iter(row.values())))
-        best = sum(any(row[name][i][0] for name in SEQUENCES) for i in range(n))
+        best = sum(any(row[name][i][0] for name in names) for i in range(n))
         out["kinds"][kind] = {"n": n, "best": best,
                               **{name: {"success": sum(r[0] for r in rs), "collision": sum(r[1] for r in rs)}
                                  for name, rs in row.items()}}
@@ -61,13 +78,15 @@ def main(argv=None) -> dict:
     parser.add_argument("--stage", default="2d")
     parser.add_argument("--suite", help="suite file (default suites/tune_<stage>.json)")
     parser.add_argument("--kinds", nargs="+", help="scene kinds to run (default: all in the suite)")
+    parser.add_argument("--detours", action="store_true", help="also run the detour sequences")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    out = run(args.stage, args.suite, args.kinds)
+    out = run(args.stage, args.suite, args.kinds, args.detours)
     print(f"stage {out['stage']}, {out['suite']}: successes (collisions) per fixed option sequence")
-    print(f"{'kind':18s} {'n':>3s} " + " ".join(f"{name:>8s}" for name in SEQUENCES) + "     best")
+    names = out["sequences"]
+    print(f"{'kind':18s} {'n':>3s} " + " ".join(f"{name:>8s}" for name in names) + "     best")
     for kind, row in out["kinds"].items():
-        cells = " ".join(f"{row[name]['success']:>4d} ({row[name]['collision']})" for name in SEQUENCES)
+        cells = " ".join(f"{row[name]['success']:>4d} ({row[name]['collision']})" for name in names)
         print(f"{kind:18s} {row['n']:>3d} {cells} {row['best']:>8d}")
     if args.json:
         write_json(args.json, "options", out, argv)

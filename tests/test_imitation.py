@@ -5,7 +5,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT
+from arl.shared.control.hybrid import HybridLowLevel
+from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT, OptionsConfig, OptionsWrapper
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import load_suite_for_stage
 from arl.shared.errors import ToolkitError
 from arl.shared.rl.imitation import ImitationConfig, behaviour_clone
 from arl.shared.runs import demonstrations
@@ -16,7 +19,9 @@ from arl.shared.runs.demonstrations import (
     Demonstration,
     demonstrate,
     demonstration_scenes,
+    detour_parameter,
     label,
+    run_sequence,
 )
 from arl.shared.runs.training import train
 from arl.shared.runs.vector_env import make_env
@@ -113,6 +118,59 @@ def test_a_warm_started_run_writes_what_the_demonstrations_found(tmp_path):
     assert sum(kind["scenes"] for kind in found["kinds"].values()) == 2
     assert len(found["losses"]) in (0, 3)
     assert (run / "checkpoints" / "step_00000000.pt").exists()   # the cloned policy, before PPO
+
+
+def test_detours_are_unit_parameters_perpendicular_to_the_path_on_their_named_side():
+    ee, goal = np.array([0.1, 0.2, 0.4]), np.array([0.5, -0.1, 0.6])
+    u = (goal - ee) / np.linalg.norm(goal - ee)
+    sides = {side: detour_parameter(ee, goal, side) for side in ("left", "right", "over", "under")}
+    for side, p in sides.items():
+        assert np.linalg.norm(p) == pytest.approx(1.0) and p @ u == pytest.approx(0.0, abs=1e-12)
+    assert sides["over"][2] > 0 and np.allclose(sides["under"], -sides["over"])
+    assert np.allclose(sides["right"], -sides["left"]) and sides["left"] @ sides["over"] == pytest.approx(0.0)
+    straight_up = detour_parameter(np.zeros(3), np.array([0.0, 0.0, 1.0]), "over")
+    assert np.linalg.norm(straight_up) == pytest.approx(1.0)          # a vertical path still has a side
+    left = detour_parameter(np.zeros(2), np.array([1.0, 0.0]), "left")
+    np.testing.assert_allclose(left, [0.0, 1.0])                       # 2D: the path turned by +90 degrees
+    with pytest.raises(ValueError, match="over"):
+        detour_parameter(np.zeros(2), np.array([1.0, 0.0]), "over")
+
+
+def test_a_detour_goes_to_the_waypoint_beside_the_goal_first_then_to_the_goal():
+    scene = load_suite_for_stage("suites/tune_walls_3d.json", "3d")[0]
+    env = OptionsWrapper(ArmReachEnv("3d", EnvConfig()), OptionsConfig(low_level=HybridLowLevel()))
+    try:
+        run = run_sequence(env, scene, "over")
+    finally:
+        env.close()
+    first = run.decisions[0]
+    assert first[0] == MOVE_TO_WAYPOINT and np.linalg.norm(first[1:-1]) == pytest.approx(1.0, abs=1e-6)
+    assert first[3] > 0                                                 # over: the side of world up
+    detour = [i for i, d in enumerate(run.decisions) if np.any(d[1:-1] != 0)]
+    assert detour == list(range(len(detour))) and 1 <= len(detour) <= demonstrations.DETOUR_DECISIONS
+    assert np.all(run.decisions[len(detour):, 1:-1] == 0)               # then the goal itself
+
+
+def test_a_run_demonstrates_the_sequences_its_config_names():
+    cfg = config(scenes=1)
+    cfg = replace(cfg, stage="3d", ppo=replace(cfg.ppo, imitation=ImitationConfig(
+        scenes=1, sequences=("goal", "detour-over"))))
+    demos = demonstrate(cfg, demonstration_scenes(cfg))
+    assert list(demos[0]) == ["goal", "detour-over"]
+
+
+@pytest.mark.parametrize("sequences", [["goal", "sideways"], [], ["goal", "goal"], "goal"])
+def test_unknown_or_repeated_sequences_are_refused(sequences):
+    with pytest.raises(ToolkitError, match="sequences"):
+        TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "ppo": {"imitation": {"sequences": sequences}}})
+
+
+def test_the_planar_arm_refuses_detours_out_of_its_plane():
+    with pytest.raises(ToolkitError, match="detour-over"):
+        TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "2d",
+                               "ppo": {"imitation": {"sequences": ["goal", "detour-over"]}}})
+    TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "3d",
+                           "ppo": {"imitation": {"sequences": ["goal", "detour-over"]}}})
 
 
 @pytest.mark.parametrize("field, value", [("scenes", -1), ("epochs", 0), ("batch_size", 0),

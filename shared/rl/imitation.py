@@ -16,6 +16,12 @@ import torch
 from arl.shared.config import Section, require
 
 
+#: the sequences of the default warm start: the goal itself and the four Move to Configuration turns
+CONFIGURATION_SEQUENCES = ("goal", "configuration++", "configuration+-", "configuration-+", "configuration--")
+#: the detours: Move to Waypoint to a point beside the goal, on one side of the line from the end effector
+DETOUR_SEQUENCES = ("detour-left", "detour-right", "detour-over", "detour-under")
+
+
 @dataclass
 class ImitationConfig(Section):
     """The warm start before PPO (options agents): demonstrations and behaviour cloning."""
@@ -29,6 +35,11 @@ class ImitationConfig(Section):
     """Adam step size of behaviour cloning."""
     batch_size: int = 256
     """Decisions per behaviour-cloning step."""
+    sequences: tuple[str, ...] = CONFIGURATION_SEQUENCES
+    """The fixed option sequences each scene is run under (:mod:`arl.shared.runs.demonstrations`): ``goal``
+    and the four ``configuration<base><elbow>`` turns, and the detours ``detour-left``, ``detour-right`` and
+    (3D) ``detour-over``, ``detour-under``: Move to Waypoint past the obstacles on that side of the straight
+    path first."""
 
     def __post_init__(self):
         for name, least in (("scenes", 0), ("epochs", 1), ("batch_size", 1)):
@@ -37,6 +48,12 @@ class ImitationConfig(Section):
                     f"must be a whole number >= {least}, got {value!r}")
         require(math.isfinite(self.learning_rate) and self.learning_rate > 0, "learning_rate",
                 f"must be a number > 0, got {self.learning_rate}")
+        known = CONFIGURATION_SEQUENCES + DETOUR_SEQUENCES
+        require(not isinstance(self.sequences, str) and len(self.sequences) >= 1
+                and all(isinstance(n, str) and n in known for n in self.sequences)
+                and len(set(self.sequences)) == len(self.sequences), "sequences",
+                f"must be a list of distinct names from {', '.join(known)}, got {self.sequences!r}")
+        self.sequences = tuple(self.sequences)
 
 
 def behaviour_clone(agent, observations: np.ndarray, decisions: np.ndarray, config, seed: int) -> list[float]:

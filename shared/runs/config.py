@@ -82,6 +82,9 @@ class TrainConfig(Section):
         require(self.eval_episodes >= 0, "eval_episodes", f"must be >= 0, got {self.eval_episodes}")
         require(self.stats_window >= 1, "stats_window", f"must be >= 1, got {self.stats_window}")
         require(self.checkpoint_minutes >= 0, "checkpoint_minutes", f"must be >= 0, got {self.checkpoint_minutes}")
+        planar_detours = [n for n in self.ppo.imitation.sequences if n in ("detour-over", "detour-under")]
+        require(self.stage != "2d" or not planar_detours, "ppo.imitation.sequences",
+                f"the planar arm has no detour {', '.join(planar_detours)}: only detour-left and detour-right")
         for name in ("seed", "eval_seed"):   # numpy's seeders take 0 .. 2^32 - 1
             value = getattr(self, name)
             require(0 <= value <= 2**32 - 1, name, f"must be 0 to {2**32 - 1}, got {value}")
@@ -136,8 +139,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # every scene kind of the wide family (any start within the joint limits, any reachable goal), from its
     # open level to every kind mixed. 2D: the hybrid's high level cloned from 600 demonstrated scenes, then 3M
     # PPO steps on the options' P-control at a tenth of the paper's step size, Move to Configuration started
-    # only where it can arrive before the episode ends; 3D: 300k steps, the MPC in the
-    # training loop (each chosen on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every
+    # only where it can arrive before the episode ends; 3D: cloned from 300 scenes demonstrated with the goal
+    # and the four detours, then 300k steps at the same step size, the MPC in the training loop (each chosen on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every
     # learner of a stage gets the same budget, as `arl compare` assumes
     "standard": {
         "2d": {
@@ -161,7 +164,11 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
                             "log_std_init": -0.5},
                     "curriculum": {"levels": [8, 10], "promote_at": 0.8, "window": 40, "min_episodes": 40}},
             "ppo-smdp": {"n_steps": 64, "ppo": {"batch_size": 64}},
-            "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64}, "hybrid": {"train_low_level": "mpc"}},
+            "ppo-smdp-mpc": {"n_steps": 64,
+                             "ppo": {"batch_size": 64, "learning_rate": 3e-5,
+                                     "imitation": {"scenes": 300, "sequences": [
+                                         "goal", "detour-left", "detour-right", "detour-over", "detour-under"]}},
+                             "hybrid": {"train_low_level": "mpc"}},
         },
     },
 }

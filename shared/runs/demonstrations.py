@@ -28,7 +28,17 @@ sequence                  decisions
 ``configuration++`` ...   Move to Configuration with parameter (+-1, +-1) (which way the base
                           turns, which way the elbow bends), decided again until the option ends
                           at its target, then as ``goal``
+``detour-left`` ...       Move to Waypoint with a unit parameter perpendicular to the line from the
+                          end effector to the goal (:func:`detour_parameter`: left, right, and in
+                          3D over, under, "over" the side of world up), the longest duration,
+                          decided again until the option ends at its waypoint or for
+                          ``DETOUR_DECISIONS`` decisions, then as ``goal``: the way past the rim of
+                          a bowl of obstacles in front of the goal (the 3D shield), where the
+                          whole-arm MPC alone stops at the bowl's bottom
 ========================  ====================================================================
+
+``ppo.imitation.sequences`` names the sequences a run demonstrates (default: ``goal`` and the four
+configuration turns).
 
 PPO then trains the cloned policy as it would an untrained one; the cloned
 policy is the run's step-0 checkpoint. The run folder keeps what the
@@ -48,9 +58,9 @@ from typing import Callable
 import numpy as np
 import torch
 from tqdm.auto import tqdm
-from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT, OptionsWrapper
+from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT, OptionsWrapper, unit
 from arl.shared.files import write_json
-from arl.shared.rl.imitation import behaviour_clone
+from arl.shared.rl.imitation import DETOUR_SEQUENCES, behaviour_clone
 from arl.shared.runs.config import TrainConfig, training_levels
 from arl.shared.runs.processes import die_with_parent
 from arl.shared.runs.vector_env import options_for
@@ -63,6 +73,10 @@ from arl.shared.task.suites import sample_scenario
 SEQUENCES: dict[str, tuple[float, float] | None] = {
     "goal": None, "configuration++": (1.0, 1.0), "configuration+-": (1.0, -1.0),
     "configuration-+": (-1.0, 1.0), "configuration--": (-1.0, -1.0)}
+#: the detours (:func:`detour_parameter`): the side of the straight path each passes on
+DETOURS: dict[str, str] = {name: name.removeprefix("detour-") for name in DETOUR_SEQUENCES}
+#: a detour's Move to Waypoint is decided again at most this many times before the sequence turns to the goal
+DETOUR_DECISIONS = 6
 #: the stream of the demonstration scenes beside the run's seed (the env copies draw from others)
 DEMONSTRATION_STREAM = 5531
 #: scenes per run of :func:`demonstrate` (one env each)
@@ -80,32 +94,67 @@ class Demonstration:
     decisions: np.ndarray
 
 
-def run_sequence(env: OptionsWrapper, scenario: Scenario, sides: tuple[float, float] | None) -> Demonstration:
-    """Run ``scenario`` in ``env`` (the options env with the hybrid's low level) under one fixed sequence."""
+def detour_parameter(ee: np.ndarray, goal: np.ndarray, side: str) -> np.ndarray:
+    """Move to Waypoint's unit parameter for a detour on ``side`` of the line from ``ee`` to the goal.
+
+    With ``u = unit(goal - ee)``: "over" is world up (z) made perpendicular to ``u`` (the x axis where
+    ``u`` is vertical), "under" its opposite, "left" ``over x u`` and "right" its opposite; in 2D "left"
+    is ``u`` turned by +90 degrees. The waypoint, ``goal + c |goal - ee| param``, then lies beside the goal
+    at ``c`` times its distance (:func:`arl.shared.control.options.move_to_waypoint_target`).
+    """
+    u = unit(np.asarray(goal, dtype=float) - np.asarray(ee, dtype=float))
+    if u.shape[0] == 2:
+        if side not in ("left", "right"):
+            raise ValueError(f"a planar arm has no detour {side!r}: only left and right")
+        left = np.array([-u[1], u[0]])
+        return left if side == "left" else -left
+    up = np.array([0.0, 0.0, 1.0])
+    over = unit(up - (up @ u) * u)
+    if not over.any():
+        over = np.array([1.0, 0.0, 0.0])
+    left = np.cross(over, u)
+    return {"over": over, "under": -over, "left": left, "right": -left}[side]
+
+
+def run_sequence(env: OptionsWrapper, scenario: Scenario, sides: tuple[float, float] | str | None) -> Demonstration:
+    """Run ``scenario`` in ``env`` (the options env with the hybrid's low level) under one fixed sequence:
+    ``sides`` None (the goal), a configuration turn's signs or a detour's side (:data:`DETOURS`)."""
     dim, longest = env.unwrapped.dim, float(env.config.max_duration)
     reach = np.array([MOVE_TO_WAYPOINT, *np.zeros(dim), longest], dtype=np.float32)
     decision = reach
-    if sides is not None:
+    obs, _ = env.reset(options={"scenario": scenario})
+    if isinstance(sides, str):
+        world = env.unwrapped.world
+        param = detour_parameter(world.ee_position, env.unwrapped.goal, sides)
+        decision = np.array([MOVE_TO_WAYPOINT, *param, longest], dtype=np.float32)
+    elif sides is not None:
         param = np.zeros(dim)
         param[:2] = sides
         decision = np.array([MOVE_TO_CONFIGURATION, *param, longest], dtype=np.float32)
-    obs, _ = env.reset(options={"scenario": scenario})
     observations, decisions = [], []
     while True:
         observations.append(np.asarray(obs, dtype=np.float32))
         decisions.append(decision)
         obs, _, terminated, truncated, info = env.step(decision)
-        if info["option"] != MOVE_TO_CONFIGURATION or info["ended_by"] == "configuration":
+        if isinstance(sides, str):
+            if info["ended_by"] == "waypoint" or len(decisions) >= DETOUR_DECISIONS:
+                decision = reach
+        elif info["option"] != MOVE_TO_CONFIGURATION or info["ended_by"] == "configuration":
             decision = reach
         if terminated or truncated:
             return Demonstration(bool(info["is_success"]), bool(info["collision"]), int(info["primitive_steps"]),
                                  np.array(observations), np.array(decisions))
 
 
+def sides_of(name: str) -> tuple[float, float] | str | None:
+    """What :func:`run_sequence` runs for the sequence called ``name``."""
+    return DETOURS[name] if name in DETOURS else SEQUENCES[name]
+
+
 def label(demonstrations: dict[str, Demonstration]) -> str | None:
-    """The scene's label: the sequence that reached the goal in the fewest steps (ties: ``SEQUENCES``' order),
-    or None when none did."""
-    solved = [name for name in SEQUENCES if demonstrations[name].success]
+    """The scene's label: the sequence that reached the goal in the fewest steps (ties: the order they were
+    run in), or None when none did."""
+    solved = [name for name in demonstrations if demonstrations[name].success]
     return min(solved, key=lambda name: demonstrations[name].steps) if solved else None
 
 
@@ -125,7 +174,8 @@ def _demonstrate_all(job: tuple[dict, list[Scenario]]) -> list[dict[str, Demonst
     config = TrainConfig.from_dict(config_dict)
     env = OptionsWrapper(ArmReachEnv(config.stage, config.env), options_for(config))
     try:
-        return [{name: run_sequence(env, scene, sides) for name, sides in SEQUENCES.items()} for scene in scenes]
+        return [{name: run_sequence(env, scene, sides_of(name)) for name in config.ppo.imitation.sequences}
+                for scene in scenes]
     finally:
         env.close()
 
@@ -156,10 +206,10 @@ def summary(scenes: list[Scenario], demonstrations: list[dict[str, Demonstration
     """Per scene kind: scenes, what each sequence solved, the labels chosen (``demonstrations.json``)."""
     kinds: dict[str, dict] = {}
     for scene, demos in zip(scenes, demonstrations):
-        row = kinds.setdefault(scene.group, {"scenes": 0, "solved": {n: 0 for n in SEQUENCES}, "unsolved": 0,
-                                             "labels": {n: 0 for n in SEQUENCES}})
+        row = kinds.setdefault(scene.group, {"scenes": 0, "solved": {n: 0 for n in demos}, "unsolved": 0,
+                                             "labels": {n: 0 for n in demos}})
         row["scenes"] += 1
-        for name in SEQUENCES:
+        for name in demos:
             row["solved"][name] += demos[name].success
         chosen = label(demos)
         if chosen is None:
@@ -173,7 +223,7 @@ def warm_start(agent, config: TrainConfig, out: Path, notify: Callable[[str], No
     """Demonstrate, label and clone (module docstring) into ``agent``; write ``out/demonstrations.json``."""
     cfg = config.ppo.imitation
     scenes = demonstration_scenes(config)
-    notify(f"demonstrations: {len(scenes)} scenes x {len(SEQUENCES)} option sequences, {config.num_envs} "
+    notify(f"demonstrations: {len(scenes)} scenes x {len(cfg.sequences)} option sequences, {config.num_envs} "
            "process(es) ...")
     demonstrations = demonstrate(config, scenes, workers=config.num_envs, progress=progress)
     labelled = [demos[name] for demos in demonstrations if (name := label(demos)) is not None]
