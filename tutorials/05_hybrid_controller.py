@@ -40,6 +40,7 @@ matplotlib.use("Agg")
 import numpy as np  # noqa: E402
 from arl.bench.bench_options import SEQUENCES  # noqa: E402
 from arl.bench.bench_options import episode as fixed_script  # noqa: E402
+from arl.bench.bench_options import sequences as fixed_sequences  # noqa: E402
 from arl.shared.control.hybrid import HybridLowLevel  # noqa: E402
 from arl.shared.control.options import (  # noqa: E402
     MOVE_TO_CONFIGURATION,
@@ -257,7 +258,12 @@ options_env.close()
 
 # %% [markdown]
 # ## Step 4. The same question in 3D
-# The 3D hybrid (KUKA iiwa) against the same hand-written rows, on held-out 3D scenes.
+# The 3D hybrid (KUKA iiwa) against the same hand-written rows, on held-out 3D scenes, and four more:
+# the detours (`d-left`, `d-right`, `d-over`, `d-under`), Move to Waypoint first to a point beside
+# the goal on that side of the straight path, then the goal. A 3D wall is a shield, a bowl of three
+# spheres in front of the goal: the MPC alone stops at its bottom, and a configuration turn does not
+# lift the end effector over its rim, but a detour does. The 3D `standard` hybrid is cloned from
+# demonstrations of the goal and the four detours before PPO (`ppo.imitation.sequences`).
 
 # %%
 agent_3d, config_3d = load(args.checkpoint_3d, "3d")
@@ -266,20 +272,23 @@ kinds_3d = ("wall",) if args.quick else tuple(dict.fromkeys(s.group for s in sui
 scenes_3d = [s for kind in kinds_3d for s in [s for s in suite_3d if s.group == kind][:(1 if args.quick else None)]]
 env_3d = ArmReachEnv("3d", config_3d.env)
 options_3d = OptionsWrapper(ArmReachEnv("3d", config_3d.env), OptionsConfig(low_level=HybridLowLevel()))
-rows_3d: dict[str, list[bool]] = {name: [] for name in [*SEQUENCES, "hybrid", "planner"]}
+sequences_3d = fixed_sequences("3d", detours=True)
+rows_3d: dict[str, list[bool]] = {name: [] for name in [*sequences_3d, "hybrid", "planner"]}
 for scene in scenes_3d:
-    for name, sides in SEQUENCES.items():
+    for name, sides in sequences_3d.items():
         rows_3d[name].append(fixed_script(options_3d, scene, sides)[0])
     rows_3d["hybrid"].append(run_episode(env_3d, controller_for_agent(agent_3d, config_3d), scene)[0]["success"])
     rows_3d["planner"].append(run_episode(env_3d, make_controller("planner", 3), scene)[0]["success"])
 env_3d.close()
 options_3d.close()
 n_3d = len(scenes_3d)
-best_3d = max(scripts, key=lambda name: sum(rows_3d[name]))
+scripts_3d = [name for name in sequences_3d if name != "mpc"]
+best_3d = max(scripts_3d, key=lambda name: sum(rows_3d[name]))
+label_3d = {**label, **{name: f"script {name}" for name in scripts_3d}}
 print(f"checkpoint {args.checkpoint_3d}: {config_3d.total_timesteps:,} 3D steps; {n_3d} held-out 3D scene(s) "
       f"({', '.join(kinds_3d)})")
 for name, results in rows_3d.items():
-    print(f"  {label[name]:<30} {sum(results)}/{n_3d}" + ("  <- best single script" if name == best_3d else ""))
+    print(f"  {label_3d[name]:<30} {sum(results)}/{n_3d}" + ("  <- best single script" if name == best_3d else ""))
 
 # %% [markdown]
 # ## What you should see
