@@ -6,9 +6,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 from arl.shared.control.hybrid import HybridLowLevel
-from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT, OptionsConfig, OptionsWrapper
-from arl.shared.task.env import ArmReachEnv, EnvConfig
-from arl.shared.task.scenario import load_suite_for_stage
+from arl.shared.control.options import (
+    MOVE_TO_CONFIGURATION,
+    MOVE_TO_WAYPOINT,
+    OptionsConfig,
+    OptionsWrapper,
+)
 from arl.shared.errors import ToolkitError
 from arl.shared.rl.imitation import ImitationConfig, behaviour_clone
 from arl.shared.runs import demonstrations
@@ -25,6 +28,8 @@ from arl.shared.runs.demonstrations import (
 )
 from arl.shared.runs.training import train
 from arl.shared.runs.vector_env import make_env
+from arl.shared.task.env import ArmReachEnv, EnvConfig
+from arl.shared.task.scenario import load_suite_for_stage
 
 
 def config(scenes=4, **over):
@@ -124,7 +129,7 @@ def test_detours_are_unit_parameters_perpendicular_to_the_path_on_their_named_si
     ee, goal = np.array([0.1, 0.2, 0.4]), np.array([0.5, -0.1, 0.6])
     u = (goal - ee) / np.linalg.norm(goal - ee)
     sides = {side: detour_parameter(ee, goal, side) for side in ("left", "right", "over", "under")}
-    for side, p in sides.items():
+    for p in sides.values():
         assert np.linalg.norm(p) == pytest.approx(1.0) and p @ u == pytest.approx(0.0, abs=1e-12)
     assert sides["over"][2] > 0 and np.allclose(sides["under"], -sides["over"])
     assert np.allclose(sides["right"], -sides["left"]) and sides["left"] @ sides["over"] == pytest.approx(0.0)

@@ -15,7 +15,6 @@ import numpy as np
 import torch
 from arl.shared.config import Section, require
 
-
 #: the sequences of the default warm start: the goal itself and the four Move to Configuration turns
 CONFIGURATION_SEQUENCES = ("goal", "configuration++", "configuration+-", "configuration-+", "configuration--")
 #: the detours: Move to Waypoint to a point beside the goal, on one side of the line from the end effector
