@@ -1,6 +1,7 @@
 """The scene kinds of arl.shared.task.suites, the ladder that reaches them, and the committed suites."""
 
 import json
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -232,8 +233,33 @@ def test_the_wide_family_draws_starts_over_the_joint_limits_and_goals_over_the_r
     assert max(np.abs(np.subtract(s.start_joints, home)).max() for s in narrow) <= 0.3 + 1e-9
 
 
+def _same_scenes(a, b) -> bool:
+    """Two suites' JSON alike: every name, kind, seed and count exactly, every float to 1e-9 (relative).
+
+    numpy's vectorised maths takes other paths on another CPU's instruction set, which moves the last bits of
+    a drawn float and so of its shortest repr; the scenes are the same."""
+    if isinstance(a, float) or isinstance(b, float):
+        return isinstance(a, (int, float)) and isinstance(b, (int, float)) and math.isclose(a, b, rel_tol=1e-9,
+                                                                                             abs_tol=1e-12)
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same_scenes(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return isinstance(b, list) and len(a) == len(b) and all(_same_scenes(x, y) for x, y in zip(a, b))
+    return a == b
+
+
+def test_scenes_alike_allow_last_bits_only():
+    scene = {"name": "wall-01", "seed": 7, "goal": [0.15090302127969443, -0.2], "max_steps": 400}
+    assert _same_scenes(scene, {**scene, "goal": [0.1509030212796944, -0.2]})
+    assert not _same_scenes(scene, {**scene, "goal": [0.1509031, -0.2]})
+    assert not _same_scenes(scene, {**scene, "name": "wall-02"})
+    assert not _same_scenes(scene, {**scene, "seed": 8})
+    assert not _same_scenes(scene, {**scene, "goal": [0.15090302127969443]})
+
+
 def test_the_suites_readme_commands_write_the_committed_files(tmp_path, capsys):
-    """Each `arl suite` command of suites/README.md's table writes its committed file byte for byte."""
+    """Each `arl suite` command of suites/README.md's table writes its committed file: byte for byte, or on
+    another CPU the same scenes (:func:`_same_scenes`)."""
     import re
     import shlex
 
@@ -247,7 +273,8 @@ def test_the_suites_readme_commands_write_the_committed_files(tmp_path, capsys):
         target = words[words.index("--out") + 1]
         words[words.index("--out") + 1] = str(tmp_path / Path(target).name)
         assert main(words) == 0, command
-        assert (tmp_path / Path(target).name).read_bytes() == (root / Path(target).name).read_bytes(), command
+        written, committed = (tmp_path / Path(target).name).read_bytes(), (root / Path(target).name).read_bytes()
+        assert written == committed or _same_scenes(json.loads(written), json.loads(committed)), command
     capsys.readouterr()
 
 
