@@ -25,9 +25,11 @@ import argparse
 from arl.bench import write_json
 from arl.shared.control.hybrid import HybridLowLevel
 from arl.shared.control.options import OptionsConfig, OptionsWrapper
+from arl.shared.rl.imitation import PLANAR_DETOURS
 from arl.shared.runs import demonstrations
 from arl.shared.task.env import ArmReachEnv, EnvConfig
 from arl.shared.task.scenario import load_suite_for_stage
+from arl.shared.world.stages import get_stage
 
 #: the demonstrations' sequences (:data:`arl.shared.runs.demonstrations.SEQUENCES`) under this table's short names
 SEQUENCES = dict(zip(("mpc", "c++", "c+-", "c-+", "c--"), demonstrations.SEQUENCES.values()))
@@ -41,14 +43,14 @@ def episode(env: OptionsWrapper, scenario, sides) -> tuple[bool, bool, int]:
 
 
 #: the detours under this table's short names
-DETOURS = {f"d-{side}": side for side in demonstrations.DETOURS.values()}
+DETOURS = {f"d-{side}": (name, side) for name, side in demonstrations.DETOURS.items()}
 
 
 def sequences(stage: str, detours: bool) -> dict:
     """The sequences a run of the table compares: :data:`SEQUENCES`, with ``detours`` the stage's detours too."""
-    planar = ("left", "right")
-    return {**SEQUENCES, **{name: side for name, side in DETOURS.items()
-                            if detours and (stage != "2d" or side in planar)}}
+    planar = get_stage(stage).dim == 2
+    return {**SEQUENCES, **{short: side for short, (name, side) in DETOURS.items()
+                            if detours and (not planar or name in PLANAR_DETOURS)}}
 
 
 def run(stage: str = "2d", suite: str | None = None, kinds: list[str] | None = None,

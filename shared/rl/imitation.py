@@ -19,6 +19,8 @@ from arl.shared.config import Section, require
 CONFIGURATION_SEQUENCES = ("goal", "configuration++", "configuration+-", "configuration-+", "configuration--")
 #: the detours: Move to Waypoint to a point beside the goal, on one side of the line from the end effector
 DETOUR_SEQUENCES = ("detour-left", "detour-right", "detour-over", "detour-under")
+#: the detours a planar arm has: the other two leave its plane
+PLANAR_DETOURS = ("detour-left", "detour-right")
 
 
 @dataclass

@@ -15,6 +15,7 @@ from arl.shared.config import Section, config_from_dict, config_to_dict, require
 from arl.shared.control.config import HybridConfig
 from arl.shared.control.options import OptionsConfig
 from arl.shared.errors import ToolkitError
+from arl.shared.rl.imitation import DETOUR_SEQUENCES, PLANAR_DETOURS
 from arl.shared.rl.ppo import PPOConfig
 from arl.shared.task.curriculum import CurriculumConfig
 from arl.shared.task.env import EnvConfig
@@ -82,9 +83,9 @@ class TrainConfig(Section):
         require(self.eval_episodes >= 0, "eval_episodes", f"must be >= 0, got {self.eval_episodes}")
         require(self.stats_window >= 1, "stats_window", f"must be >= 1, got {self.stats_window}")
         require(self.checkpoint_minutes >= 0, "checkpoint_minutes", f"must be >= 0, got {self.checkpoint_minutes}")
-        planar_detours = [n for n in self.ppo.imitation.sequences if n in ("detour-over", "detour-under")]
-        require(self.stage != "2d" or not planar_detours, "ppo.imitation.sequences",
-                f"the planar arm has no detour {', '.join(planar_detours)}: only detour-left and detour-right")
+        off_plane = [n for n in self.ppo.imitation.sequences if n in DETOUR_SEQUENCES and n not in PLANAR_DETOURS]
+        require(not off_plane or get_stage(self.stage).dim == 3, "ppo.imitation.sequences",
+                f"the planar arm has no detour {', '.join(off_plane)}: only {', '.join(PLANAR_DETOURS)}")
         for name in ("seed", "eval_seed"):   # numpy's seeders take 0 .. 2^32 - 1
             value = getattr(self, name)
             require(0 <= value <= 2**32 - 1, name, f"must be 0 to {2**32 - 1}, got {value}")
@@ -140,8 +141,9 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # open level to every kind mixed. 2D: the hybrid's high level cloned from 600 demonstrated scenes, then 3M
     # PPO steps on the options' P-control at a tenth of the paper's step size, Move to Configuration started
     # only where it can arrive before the episode ends; 3D: cloned from 300 scenes demonstrated with the goal
-    # and the four detours, then 300k steps at the same step size, the MPC in the training loop (each chosen on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every
-    # learner of a stage gets the same budget, as `arl compare` assumes
+    # and the four detours, then 300k steps at the same step size, the MPC in the training loop (each chosen
+    # on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every learner of a stage gets the
+    # same budget, as `arl compare` assumes
     "standard": {
         "2d": {
             "all": {"total_timesteps": 3_000_000, "num_envs": 2, "n_steps": 1024, "eval_every": 250_000,
