@@ -8,6 +8,7 @@ and radius, joint limits, workspace) are defined once, in
 
 from __future__ import annotations
 
+from arl.shared import register_env
 from arl.shared.world.stages import SceneSizes, StageSpec
 from arl.stage1_2d.kinematics import (
     HOME,
@@ -50,3 +51,7 @@ STAGE = StageSpec(
                       wall="row"),
     link_radius=LINK_RADIUS,
 )
+
+# the gymnasium id, also where this package is a program's first import (arl.shared skips a stage
+# whose STAGE does not exist yet)
+register_env(STAGE)

@@ -36,6 +36,7 @@ def _import_pybullet_quietly() -> None:
 
 _import_pybullet_quietly()
 
+from arl.shared import register_env  # noqa: E402
 from arl.shared.world.stages import SceneSizes, StageSpec  # noqa: E402
 from arl.stage2_3d import kinematics  # noqa: E402
 from arl.stage2_3d.kinematics import FLOOR  # noqa: E402
@@ -103,3 +104,7 @@ STAGE = StageSpec(
     link_radii=kinematics.link_radii,
     floor=FLOOR,
 )
+
+# the gymnasium id, also where this package is a program's first import (arl.shared skips a stage
+# whose STAGE does not exist yet)
+register_env(STAGE)

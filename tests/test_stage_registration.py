@@ -4,6 +4,8 @@ The stage here is the planar arm's own world under another name, defined in
 this file; nothing in ``shared/`` knows it exists.
 """
 
+import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -55,3 +57,15 @@ def test_the_mpc_baseline_runs_an_episode_on_a_registered_stage(third_stage):
 
 def test_a_stage_registered_in_a_test_is_gone_afterwards():
     assert THIRD not in stages.available_stages()
+
+
+@pytest.mark.parametrize("first_import", ["import arl.stage1_2d", "import arl.stage2_3d",
+                                          "from arl.stage2_3d import kinematics", "import arl.shared"])
+def test_a_stage_package_may_be_a_programs_first_import(first_import):
+    """Importing a stage package first reaches arl.shared before its STAGE exists: both ids still register."""
+    program = (f"{first_import}\nimport gymnasium as gym\n"
+               "for env_id in ('ARL/PlanarArmReach-v0', 'ARL/KukaReach-v0'):\n"
+               "    gym.make(env_id).close()\nprint('made')\n")
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-400:]
+    assert done.stdout.strip() == "made"

@@ -25,6 +25,7 @@ resolves an env's ``entry_point``.
 from __future__ import annotations
 
 import importlib
+import sys
 from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import metadata
@@ -138,6 +139,18 @@ def _entry_points() -> dict[str, str]:
 
 def _known() -> dict[str, str]:
     return {**_entry_points(), **_REGISTERED}
+
+
+def importing(name: str) -> bool:
+    """True while the module of stage ``name`` is being imported and has not yet defined its spec.
+
+    A stage package imports this core before it can build its ``STAGE``, so a
+    program whose first import is the stage package (``import arl.stage1_2d``)
+    reaches :mod:`arl.shared` with that stage half made.
+    """
+    module_name, _, attribute = _known()[name].partition(":")
+    module = sys.modules.get(module_name)
+    return module is not None and not hasattr(module, attribute)
 
 
 def available_stages() -> list[str]:
