@@ -10,7 +10,8 @@ generated obstacles off the arm.
 
 Scenario checks beyond the shared ones (joint count and limits, reach,
 workspace): a goal below the floor or inside the smallest reach, and a start
-pose that puts a joint below the floor.
+pose that puts a joint below the floor. A generated scene must also start with
+no link's collision mesh in the floor (:func:`start_contact`).
 """
 
 from __future__ import annotations
@@ -70,6 +71,21 @@ def _extra_checks(scenario) -> list[tuple[str, str]]:
     return problems
 
 
+def start_contact(start_joints) -> str | None:
+    """Why the arm at ``start_joints`` touches the floor (a short sentence), or None.
+
+    The joints above the floor, a link's body may still reach into it; such a
+    start collides on the first step wherever a command acts a step late. The
+    test is the lowest vertex of the links' collision meshes, which is where
+    PyBullet's contact starts.
+    """
+    depth = [float(hull[:, 2].min()) for hull in kinematics.model().link_hull_points(start_joints)[1:]]
+    link = int(np.argmin(depth))
+    if depth[link] < FLOOR:
+        return f"link {link + 1} of the arm starts in the floor (its lowest point at z = {depth[link]:.4f})"
+    return None
+
+
 STAGE = StageSpec(
     name="3d",
     dim=3,
@@ -103,6 +119,7 @@ STAGE = StageSpec(
     elbow_joint=3,
     link_radii=kinematics.link_radii,
     floor=FLOOR,
+    start_contact=start_contact,
 )
 
 # the gymnasium id, also where this package is a program's first import (arl.shared skips a stage

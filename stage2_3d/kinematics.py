@@ -93,6 +93,7 @@ class KukaModel:
         self.arm = load_arm(self.client)
         self.pid = os.getpid()
         self.joint_low, self.joint_high = read_joint_limits(self.arm, self.client)
+        self._meshes: list[np.ndarray] | None = None
 
     def _set(self, q) -> None:
         for j, angle in enumerate(np.asarray(q, dtype=float).tolist()):
@@ -117,9 +118,11 @@ class KukaModel:
     def link_hull_points(self, q) -> list[np.ndarray]:
         """World-frame vertices of each link's collision mesh (base first), at pose ``q``."""
         self._set(q)
+        if self._meshes is None:  # the vertices in each link's frame do not change: read them once
+            self._meshes = [np.asarray(pb.getMeshData(self.arm, link, physicsClientId=self.client)[1])
+                            for link in range(-1, N_JOINTS)]
         out = []
-        for link in range(-1, N_JOINTS):
-            _, vertices = pb.getMeshData(self.arm, link, physicsClientId=self.client)
+        for link, vertices in zip(range(-1, N_JOINTS), self._meshes):
             if link == -1:
                 com_pos, com_orn = pb.getBasePositionAndOrientation(self.arm, physicsClientId=self.client)
             else:

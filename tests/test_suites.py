@@ -12,7 +12,7 @@ from arl.shared.runs.evaluation import evaluate
 from arl.shared.runs.hooks import validation_suite
 from arl.shared.runs.registry import make_controller
 from arl.shared.task.curriculum import CurriculumConfig
-from arl.shared.task.env import EnvConfig
+from arl.shared.task.env import ArmReachEnv, EnvConfig
 from arl.shared.task.feasibility import (
     REACTION_TIME,
     START_CLEARANCE,
@@ -22,7 +22,7 @@ from arl.shared.task.feasibility import (
     resting_hit_time,
 )
 from arl.shared.task.scenario import ObstacleSpec, Scenario, load_suite, parse_suite
-from arl.shared.task.suites import KINDS, LEVELS, generate_suite, kind_suite
+from arl.shared.task.suites import KINDS, LEVELS, generate_suite, kind_suite, sample_kind
 from arl.shared.world.geometry import points_to_segments_distance
 from arl.shared.world.stages import get_stage
 
@@ -115,6 +115,24 @@ def test_an_obstacle_sweeping_through_the_base_is_rejected(stage):
     # the same obstacle moving away from the base is fine
     away = replace(scene, obstacles=(replace(obstacle, velocity=(0.0,) * spec.dim),))
     assert rejection_reason(away) is None
+
+
+def test_a_3d_start_with_a_link_in_the_floor_is_rejected_and_the_wide_starts_keep_clear():
+    """Its joints above the floor (so the scene parses), link 5's mesh reaches 0.6 mm into it: PyBullet
+    counts a contact on the first step the arm holds still. No drawn wide start touches the floor."""
+    touching = (1.7518790933040376, 1.7694350173867956, 0.700311279620208, -0.37958690304462217,
+                0.8377919171969843, 0.5668892316344047, -0.7722464990116489)
+    scene = Scenario("low", "3d", (0.03, 0.49, 0.68), start_joints=touching)
+    assert rejection_reason(scene) == "link 5 of the arm starts in the floor (its lowest point at z = -0.0006)"
+    env = ArmReachEnv("3d")
+    env.reset(options={"scenario": scene})
+    assert env.step(np.zeros(env.action_space.shape))[4]["collision"]
+    rng = np.random.default_rng(3)
+    for _ in range(100):
+        drawn = sample_kind("3d", "open", rng)
+        env.reset(options={"scenario": drawn})
+        assert not env.step(np.zeros(env.action_space.shape))[4]["collision"], drawn.start_joints
+    env.close()
 
 
 def test_a_goal_covered_from_the_earliest_arrival_to_the_end_is_rejected():

@@ -7,6 +7,8 @@ None:
 
 * the scenario checks of :func:`arl.shared.task.scenario.parse_scenario` (goal
   reachable, everything inside the workspace);
+* the arm at its start pose touching nothing of the stage's own
+  (``StageSpec.start_contact``; 3D: no link in the floor);
 * the start pose's link surfaces at least ``START_CLEARANCE`` from every
   obstacle, and no obstacle reaching the arm held there within ``REACTION_TIME``;
 * every obstacle centre at least ``radius + GOAL_CLEARANCE`` from the goal;
@@ -138,6 +140,9 @@ def rejection_reason(scenario: Scenario, delta_goal: float = 0.05) -> str | None
         return str(err)
     spec = get_stage(scenario.stage)
     s = scenario.resolved()
+    touching = spec.start_contact(s.start_joints)
+    if touching is not None:
+        return touching
     if not s.obstacles:
         return None
     goal = np.asarray(s.goal, dtype=float)

@@ -114,6 +114,10 @@ class StageSpec:
     ``link_radius`` for every segment. The planner's collision model (``arl.shared.control.planner``)."""
     floor: float | None = None
     """Height (m) of a floor the links other than the base must stay above; None: no floor (2D)."""
+    start_contact: Callable[[Sequence[float]], str | None] = field(default=lambda start_joints: None)
+    """Why the arm at a start pose touches the stage's surroundings (a short sentence), or None; a
+    generated scene must start clear (``arl.shared.task.feasibility.rejection_reason``). 3D: a link
+    in the floor."""
 
     @property
     def reachable_radii(self) -> tuple[float, float]:
