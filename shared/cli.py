@@ -239,6 +239,7 @@ def _add_robustness_parser(sub) -> None:
     ro.add_argument("--address", help="with --backend ray: the cluster to join (default: a local Ray instance)")
     ro.add_argument("--workers", type=int, default=2, help="evaluations at once (default 2)")
     ro.add_argument("--out", required=True)
+    _add_allow_contact(ro)
     ro.set_defaults(func=cmd_robustness)
 
 

@@ -55,10 +55,12 @@ def check_out_folder(path, what: str = "--out") -> Path:
 
 def contact_checked(suite: list, source: str, args) -> list:
     """``suite`` refused if a scenario starts in contact, or with ``--allow-contact`` a warning per scenario."""
-    from arl.shared.task.checks import check_contact
+    from arl.shared.task.checks import check_contact, start_touching
 
     for line in check_contact(suite, source, allow=getattr(args, "allow_contact", False)):
         print(f"arl: warning: {line} (run anyway: --allow-contact)", file=sys.stderr)
+    for line in start_touching(suite, source):
+        print(f"arl: warning: {line}", file=sys.stderr)
     return suite
 
 

@@ -404,6 +404,10 @@ def cmd_demo(args) -> int:
 def cmd_robustness(args) -> int:
     from arl.shared.experiments.robustness import run_robustness_from_args
 
+    if args.suite:  # the checks of arl evaluate and compare: a suite that starts in contact is refused
+        from arl.shared.task.scenario import load_suite_for_stage
+
+        contact_checked(load_suite_for_stage(args.suite, args.stage), str(args.suite), args)
     results = run_robustness_from_args(args)
     out = Path(args.out)
     print((out / "table.md").read_text())

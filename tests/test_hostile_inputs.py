@@ -204,6 +204,10 @@ CASES = [
         "obstacles": [{"position": [0.2, 0.0, 0.73], "radius": 0.08}]})], "'obstacles[0]'"),
     ("compare-suite-in-contact", lambda d: ["compare", "--suite", _suite(d, _scenario(obstacles=[
         {"position": [0.53, 0.34], "radius": 0.08}])), "--out", f"{d}/cmp"], "--allow-contact"),
+    ("robustness-suite-in-contact", lambda d: ["robustness", "--controllers", "mpc", "--levels", "none", "--suite",
+                                               _suite(d, _scenario(obstacles=[{"position": [0.53, 0.34],
+                                                                               "radius": 0.08}])),
+                                               "--out", f"{d}/rob"], "--allow-contact"),
     # checkpoints: refused naming the field, before anything runs
     ("nan-weights", lambda d, c: ["evaluate", "--controller", "ppo", "--checkpoint", str(_run_with(d, c, _nan_weight)),
                                   "--episodes", "1"], "NaN"),
@@ -387,13 +391,26 @@ def test_allow_contact_runs_the_suite_with_a_warning(tmp_path, capsys):
     assert "arl: warning:" in err and "'touch-01'" in err and "'obstacles[0]'" in err
 
 
+def test_a_3d_start_with_a_link_in_the_floor_runs_with_a_warning(tmp_path, capsys):
+    """Not refused (a hand-written suite that loaded before still runs), but said, with the field."""
+    low = {"name": "low-01", "stage": "3d", "goal": [0.03, 0.49, 0.68], "max_steps": 3,
+           "start_joints": [1.7518790933040376, 1.7694350173867956, 0.700311279620208, -0.37958690304462217,
+                            0.8377919171969843, 0.5668892316344047, -0.7722464990116489]}
+    suite = tmp_path / "low.json"
+    suite.write_text(json.dumps([low]))
+    assert main(["evaluate", "--stage", "3d", "--controller", "hold", "--suite", str(suite)]) == 0
+    err = capsys.readouterr().err
+    assert "arl: warning:" in err and "'low-01'" in err and "'start_joints'" in err and "in the floor" in err
+
+
 def test_committed_suites_pass_every_check():
     from arl.shared.resources import packaged_suite_names
-    from arl.shared.task.checks import check_contact
+    from arl.shared.task.checks import check_contact, start_touching
     from arl.shared.task.scenario import load_suite
 
     for name in packaged_suite_names():
         check_contact(load_suite(name), name)
+        assert not start_touching(load_suite(name), name)
 
 
 def test_results_json_never_holds_a_bare_nan(tmp_path):

@@ -12,7 +12,10 @@ nothing about the controller:
   keeps the end effector's radius clear of it, so the goal cannot be reached
   without touching (the generators' "covered" rule, at the start).
 
-:func:`contact_problems` lists them as ``(field, problem)`` pairs;
+A third, the arm touching the stage's own surroundings (3D: a link in the
+floor), is said but not refused (:func:`start_touching`).
+
+:func:`contact_problems` lists the first two as ``(field, problem)`` pairs;
 :func:`check_contact` turns them into one :class:`~arl.shared.errors.ScenarioError`
 line naming the file, the scenario and the field, or, when contact is allowed
 (``arl evaluate --allow-contact``), into warnings for the caller to show.
@@ -51,6 +54,30 @@ def contact_problems(scenario: Scenario, delta_goal: float = 0.05) -> list[tuple
     return problems
 
 
+def _line(source: str, index: int, scenario: Scenario, fieldname: str, problem: str) -> str:
+    """One problem as the line that names the file, the scenario and the field."""
+    return f"{source}: scenario {scenario.name!r} (#{index}): field {fieldname!r}: {problem}"
+
+
+def start_touching(suite: list[Scenario], source: str) -> list[str]:
+    """A line for each scenario whose arm starts touching the stage's own surroundings
+    (``StageSpec.start_contact``; 3D: a link in the floor).
+
+    The generators never draw such a start (:func:`arl.shared.task.feasibility.rejection_reason`).
+    A suite written by hand may hold one, and it still runs: at ``none`` the first
+    command lifts the link out before the contact counts. The caller shows each
+    line as a warning.
+    """
+    lines = []
+    for i, scenario in enumerate(suite):
+        s = scenario.resolved()
+        problem = get_stage(s.stage).start_contact(s.start_joints)
+        if problem is not None:
+            lines.append(_line(source, i, scenario, "start_joints", f"{problem}; the episode collides on its "
+                               "first step wherever a command acts a step late"))
+    return lines
+
+
 def check_contact(suite: list[Scenario], source: str, allow: bool = False,
                   delta_goal: float = 0.05) -> list[str]:
     """Refuse the first scenario of ``suite`` that starts in contact (one line), or with ``allow`` return
@@ -58,7 +85,7 @@ def check_contact(suite: list[Scenario], source: str, allow: bool = False,
     warnings = []
     for i, scenario in enumerate(suite):
         for fieldname, problem in contact_problems(scenario, delta_goal):
-            line = f"{source}: scenario {scenario.name!r} (#{i}): field {fieldname!r}: {problem}"
+            line = _line(source, i, scenario, fieldname, problem)
             if not allow:
                 raise ScenarioError(f"{line}; move it, or pass --allow-contact to run it anyway")
             warnings.append(line)
