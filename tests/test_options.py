@@ -395,3 +395,97 @@ def test_the_sweep_setting_is_checked():
     for bad in (-1.0, float("nan")):
         with pytest.raises(ToolkitError, match="configuration_sweep"):
             OptionsConfig(configuration_sweep=bad)
+
+
+def _stuck_env(ee=(0.5, 0.0, 0.4), goal=(0.5, 0.3, 0.4)):
+    """What :class:`StallRecovery` reads of an env: the sensed end effector and the goal."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(world=SimpleNamespace(ee_position=np.array(ee)), goal=np.array(goal))
+
+
+def test_stall_recovery_waits_for_a_whole_window_without_progress():
+    from arl.shared.control.options import RecoveryConfig, StallRecovery
+
+    recovery = StallRecovery(RecoveryConfig(sides=("left",), window=5, progress=0.02), max_duration=8)
+    env = _stuck_env()
+    for _ in range(5):
+        recovery.observe(env)
+    assert not recovery.stalled() and recovery.decision(env, "duration") is None   # not a whole window yet
+    recovery.observe(env)
+    assert recovery.stalled()
+    closer = StallRecovery(RecoveryConfig(sides=("left",), window=5, progress=0.02), max_duration=8)
+    for k in range(12):
+        closer.observe(_stuck_env(goal=(0.5, 0.3 - 0.005 * k, 0.4)))   # 5 mm closer a step
+    assert not closer.stalled()
+
+
+def test_stall_recovery_tries_each_side_once_until_its_waypoint_or_its_decisions():
+    from arl.shared.control.options import RecoveryConfig, StallRecovery, detour_parameter
+
+    cfg = RecoveryConfig(sides=("left", "over"), window=3, decisions=2)
+    recovery, env = StallRecovery(cfg, max_duration=8), _stuck_env()
+    for _ in range(4):
+        recovery.observe(env)
+    first = recovery.decision(env, "duration")
+    np.testing.assert_allclose(first, [MOVE_TO_WAYPOINT, *detour_parameter(env.world.ee_position, env.goal, "left"),
+                                       8.0])
+    np.testing.assert_allclose(recovery.decision(env, "duration"), first)   # decided again: its 2nd decision
+    assert recovery.decision(env, "duration") is None                       # its decisions are spent
+    assert recovery.decision(env, "duration") is None                       # the window starts anew
+    for _ in range(3):
+        recovery.observe(env)
+    over = recovery.decision(env, "duration")
+    np.testing.assert_allclose(over[1:4], detour_parameter(env.world.ee_position, env.goal, "over"))
+    assert recovery.decision(env, "waypoint") is None                       # at its waypoint: done
+    for _ in range(10):
+        recovery.observe(env)
+    assert recovery.decision(env, "duration") is None and recovery.detours == 2   # every side tried
+    recovery.reset()
+    for _ in range(4):
+        recovery.observe(env)
+    assert recovery.decision(env, "duration") is not None                   # a new episode tries them again
+
+
+def test_without_sides_the_recovery_never_decides():
+    from arl.shared.control.options import RecoveryConfig, StallRecovery
+
+    recovery, env = StallRecovery(RecoveryConfig(), max_duration=8), _stuck_env()
+    for _ in range(100):
+        recovery.observe(env)
+        assert recovery.decision(env, "duration") is None
+
+
+def test_the_evaluated_high_level_hands_a_stall_to_the_recovery():
+    from arl.shared.control.options import RecoveryConfig, detour_parameter
+
+    # progress 10 m: every window counts as stalled, so the first decision after a window is the detour
+    cfg = OptionsConfig(max_duration=8, recovery=RecoveryConfig(sides=("right",), window=2, progress=10.0))
+    env = ArmReachEnv("2d", EnvConfig())
+    obs, info = env.reset(options={"scenario": OPEN})
+    ctrl = SMDPController(FixedDecisionAgent(), cfg, 2)
+    ctrl.reset_diagnostics()
+    ctrl.reset(env)
+    for _ in range(3):                                  # the agent's first decision: 3 steps
+        obs, _, _, _, info = env.step(ctrl.act(obs, info))
+    ee = env.world.ee_position.copy()
+    ctrl.act(obs, info)
+    assert ctrl.executor.option == MOVE_TO_WAYPOINT and ctrl.executor.duration == 8
+    np.testing.assert_allclose(ctrl.executor.param, detour_parameter(ee, env.goal, "right"))
+    assert ctrl.decisions == 2 and ctrl.diagnostics()["recovery_detours"] == 1
+    plain = SMDPController(FixedDecisionAgent(), OptionsConfig(max_duration=8), 2)
+    assert "recovery_detours" not in plain.diagnostics()
+
+
+def test_a_bad_recovery_is_refused_naming_the_field():
+    from arl.shared.errors import ToolkitError
+    from arl.shared.runs.config import TrainConfig
+
+    for recovery, field in (({"sides": ["behind"]}, "sides"), ({"sides": ["left", "left"]}, "sides"),
+                            ({"window": 0}, "window"), ({"decisions": 0}, "decisions"),
+                            ({"progress": -0.1}, "progress")):
+        with pytest.raises(ToolkitError, match=f"recovery.{field}"):
+            TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "options": {"recovery": recovery}})
+    with pytest.raises(ToolkitError, match="options.recovery.sides the planar arm has no detour over"):
+        TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "2d", "options": {"recovery": {"sides": ["over"]}}})
+    TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "3d", "options": {"recovery": {"sides": ["over"]}}})

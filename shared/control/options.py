@@ -60,6 +60,17 @@ started inside it is not stopped for that, or the agent could never act there
 for more than one step), unless the step was the MPC's (the hybrid), which
 keeps its own margin to every link. The transition records the duration actually run.
 
+Stall recovery (ours; evaluation and use only, off unless ``OptionsConfig.recovery.sides``
+names detours): when the learned high level's decisions have not brought the end
+effector ``recovery.progress`` closer to the goal over ``recovery.window`` steps, the
+next decisions are scripted instead: Move to Waypoint beside the goal on the first
+side not yet tried (:func:`detour_parameter`), decided again until it reaches its
+waypoint or for ``recovery.decisions`` decisions, then the learned high level again
+(:class:`StallRecovery`). A bowl of static obstacles in front of the goal (the 3D
+shield) holds the whole-arm MPC at its bottom whatever waypoint near the goal it is
+given; the learned policy rarely picks a point past the rim from there. Training
+never sees these decisions: every transition PPO learns from is the policy's own.
+
 The low level is pluggable: ``OptionsConfig.low_level(env_unwrapped,
 option_index, waypoint, gain) -> action`` or ``-> (action, layer_name)``; the default
 is proportional EE-velocity control toward the waypoint (layer ``"option"``).
@@ -81,6 +92,39 @@ from gymnasium import spaces
 
 OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle", "move_to_configuration")
 MOVE_TO_WAYPOINT, AVOID_OBSTACLE, MOVE_TO_CONFIGURATION = 0, 1, 2
+
+
+#: the detours' sides (:func:`detour_parameter`); a planar arm has the first two
+DETOUR_SIDES = ("left", "right", "over", "under")
+#: a detour's Move to Waypoint is decided again at most this many times (demonstrations, stall recovery)
+DETOUR_DECISIONS = 6
+
+
+@dataclass
+class RecoveryConfig(Section):
+    """The stall recovery of the evaluated high level (:class:`StallRecovery`); no sides: off."""
+
+    sides: tuple[str, ...] = ()
+    """Detours tried in this order, each at most once an episode, when the end effector stalls: names from
+    ``left``, ``right`` and (3D) ``over``, ``under``; empty: no recovery."""
+    window: int = 25
+    """Steps over which the goal distance must shrink by ``progress`` before the arm counts as stalled."""
+    progress: float = 0.02
+    """Shrinkage of the goal distance (m) that counts as progress."""
+    decisions: int = DETOUR_DECISIONS
+    """A detour's Move to Waypoint is decided again at most this many times before the policy decides again."""
+
+    def __post_init__(self):
+        require(not isinstance(self.sides, str) and all(s in DETOUR_SIDES for s in self.sides)
+                and len(set(self.sides)) == len(self.sides), "sides",
+                f"must be a list of distinct names from {', '.join(DETOUR_SIDES)}, got {self.sides!r}")
+        self.sides = tuple(self.sides)
+        for name in ("window", "decisions"):
+            value = getattr(self, name)
+            require(isinstance(value, int) and not isinstance(value, bool) and value >= 1, name,
+                    f"must be a whole number >= 1, got {value!r}")
+        require(isinstance(self.progress, (int, float)) and np.isfinite(self.progress) and self.progress >= 0,
+                "progress", f"must be a number >= 0 (m), got {self.progress!r}")
 
 
 @dataclass
@@ -139,6 +183,8 @@ class OptionsConfig(Section):
     gain: float = DEFAULT_GAIN
     """Proportional gain (1/s) of every P-controller steering to a waypoint (the default low level and
     the hybrid's option layer): v = gain * (waypoint - ee), capped."""
+    recovery: RecoveryConfig = field(default_factory=RecoveryConfig)
+    """What the evaluated high level does when the arm stalls (:class:`StallRecovery`); off by default."""
     low_level: Callable[..., Any] | None = field(default=None, repr=False, compare=False,
                                                  metadata={"save": False})
     """Optional low level ``(env_unwrapped, option, waypoint, gain) -> action | (action, layer)``; not saved."""
@@ -157,6 +203,8 @@ class OptionsConfig(Section):
         for name in ("configuration_reached", "configuration_rate"):
             value = getattr(self, name)
             require(np.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
+        if isinstance(self.recovery, dict):
+            self.recovery = RecoveryConfig(**self.recovery)
 
     @property
     def num_options(self) -> int:
@@ -199,6 +247,28 @@ def move_to_waypoint_target(ee: np.ndarray, goal: np.ndarray, param: np.ndarray,
     norm = float(np.linalg.norm(param))
     u = param / norm if norm > 1.0 else param
     return goal + cfg.waypoint_contraction * float(np.linalg.norm(goal - ee)) * u
+
+
+def detour_parameter(ee: np.ndarray, goal: np.ndarray, side: str) -> np.ndarray:
+    """Move to Waypoint's unit parameter for a detour on ``side`` of the line from ``ee`` to the goal.
+
+    With ``u = unit(goal - ee)``: "over" is world up (z) made perpendicular to ``u`` (the x axis where
+    ``u`` is vertical), "under" its opposite, "left" ``over x u`` and "right" its opposite; in 2D "left"
+    is ``u`` turned by +90 degrees. The waypoint, ``goal + c |goal - ee| param``, then lies beside the goal
+    at ``c`` times its distance (:func:`move_to_waypoint_target`).
+    """
+    u = unit(np.asarray(goal, dtype=float) - np.asarray(ee, dtype=float))
+    if u.shape[0] == 2:
+        if side not in ("left", "right"):
+            raise ValueError(f"a planar arm has no detour {side!r}: only left and right")
+        left = np.array([-u[1], u[0]])
+        return left if side == "left" else -left
+    up = np.array([0.0, 0.0, 1.0])
+    over = unit(up - (up @ u) * u)
+    if not over.any():
+        over = np.array([1.0, 0.0, 0.0])
+    left = np.cross(over, u)
+    return {"over": over, "under": -over, "left": left, "right": -left}[side]
 
 
 def nearest_obstacle(ee: np.ndarray, positions: np.ndarray, radii: np.ndarray) -> int | None:
@@ -494,6 +564,57 @@ class OptionExecutor:
         elif self.steps >= self.duration:
             self.ended_by = "duration"
         return bool(self.ended_by)
+
+
+class StallRecovery:
+    """The stall recovery under an evaluated high level (module docstring; ``OptionsConfig.recovery``).
+
+    Use, at every primitive step, before the option executor decides::
+
+        recovery.observe(env_unwrapped)              # the sensed goal distance of this step
+        ... when the running option has ended (executor.ended_by says why):
+        decision = recovery.decision(env_unwrapped, executor.ended_by) or policy(obs)
+    """
+
+    def __init__(self, config: RecoveryConfig, max_duration: int):
+        self.config = config
+        self.max_duration = max_duration
+        self.reset()
+
+    def reset(self) -> None:
+        self.distances: list[float] = []
+        self.tried = 0        # sides tried this episode
+        self.running = 0      # decisions of the detour now running; 0: the policy decides
+        self.side = ""
+        self.detours = 0      # detours started this episode (diagnostics)
+
+    def observe(self, env) -> None:
+        """Take this step's sensed goal distance."""
+        ee = np.asarray(env.world.ee_position, dtype=float)
+        self.distances.append(float(np.linalg.norm(ee - np.asarray(env.goal, dtype=float))))
+
+    def stalled(self) -> bool:
+        """The goal distance has not shrunk by ``progress`` over the last ``window`` steps."""
+        window = self.config.window
+        if len(self.distances) <= window:
+            return False
+        return self.distances[-window - 1] - min(self.distances[-window:]) < self.config.progress
+
+    def decision(self, env, ended_by: str) -> np.ndarray | None:
+        """The scripted decision ``[Move to Waypoint, detour parameter, longest d]`` for the next option, or
+        None when the policy decides (the running option ended by ``ended_by``)."""
+        cfg = self.config
+        if self.running and (ended_by == "waypoint" or self.running >= cfg.decisions):
+            self.running = 0                       # the detour is done: the policy decides, the window anew
+            self.distances = self.distances[-1:]
+            return None
+        if not self.running:
+            if self.tried >= len(cfg.sides) or not self.stalled():
+                return None
+            self.side, self.tried, self.detours = cfg.sides[self.tried], self.tried + 1, self.detours + 1
+        self.running += 1
+        param = detour_parameter(env.world.ee_position, env.goal, self.side)
+        return np.array([MOVE_TO_WAYPOINT, *param, float(self.max_duration)], dtype=np.float32)
 
 
 class OptionsWrapper(gym.Wrapper):

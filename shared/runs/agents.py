@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from arl.shared.errors import ToolkitError
-from arl.shared.control.options import OptionExecutor
+from arl.shared.control.options import OptionExecutor, StallRecovery
 from arl.shared.rl.ppo import PPOAgent
 from arl.shared.rl.smdp import SMDPAgent
 from arl.shared.runs.checkpoints import read_checkpoint
@@ -65,6 +65,8 @@ class SMDPController:
     def __init__(self, agent, options_config, dim: int):
         self.agent = agent
         self.executor = OptionExecutor(options_config, dim)
+        self.recovery = StallRecovery(options_config.recovery, options_config.max_duration)
+        self.recovery_detours = 0
         self.env = None
         self.active = False
         self.decisions = 0
@@ -74,16 +76,21 @@ class SMDPController:
         self.env = env
         self.active = False
         self.decisions = 0
+        self.recovery_detours += self.recovery.detours   # the episode before's, kept for diagnostics()
+        self.recovery.reset()
 
     def act(self, obs, info):
         obs = np.asarray(obs, dtype=np.float32)
         _check_obs(self.agent, obs, self.name)
+        self.recovery.observe(self.env)
         # the previous primitive step's info decides whether the running option ends (rolling horizon)
         if self.active and self.executor.advance(info):
             self.active = False
         if not self.active:
-            decision, _, _ = self.agent.act(self.agent.obs_rms.normalize(obs[None]), deterministic=True)
-            self.executor.begin(self.env, decision[0])
+            decision = self.recovery.decision(self.env, self.executor.ended_by)   # None: the policy decides
+            if decision is None:
+                decision = self.agent.act(self.agent.obs_rms.normalize(obs[None]), deterministic=True)[0][0]
+            self.executor.begin(self.env, decision)
             self.active = True
             self.decisions += 1
         action = self.executor.action(self.env)
@@ -91,13 +98,19 @@ class SMDPController:
         return np.asarray(action, dtype=np.float32)
 
     def reset_diagnostics(self) -> None:
+        self.recovery_detours = 0
+        self.recovery.reset()
         if hasattr(self.executor.config.low_level, "reset_diagnostics"):
             self.executor.config.low_level.reset_diagnostics()
 
     def diagnostics(self) -> dict[str, Any]:
-        """The MPC layer's counters for ppo-smdp-mpc (``mpc_steps``, ...); empty otherwise."""
+        """The MPC layer's counters for ppo-smdp-mpc (``mpc_steps``, ...) and, with a stall recovery, the
+        detours it started (``recovery_detours``)."""
         low = self.executor.config.low_level
-        return low.diagnostics() if hasattr(low, "diagnostics") else {}
+        out = low.diagnostics() if hasattr(low, "diagnostics") else {}
+        if self.recovery.config.sides:
+            out["recovery_detours"] = self.recovery_detours + self.recovery.detours
+        return out
 
 
 def build_agent(config: TrainConfig, observation_space, action_space) -> PPOAgent:

@@ -86,6 +86,10 @@ class TrainConfig(Section):
         off_plane = [n for n in self.ppo.imitation.sequences if n in DETOUR_SEQUENCES and n not in PLANAR_DETOURS]
         require(not off_plane or get_stage(self.stage).dim == 3, "ppo.imitation.sequences",
                 f"the planar arm has no detour {', '.join(off_plane)}: only {', '.join(PLANAR_DETOURS)}")
+        planar_sides = [n.removeprefix("detour-") for n in PLANAR_DETOURS]
+        off_plane = [side for side in self.options.recovery.sides if side not in planar_sides]
+        require(not off_plane or get_stage(self.stage).dim == 3, "options.recovery.sides",
+                f"the planar arm has no detour {', '.join(off_plane)}: only {', '.join(planar_sides)}")
         for name in ("seed", "eval_seed"):   # numpy's seeders take 0 .. 2^32 - 1
             value = getattr(self, name)
             require(0 <= value <= 2**32 - 1, name, f"must be 0 to {2**32 - 1}, got {value}")
@@ -141,8 +145,9 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # open level to every kind mixed. 2D: the hybrid's high level cloned from 600 demonstrated scenes, then 3M
     # PPO steps on the options' P-control at a tenth of the paper's step size, Move to Configuration started
     # only where it can arrive before the episode ends; 3D: cloned from 300 scenes demonstrated with the goal
-    # and the four detours, then 300k steps at the same step size, the MPC in the training loop (each chosen
-    # on suites/tune_wide_*.json and tune_*.json, checkpoints/README.md). Every learner of a stage gets the
+    # and the four detours, then 300k steps at the same step size, the MPC in the training loop, and in use the
+    # four detours tried in turn where the arm stalls (each chosen on suites/tune_wide_*.json, tune_walls_3d.json
+    # and tune_*.json, checkpoints/README.md). Every learner of a stage gets the
     # same budget, as `arl compare` assumes
     "standard": {
         "2d": {
@@ -170,7 +175,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
                              "ppo": {"batch_size": 64, "learning_rate": 3e-5,
                                      "imitation": {"scenes": 300, "sequences": [
                                          "goal", "detour-left", "detour-right", "detour-over", "detour-under"]}},
-                             "hybrid": {"train_low_level": "mpc"}},
+                             "hybrid": {"train_low_level": "mpc"},
+                             "options": {"recovery": {"sides": ["left", "right", "over", "under"]}}},
         },
     },
 }

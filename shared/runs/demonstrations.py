@@ -58,7 +58,8 @@ from typing import Callable
 import numpy as np
 import torch
 from tqdm.auto import tqdm
-from arl.shared.control.options import MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT, OptionsWrapper, unit
+from arl.shared.control.options import (DETOUR_DECISIONS, MOVE_TO_CONFIGURATION, MOVE_TO_WAYPOINT,  # noqa: F401
+                                        OptionsWrapper, detour_parameter)
 from arl.shared.files import write_json
 from arl.shared.rl.imitation import DETOUR_SEQUENCES, behaviour_clone
 from arl.shared.runs.config import TrainConfig, training_levels
@@ -75,8 +76,6 @@ SEQUENCES: dict[str, tuple[float, float] | None] = {
     "configuration-+": (-1.0, 1.0), "configuration--": (-1.0, -1.0)}
 #: the detours (:func:`detour_parameter`): the side of the straight path each passes on
 DETOURS: dict[str, str] = {name: name.removeprefix("detour-") for name in DETOUR_SEQUENCES}
-#: a detour's Move to Waypoint is decided again at most this many times before the sequence turns to the goal
-DETOUR_DECISIONS = 6
 #: the stream of the demonstration scenes beside the run's seed (the env copies draw from others)
 DEMONSTRATION_STREAM = 5531
 #: scenes per run of :func:`demonstrate` (one env each)
@@ -92,28 +91,6 @@ class Demonstration:
     steps: int
     observations: np.ndarray
     decisions: np.ndarray
-
-
-def detour_parameter(ee: np.ndarray, goal: np.ndarray, side: str) -> np.ndarray:
-    """Move to Waypoint's unit parameter for a detour on ``side`` of the line from ``ee`` to the goal.
-
-    With ``u = unit(goal - ee)``: "over" is world up (z) made perpendicular to ``u`` (the x axis where
-    ``u`` is vertical), "under" its opposite, "left" ``over x u`` and "right" its opposite; in 2D "left"
-    is ``u`` turned by +90 degrees. The waypoint, ``goal + c |goal - ee| param``, then lies beside the goal
-    at ``c`` times its distance (:func:`arl.shared.control.options.move_to_waypoint_target`).
-    """
-    u = unit(np.asarray(goal, dtype=float) - np.asarray(ee, dtype=float))
-    if u.shape[0] == 2:
-        if side not in ("left", "right"):
-            raise ValueError(f"a planar arm has no detour {side!r}: only left and right")
-        left = np.array([-u[1], u[0]])
-        return left if side == "left" else -left
-    up = np.array([0.0, 0.0, 1.0])
-    over = unit(up - (up @ u) * u)
-    if not over.any():
-        over = np.array([1.0, 0.0, 0.0])
-    left = np.cross(over, u)
-    return {"over": over, "under": -over, "left": left, "right": -left}[side]
 
 
 def run_sequence(env: OptionsWrapper, scenario: Scenario, sides: tuple[float, float] | str | None) -> Demonstration:

@@ -1,0 +1,79 @@
+"""What the stall recovery adds to a trained high level: its checkpoint with and without it, on tuning suites.
+
+    arl bench recovery --checkpoint checkpoints/standard_3d_ppo-smdp-mpc_s0.pt \
+        --suite suites/tune_walls_3d.json --suite suites/tune_wide_3d.json [--windows 15 25 40]
+
+Each suite runs the checkpoint's high level (its own config, the MPC executing it for ppo-smdp-mpc) once
+without the recovery and once per window with it (``OptionsConfig.recovery``: the sides given, or the
+checkpoint's own, else every detour the stage has, tried in turn where the end effector has not come
+``progress`` closer to the goal over the window), on the unperturbed env. Each row: success and collisions
+per scene kind, and the detours the recovery started. Run it on tuning suites, never on a held-out one.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+from arl.bench import write_json
+from arl.shared.control.options import DETOUR_SIDES, RecoveryConfig
+from arl.shared.runs.agents import controller_for_agent, load_agent
+from arl.shared.runs.evaluation import evaluate
+from arl.shared.task.env import EnvConfig
+from arl.shared.task.scenario import load_suite_for_stage
+from arl.shared.world.stages import get_stage
+
+
+def variants(config, sides: list[str] | None, windows: list[int]) -> dict[str, RecoveryConfig]:
+    """``off`` and one recovery per window, named by it."""
+    own = config.options.recovery
+    sides = tuple(sides or own.sides or DETOUR_SIDES[:2 if get_stage(config.stage).dim == 2 else 4])
+    return {"off": RecoveryConfig(), **{f"window {w}": replace(own, sides=sides, window=w) for w in windows}}
+
+
+def run(checkpoint: str, suites: list[str], sides: list[str] | None = None,
+        windows: list[int] | None = None) -> dict:
+    agent, config = load_agent(checkpoint)
+    rows = variants(config, sides, windows or [config.options.recovery.window])
+    out = {"checkpoint": checkpoint, "stage": config.stage, "suites": {}}
+    for path in suites:
+        scenarios = load_suite_for_stage(path, config.stage)
+        table = out["suites"][path] = {}
+        for name, recovery in rows.items():
+            controller = controller_for_agent(agent, replace(config, options=replace(config.options,
+                                                                                    recovery=recovery)))
+            result = evaluate(controller, scenarios, EnvConfig(), config.stage)
+            episodes = result["episodes"]
+            kinds: dict[str, list[bool]] = {}
+            for e in episodes:
+                kinds.setdefault(e["group"], []).append(e["success"])
+            table[name] = {"sides": list(recovery.sides), "window": recovery.window,
+                           "success": sum(e["success"] for e in episodes),
+                           "collision": sum(e["collided"] for e in episodes), "n": len(episodes),
+                           "detours": result["summary"].get("recovery_detours", 0),
+                           "by_kind": {k: [sum(v), len(v)] for k, v in kinds.items()}}
+    return out
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True, help="checkpoint file or run directory of an options agent")
+    parser.add_argument("--suite", action="append", required=True, help="suite file (repeat for several)")
+    parser.add_argument("--sides", nargs="+", choices=DETOUR_SIDES, help="the detours, in order (default: "
+                        "the checkpoint's own, else every detour the stage has)")
+    parser.add_argument("--windows", nargs="+", type=int, help="stall windows in steps (default: the checkpoint's)")
+    parser.add_argument("--json", help="also write the figures to this JSON file")
+    args = parser.parse_args(argv)
+    out = run(args.checkpoint, args.suite, args.sides, args.windows)
+    for path, table in out["suites"].items():
+        print(f"{path}: successes / scenes (collisions), per kind; detours started")
+        for name, row in table.items():
+            kinds = " ".join(f"{k} {s}/{n}" for k, (s, n) in row["by_kind"].items())
+            print(f"  {name:10s} {row['success']:>3d}/{row['n']} ({row['collision']})  {kinds}  detours {row['detours']}")
+    if args.json:
+        write_json(args.json, "recovery", out, argv)
+    return out
+
+
+if __name__ == "__main__":
+    main()
