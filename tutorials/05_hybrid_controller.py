@@ -34,6 +34,8 @@
 # Everything is computed when the tutorial runs, from whatever checkpoint it is given.
 
 # %%
+from dataclasses import replace
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -48,6 +50,7 @@ from arl.shared.control.options import (  # noqa: E402
     OPTION_NAMES,
     OptionsConfig,
     OptionsWrapper,
+    RecoveryConfig,
 )
 from arl.shared.errors import ToolkitError  # noqa: E402
 from arl.shared.experiments.shipped import CHECKPOINT_DIR  # noqa: E402
@@ -263,7 +266,11 @@ options_env.close()
 # the goal on that side of the straight path, then the goal. A 3D wall is a shield, a bowl of three
 # spheres in front of the goal: the MPC alone stops at its bottom, and a configuration turn does not
 # lift the end effector over its rim, but a detour does. The 3D `standard` hybrid is cloned from
-# demonstrations of the goal and the four detours before PPO (`ppo.imitation.sequences`).
+# demonstrations of the goal and the four detours before PPO (`ppo.imitation.sequences`), and in use
+# it hands a stall to a hand-written fallback (`options.recovery`): where the end effector has not
+# come 2 cm closer to the goal in 25 steps, the next decisions are a detour on a side not yet
+# tried. The row `hybrid, no recovery` is the same checkpoint without it: what the learned choice
+# does on its own.
 
 # %%
 agent_3d, config_3d = load(args.checkpoint_3d, "3d")
@@ -273,18 +280,23 @@ scenes_3d = [s for kind in kinds_3d for s in [s for s in suite_3d if s.group == 
 env_3d = ArmReachEnv("3d", config_3d.env)
 options_3d = OptionsWrapper(ArmReachEnv("3d", config_3d.env), OptionsConfig(low_level=HybridLowLevel()))
 sequences_3d = fixed_sequences("3d", detours=True)
-rows_3d: dict[str, list[bool]] = {name: [] for name in [*sequences_3d, "hybrid", "planner"]}
+rows_3d: dict[str, list[bool]] = {name: [] for name in [*sequences_3d, "hybrid", "no recovery", "planner"]}
+alone_3d = replace(config_3d, options=replace(config_3d.options, recovery=RecoveryConfig()))
+hybrid_3d = controller_for_agent(agent_3d, config_3d)
+hybrid_3d.reset_diagnostics()
 for scene in scenes_3d:
     for name, sides in sequences_3d.items():
         rows_3d[name].append(fixed_script(options_3d, scene, sides)[0])
-    rows_3d["hybrid"].append(run_episode(env_3d, controller_for_agent(agent_3d, config_3d), scene)[0]["success"])
+    rows_3d["hybrid"].append(run_episode(env_3d, hybrid_3d, scene)[0]["success"])
+    rows_3d["no recovery"].append(run_episode(env_3d, controller_for_agent(agent_3d, alone_3d), scene)[0]["success"])
     rows_3d["planner"].append(run_episode(env_3d, make_controller("planner", 3), scene)[0]["success"])
 env_3d.close()
 options_3d.close()
 n_3d = len(scenes_3d)
 scripts_3d = [name for name in sequences_3d if name != "mpc"]
 best_3d = max(scripts_3d, key=lambda name: sum(rows_3d[name]))
-label_3d = {**label, **{name: f"script {name}" for name in scripts_3d}}
+detours_3d = hybrid_3d.diagnostics().get("recovery_detours", 0)
+label_3d = {**label, "no recovery": "hybrid, no recovery", **{name: f"script {name}" for name in scripts_3d}}
 print(f"checkpoint {args.checkpoint_3d}: {config_3d.total_timesteps:,} 3D steps; {n_3d} held-out 3D scene(s) "
       f"({', '.join(kinds_3d)})")
 for name, results in rows_3d.items():
@@ -323,6 +335,10 @@ see.check(f"the replay's counts come from the executor's own record: {episode['d
           len(decided) == episode["decisions"] and sum(by_option.values()) == episode["steps"])
 see.number(f"3D: MPC alone {sum(rows_3d['mpc'])}/{n_3d}, best script ({best_3d}) {sum(rows_3d[best_3d])}/{n_3d}, "
            f"trained hybrid {sum(rows_3d['hybrid'])}/{n_3d}, planner {sum(rows_3d['planner'])}/{n_3d}")
+see.number(compare_counts("3D hybrid", sum(rows_3d["hybrid"]), "the same without its recovery",
+                          sum(rows_3d["no recovery"]), n_3d),
+           f"the hand-written fallback started {detours_3d} detour(s) on these scenes "
+           f"(recovery sides: {', '.join(config_3d.options.recovery.sides) or 'none'}): what it adds is not learned")
 see.noise(f"{n} 2D scenes: one scene = {100 / n:.3g} %; one checkpoint (seed {config.seed}); the best script was "
           "picked on the same scenes it is scored on, which flatters it")
 see.exercise("the scenes: every held-out kind, 10 scenes each (no --quick).",
@@ -341,4 +357,10 @@ see.exercise("what the warm start does: the same run without its demonstrations,
              f"--out {out / 'ex05_no_demos'}",
              f"python tutorials/05_hybrid_controller.py --checkpoint {out / 'ex05_no_demos'} against the shipped "
              "checkpoint's Step 2.")
+see.exercise("the 3D stall recovery's window, on the tuning shields.",
+             "without it the learned high level gets round few shields; a short window also fires where an "
+             "obstacle passes, a long one leaves less time for the detour.",
+             f"arl bench recovery --checkpoint {args.checkpoint_3d} --suite suites/tune_walls_3d.json "
+             "--suite suites/tune_moving_3d.json --windows 10 25 60",
+             "its off row against its window rows, suite by suite.")
 see.show()
