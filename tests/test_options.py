@@ -397,11 +397,12 @@ def test_the_sweep_setting_is_checked():
             OptionsConfig(configuration_sweep=bad)
 
 
-def _stuck_env(ee=(0.5, 0.0, 0.4), goal=(0.5, 0.3, 0.4)):
-    """What :class:`StallRecovery` reads of an env: the sensed end effector and the goal."""
+def _stuck_env(ee=(0.5, 0.0, 0.4), goal=(0.5, 0.3, 0.4), obstacle_velocity=(0.0, 0.0, 0.0)):
+    """What :class:`StallRecovery` reads of an env: the sensed end effector, obstacles and goal."""
     from types import SimpleNamespace
 
-    return SimpleNamespace(world=SimpleNamespace(ee_position=np.array(ee)), goal=np.array(goal))
+    obstacles = SimpleNamespace(velocities=np.array([obstacle_velocity]))
+    return SimpleNamespace(world=SimpleNamespace(ee_position=np.array(ee), obstacles=obstacles), goal=np.array(goal))
 
 
 def test_stall_recovery_waits_for_a_whole_window_without_progress():
@@ -489,3 +490,20 @@ def test_a_bad_recovery_is_refused_naming_the_field():
     with pytest.raises(ToolkitError, match="options.recovery.sides the planar arm has no detour over"):
         TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "2d", "options": {"recovery": {"sides": ["over"]}}})
     TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "3d", "options": {"recovery": {"sides": ["over"]}}})
+
+
+def test_stall_recovery_waits_while_an_obstacle_moves_unless_told():
+    from arl.shared.control.options import MOVING_SPEED, RecoveryConfig, StallRecovery
+
+    passing = _stuck_env(obstacle_velocity=(0.0, 2 * MOVING_SPEED, 0.0))
+    for cfg, detours in ((RecoveryConfig(sides=("left",), window=3), False),
+                         (RecoveryConfig(sides=("left",), window=3, while_moving=True), True)):
+        recovery = StallRecovery(cfg, max_duration=8)
+        for _ in range(10):
+            recovery.observe(passing)
+        assert (recovery.decision(passing, "duration") is not None) == detours
+    still = _stuck_env(obstacle_velocity=(0.0, MOVING_SPEED / 2, 0.0))   # estimate noise on a still obstacle
+    recovery = StallRecovery(RecoveryConfig(sides=("left",), window=3), max_duration=8)
+    for _ in range(10):
+        recovery.observe(still)
+    assert recovery.decision(still, "duration") is not None

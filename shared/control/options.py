@@ -63,8 +63,8 @@ keeps its own margin to every link. The transition records the duration actually
 Stall recovery (ours; evaluation and use only, off unless ``OptionsConfig.recovery.sides``
 names detours): when the learned high level's decisions have not brought the end
 effector ``recovery.progress`` closer to the goal over ``recovery.window`` steps, the
-next decisions are scripted instead: Move to Waypoint beside the goal on the first
-side not yet tried (:func:`detour_parameter`), decided again until it reaches its
+next decisions are scripted instead, where no obstacle moves: Move to Waypoint beside
+the goal on the first side not yet tried (:func:`detour_parameter`), decided again until it reaches its
 waypoint or for ``recovery.decisions`` decisions, then the learned high level again
 (:class:`StallRecovery`). A bowl of static obstacles in front of the goal (the 3D
 shield) holds the whole-arm MPC at its bottom whatever waypoint near the goal it is
@@ -98,6 +98,8 @@ MOVE_TO_WAYPOINT, AVOID_OBSTACLE, MOVE_TO_CONFIGURATION = 0, 1, 2
 DETOUR_SIDES = ("left", "right", "over", "under")
 #: a detour's Move to Waypoint is decided again at most this many times (demonstrations, stall recovery)
 DETOUR_DECISIONS = 6
+#: an obstacle sensed slower than this (m/s) counts as standing still for the stall recovery
+MOVING_SPEED = 0.02
 
 
 @dataclass
@@ -113,6 +115,9 @@ class RecoveryConfig(Section):
     """Shrinkage of the goal distance (m) that counts as progress."""
     decisions: int = DETOUR_DECISIONS
     """A detour's Move to Waypoint is decided again at most this many times before the policy decides again."""
+    while_moving: bool = False
+    """Also start a detour while an obstacle moves (sensed speed above ``MOVING_SPEED``); False: a stall
+    among moving obstacles is the arm waiting for one to pass, and the policy keeps deciding."""
 
     def __post_init__(self):
         require(not isinstance(self.sides, str) and all(s in DETOUR_SIDES for s in self.sides)
@@ -566,6 +571,12 @@ class OptionExecutor:
         return bool(self.ended_by)
 
 
+def obstacles_moving(env) -> bool:
+    """True when an obstacle's sensed speed is above ``MOVING_SPEED``."""
+    velocities = np.asarray(env.world.obstacles.velocities, dtype=float)
+    return bool(velocities.size) and bool(np.any(np.linalg.norm(velocities, axis=-1) > MOVING_SPEED))
+
+
 class StallRecovery:
     """The stall recovery under an evaluated high level (module docstring; ``OptionsConfig.recovery``).
 
@@ -609,7 +620,7 @@ class StallRecovery:
             self.distances = self.distances[-1:]
             return None
         if not self.running:
-            if self.tried >= len(cfg.sides) or not self.stalled():
+            if self.tried >= len(cfg.sides) or not self.stalled() or (not cfg.while_moving and obstacles_moving(env)):
                 return None
             self.side, self.tried, self.detours = cfg.sides[self.tried], self.tried + 1, self.detours + 1
         self.running += 1
