@@ -507,3 +507,24 @@ def test_stall_recovery_waits_while_an_obstacle_moves_unless_told():
     for _ in range(10):
         recovery.observe(still)
     assert recovery.decision(still, "duration") is not None
+
+
+def test_a_still_obstacle_seen_through_a_noisy_estimate_does_not_hold_the_recovery_back():
+    from arl.shared.control.options import (
+        MOVING_SIGMAS,
+        MOVING_SPEED,
+        RecoveryConfig,
+        StallRecovery,
+    )
+
+    noisy = _stuck_env(obstacle_velocity=(0.0, 3 * MOVING_SPEED, 0.0))
+    noisy.world.obstacle_velocity_std = np.array([3 * MOVING_SPEED / MOVING_SIGMAS])   # up to 4x MOVING_SPEED: still
+    recovery = StallRecovery(RecoveryConfig(sides=("left",), window=3), max_duration=8)
+    for _ in range(10):
+        recovery.observe(noisy)
+    assert recovery.decision(noisy, "duration") is not None
+    noisy.world.obstacle_velocity_std = np.array([MOVING_SPEED / MOVING_SIGMAS / 2])    # up to 1.5x: it moves
+    recovery.reset()
+    for _ in range(10):
+        recovery.observe(noisy)
+    assert recovery.decision(noisy, "duration") is None

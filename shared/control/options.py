@@ -98,8 +98,10 @@ MOVE_TO_WAYPOINT, AVOID_OBSTACLE, MOVE_TO_CONFIGURATION = 0, 1, 2
 DETOUR_SIDES = ("left", "right", "over", "under")
 #: a detour's Move to Waypoint is decided again at most this many times (demonstrations, stall recovery)
 DETOUR_DECISIONS = 6
-#: an obstacle sensed slower than this (m/s) counts as standing still for the stall recovery
+#: an obstacle sensed slower than this (m/s), beyond ``MOVING_SIGMAS`` standard deviations of its velocity
+#: estimate (the hybrid's margin uses as many), counts as standing still for the stall recovery
 MOVING_SPEED = 0.02
+MOVING_SIGMAS = 2.0
 
 
 @dataclass
@@ -572,9 +574,15 @@ class OptionExecutor:
 
 
 def obstacles_moving(env) -> bool:
-    """True when an obstacle's sensed speed is above ``MOVING_SPEED``."""
-    velocities = np.asarray(env.world.obstacles.velocities, dtype=float)
-    return bool(velocities.size) and bool(np.any(np.linalg.norm(velocities, axis=-1) > MOVING_SPEED))
+    """True when an obstacle's sensed speed is above ``MOVING_SPEED`` plus what its estimate's error alone
+    could give it (``MOVING_SIGMAS`` standard deviations of the estimated velocity, ``obstacle_velocity_std``
+    of a sensed world; the simulator's velocities are exact)."""
+    world = env.world
+    velocities = np.asarray(world.obstacles.velocities, dtype=float)
+    if not velocities.size:
+        return False
+    error = MOVING_SIGMAS * np.asarray(getattr(world, "obstacle_velocity_std", 0.0), dtype=float)
+    return bool(np.any(np.linalg.norm(velocities, axis=-1) > MOVING_SPEED + error))
 
 
 class StallRecovery:
@@ -620,7 +628,8 @@ class StallRecovery:
             self.distances = self.distances[-1:]
             return None
         if not self.running:
-            if self.tried >= len(cfg.sides) or not self.stalled() or (not cfg.while_moving and obstacles_moving(env)):
+            waiting = not cfg.while_moving and obstacles_moving(env)   # among moving obstacles: waiting
+            if self.tried >= len(cfg.sides) or waiting or not self.stalled():
                 return None
             self.side, self.tried, self.detours = cfg.sides[self.tried], self.tried + 1, self.detours + 1
         self.running += 1
