@@ -42,14 +42,19 @@ class _AlwaysTheGoal:
 @pytest.mark.parametrize("stage", ["2d", "3d"])
 def test_a_hybrid_that_always_picks_the_goal_itself_is_the_mpc_alone_episode_for_episode(stage):
     """Move to Waypoint with parameter 0 under the hybrid's MPC tracks the goal at every step, as the MPC
-    alone does: the same steps, outcomes and returns on every scene kind of the wide family."""
-    from arl.shared.control.options import OptionExecutor
+    alone does: the same steps, outcomes and returns on every scene kind of the wide family. The stall
+    recovery (the 3D preset's) is a scripted layer beside the high level, and is off here: it exists to
+    leave where the MPC alone stalls."""
+    from dataclasses import replace
+
+    from arl.shared.control.options import OptionExecutor, RecoveryConfig
     from arl.shared.runs.agents import SMDPController
     from arl.shared.runs.vector_env import options_for
 
     config = make_preset("standard", "ppo-smdp-mpc", stage)
     dim = 2 if stage == "2d" else 3
-    scripted = SMDPController(_AlwaysTheGoal(dim), options_for(config), dim)
+    options = replace(options_for(config), recovery=RecoveryConfig())
+    scripted = SMDPController(_AlwaysTheGoal(dim), options, dim)
     scripted.agent.obs_rms = IdentityNormalizer()
     scripted.agent.obs_dim = make_env(config).observation_space.shape[0]
     suite = kind_suite(stage, per_kind=2 if stage == "2d" else 1, seed=77)

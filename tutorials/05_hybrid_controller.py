@@ -268,8 +268,8 @@ options_env.close()
 # lift the end effector over its rim, but a detour does. The 3D `standard` hybrid is cloned from
 # demonstrations of the goal and the four detours before PPO (`ppo.imitation.sequences`), and in use
 # it hands a stall to a hand-written fallback (`options.recovery`): where the end effector has not
-# come 2 cm closer to the goal in 25 steps, the next decisions are a detour on a side not yet
-# tried. The row `hybrid, no recovery` is the same checkpoint without it: what the learned choice
+# come 2 cm closer to the goal in 25 steps and no obstacle moves, the next decisions are a detour
+# on a side not yet tried. The row `hybrid, no recovery` is the same checkpoint without it: what the learned choice
 # does on its own.
 
 # %%
