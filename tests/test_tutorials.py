@@ -53,6 +53,13 @@ def check_command(command: str) -> None:
             for algo in (m for m in config.rows() if m in LEARNED):
                 train_config(config, algo, config.seeds[0])
         return
+    if words[:3] == ["python", "-m", "arl.bench.bench_recovery"]:
+        from arl.bench.bench_recovery import main
+
+        parser_flags = {"--checkpoint", "--suite", "--sides", "--windows", "--while-moving", "--json"}
+        assert {w for w in words[3:] if w.startswith("--")} <= parser_flags, command
+        assert callable(main)
+        return
     if words[:3] == ["python", "-m", "arl.bench.bench_options"]:   # a benchmark a tutorial points at
         from arl.bench.bench_options import main
 

@@ -346,10 +346,6 @@ see.exercise("the scenes: every held-out kind, 10 scenes each (no --quick).",
              "beats the best script, and by how much, is the question.",
              "python tutorials/05_hybrid_controller.py",
              "the table of Step 2 against the quick one, and whether Step 3 finds a scene.")
-see.exercise("the fixed scripts on the tuning suite, where a script should be picked.",
-             "the best script there need not be the best here: choosing on one suite and scoring on another is fair.",
-             "python -m arl.bench.bench_options --stage 2d --suite suites/tune_2d.json",
-             "its best column with Step 2's best script.")
 see.exercise("what the warm start does: the same run without its demonstrations, at the paper's step size.",
              "PPO alone finds the side round a wall later and not on every seed: fewer walls and blockers than "
              "the shipped hybrid; the run's own step-0 checkpoint (cloned, before PPO) is already close to it.",
@@ -360,7 +356,7 @@ see.exercise("what the warm start does: the same run without its demonstrations,
 see.exercise("the 3D stall recovery's window, on the tuning shields.",
              "without it the learned high level gets round few shields; a short window also fires where an "
              "obstacle passes, a long one leaves less time for the detour.",
-             f"arl bench recovery --checkpoint {args.checkpoint_3d} --suite suites/tune_walls_3d.json "
+             f"python -m arl.bench.bench_recovery --checkpoint {args.checkpoint_3d} --suite suites/tune_walls_3d.json "
              "--suite suites/tune_moving_3d.json --windows 10 25 60",
              "its off row against its window rows, suite by suite.")
 see.show()
