@@ -17,7 +17,7 @@ import argparse
 from dataclasses import replace
 
 from arl.bench import write_json
-from arl.shared.control.options import DETOUR_SIDES, RecoveryConfig
+from arl.shared.control.options import DETOUR_SIDES, PLANAR_SIDES, RecoveryConfig
 from arl.shared.runs.agents import controller_for_agent, load_agent
 from arl.shared.runs.evaluation import evaluate
 from arl.shared.task.env import EnvConfig
@@ -29,7 +29,7 @@ def variants(config, sides: list[str] | None, windows: list[int], while_moving: 
     """``off`` and one recovery per window, named by it; with ``while_moving`` each window also with
     ``RecoveryConfig.while_moving`` set (``"window N, moving too"``)."""
     own = config.options.recovery
-    sides = tuple(sides or own.sides or DETOUR_SIDES[:2 if get_stage(config.stage).dim == 2 else 4])
+    sides = tuple(sides or own.sides or (PLANAR_SIDES if get_stage(config.stage).dim == 2 else DETOUR_SIDES))
     rows = {"off": RecoveryConfig()}
     for w in windows:
         rows[f"window {w}"] = replace(own, sides=sides, window=w, while_moving=False)

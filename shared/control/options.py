@@ -96,6 +96,7 @@ MOVE_TO_WAYPOINT, AVOID_OBSTACLE, MOVE_TO_CONFIGURATION = 0, 1, 2
 
 #: the detours' sides (:func:`detour_parameter`); a planar arm has the first two
 DETOUR_SIDES = ("left", "right", "over", "under")
+PLANAR_SIDES = DETOUR_SIDES[:2]
 #: a detour's Move to Waypoint is decided again at most this many times (demonstrations, stall recovery)
 DETOUR_DECISIONS = 6
 #: an obstacle sensed slower than this (m/s), beyond ``MOVING_SIGMAS`` standard deviations of its velocity
@@ -266,8 +267,8 @@ def detour_parameter(ee: np.ndarray, goal: np.ndarray, side: str) -> np.ndarray:
     """
     u = unit(np.asarray(goal, dtype=float) - np.asarray(ee, dtype=float))
     if u.shape[0] == 2:
-        if side not in ("left", "right"):
-            raise ValueError(f"a planar arm has no detour {side!r}: only left and right")
+        if side not in PLANAR_SIDES:
+            raise ValueError(f"a planar arm has no detour {side!r}: only {' and '.join(PLANAR_SIDES)}")
         left = np.array([-u[1], u[0]])
         return left if side == "left" else -left
     up = np.array([0.0, 0.0, 1.0])

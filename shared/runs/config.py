@@ -13,7 +13,7 @@ from dataclasses import dataclass, field, replace
 
 from arl.shared.config import Section, config_from_dict, config_to_dict, require
 from arl.shared.control.config import HybridConfig
-from arl.shared.control.options import OptionsConfig
+from arl.shared.control.options import PLANAR_SIDES, OptionsConfig
 from arl.shared.errors import ToolkitError
 from arl.shared.rl.imitation import DETOUR_SEQUENCES, PLANAR_DETOURS
 from arl.shared.rl.ppo import PPOConfig
@@ -86,10 +86,9 @@ class TrainConfig(Section):
         off_plane = [n for n in self.ppo.imitation.sequences if n in DETOUR_SEQUENCES and n not in PLANAR_DETOURS]
         require(not off_plane or get_stage(self.stage).dim == 3, "ppo.imitation.sequences",
                 f"the planar arm has no detour {', '.join(off_plane)}: only {', '.join(PLANAR_DETOURS)}")
-        planar_sides = [n.removeprefix("detour-") for n in PLANAR_DETOURS]
-        off_plane = [side for side in self.options.recovery.sides if side not in planar_sides]
+        off_plane = [side for side in self.options.recovery.sides if side not in PLANAR_SIDES]
         require(not off_plane or get_stage(self.stage).dim == 3, "options.recovery.sides",
-                f"the planar arm has no detour {', '.join(off_plane)}: only {', '.join(planar_sides)}")
+                f"the planar arm has no detour {', '.join(off_plane)}: only {', '.join(PLANAR_SIDES)}")
         for name in ("seed", "eval_seed"):   # numpy's seeders take 0 .. 2^32 - 1
             value = getattr(self, name)
             require(0 <= value <= 2**32 - 1, name, f"must be 0 to {2**32 - 1}, got {value}")
