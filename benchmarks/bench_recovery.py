@@ -7,8 +7,10 @@ Each suite runs the checkpoint's high level (its own config, the MPC executing i
 without the recovery and once per window with it (``OptionsConfig.recovery``: the sides given, or the
 checkpoint's own, else every detour the stage has, tried in turn where the end effector has not come
 ``progress`` closer to the goal over the window and no obstacle moves; ``--while-moving`` adds each window
-with detours started among moving obstacles too), on the unperturbed env. Each row: success and collisions
-per scene kind, and the detours the recovery started. Run it on tuning suites, never on a held-out one.
+with detours started among moving obstacles too; ``--reconfigure`` adds each window with a stall at a joint
+limit met first by Move to Configuration, ``RecoveryConfig.reconfigure``), on the unperturbed env. Each row:
+success and collisions per scene kind, and the detours and reconfigurations the recovery started. Run it on
+tuning suites, never on a held-out one.
 """
 
 from __future__ import annotations
@@ -25,23 +27,29 @@ from arl.shared.task.scenario import load_suite_for_stage
 from arl.shared.world.stages import get_stage
 
 
-def variants(config, sides: list[str] | None, windows: list[int], while_moving: bool = False) -> dict[str, RecoveryConfig]:
-    """``off`` and one recovery per window, named by it; with ``while_moving`` each window also with
-    ``RecoveryConfig.while_moving`` set (``"window N, moving too"``)."""
+def variants(config, sides: list[str] | None, windows: list[int], while_moving: bool = False,
+             reconfigure: bool = False) -> dict[str, RecoveryConfig]:
+    """``off`` and one recovery per window (detours only), named by it; with ``while_moving`` each window
+    also with ``RecoveryConfig.while_moving`` set (``"window N, moving too"``), with ``reconfigure`` also
+    with ``RecoveryConfig.reconfigure`` set (``"window N, reconfigure"``)."""
     own = config.options.recovery
     sides = tuple(sides or own.sides or (PLANAR_SIDES if get_stage(config.stage).dim == 2 else DETOUR_SIDES))
     rows = {"off": RecoveryConfig()}
     for w in windows:
-        rows[f"window {w}"] = replace(own, sides=sides, window=w, while_moving=False)
+        rows[f"window {w}"] = replace(own, sides=sides, window=w, while_moving=False, reconfigure=False)
         if while_moving:
-            rows[f"window {w}, moving too"] = replace(own, sides=sides, window=w, while_moving=True)
+            rows[f"window {w}, moving too"] = replace(own, sides=sides, window=w, while_moving=True,
+                                                      reconfigure=False)
+        if reconfigure:
+            rows[f"window {w}, reconfigure"] = replace(own, sides=sides, window=w, while_moving=False,
+                                                       reconfigure=True)
     return rows
 
 
 def run(checkpoint: str, suites: list[str], sides: list[str] | None = None,
-        windows: list[int] | None = None, while_moving: bool = False) -> dict:
+        windows: list[int] | None = None, while_moving: bool = False, reconfigure: bool = False) -> dict:
     agent, config = load_agent(checkpoint)
-    rows = variants(config, sides, windows or [config.options.recovery.window], while_moving)
+    rows = variants(config, sides, windows or [config.options.recovery.window], while_moving, reconfigure)
     out = {"checkpoint": checkpoint, "stage": config.stage, "suites": {}}
     for path in suites:
         scenarios = load_suite_for_stage(path, config.stage)
@@ -55,10 +63,11 @@ def run(checkpoint: str, suites: list[str], sides: list[str] | None = None,
             for e in episodes:
                 kinds.setdefault(e["group"], []).append(e["success"])
             table[name] = {"sides": list(recovery.sides), "window": recovery.window,
-                           "while_moving": recovery.while_moving,
+                           "while_moving": recovery.while_moving, "reconfigure": recovery.reconfigure,
                            "success": sum(e["success"] for e in episodes),
                            "collision": sum(e["collided"] for e in episodes), "n": len(episodes),
                            "detours": result["summary"].get("recovery_detours", 0),
+                           "reconfigurations": result["summary"].get("recovery_reconfigurations", 0),
                            "by_kind": {k: [sum(v), len(v)] for k, v in kinds.items()}}
     return out
 
@@ -72,14 +81,17 @@ def main(argv=None) -> dict:
     parser.add_argument("--windows", nargs="+", type=int, help="stall windows in steps (default: the checkpoint's)")
     parser.add_argument("--while-moving", action="store_true",
                         help="also run each window with detours started while obstacles move")
+    parser.add_argument("--reconfigure", action="store_true",
+                        help="also run each window with a stall at a joint limit met first by Move to Configuration")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    out = run(args.checkpoint, args.suite, args.sides, args.windows, args.while_moving)
+    out = run(args.checkpoint, args.suite, args.sides, args.windows, args.while_moving, args.reconfigure)
     for path, table in out["suites"].items():
-        print(f"{path}: successes / scenes (collisions), per kind; detours started")
+        print(f"{path}: successes / scenes (collisions), per kind; detours and reconfigurations started")
         for name, row in table.items():
             kinds = " ".join(f"{k} {s}/{n}" for k, (s, n) in row["by_kind"].items())
-            print(f"  {name:22s} {row['success']:>3d}/{row['n']} ({row['collision']})  {kinds}  detours {row['detours']}")
+            print(f"  {name:22s} {row['success']:>3d}/{row['n']} ({row['collision']})  {kinds}  "
+                  f"detours {row['detours']}  reconfigurations {row['reconfigurations']}")
     if args.json:
         write_json(args.json, "recovery", out, argv)
     return out

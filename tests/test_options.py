@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 from arl.shared.control.options import (
     AVOID_OBSTACLE,
+    MOVE_TO_CONFIGURATION,
     MOVE_TO_WAYPOINT,
     OptionExecutor,
     OptionsConfig,
@@ -397,12 +398,15 @@ def test_the_sweep_setting_is_checked():
             OptionsConfig(configuration_sweep=bad)
 
 
-def _stuck_env(ee=(0.5, 0.0, 0.4), goal=(0.5, 0.3, 0.4), obstacle_velocity=(0.0, 0.0, 0.0)):
-    """What :class:`StallRecovery` reads of an env: the sensed end effector, obstacles and goal."""
+def _stuck_env(ee=(0.5, 0.0, 0.4), goal=(0.5, 0.3, 0.4), obstacle_velocity=(0.0, 0.0, 0.0), joints=(0.0, 1.0, 0.0)):
+    """What :class:`StallRecovery` reads of an env: the sensed end effector, joints, obstacles and goal."""
     from types import SimpleNamespace
 
     obstacles = SimpleNamespace(velocities=np.array([obstacle_velocity]))
-    return SimpleNamespace(world=SimpleNamespace(ee_position=np.array(ee), obstacles=obstacles), goal=np.array(goal))
+    limits = (np.full(3, -2.0), np.full(3, 2.0))
+    world = SimpleNamespace(ee_position=np.array(ee), obstacles=obstacles, joint_positions=np.array(joints),
+                            joint_limits=limits)
+    return SimpleNamespace(world=world, goal=np.array(goal), dim=3)
 
 
 def test_stall_recovery_waits_for_a_whole_window_without_progress():
@@ -478,18 +482,73 @@ def test_the_evaluated_high_level_hands_a_stall_to_the_recovery():
     assert "recovery_detours" not in plain.diagnostics()
 
 
+def test_a_stall_at_a_joint_limit_is_met_once_by_move_to_configuration_then_by_the_detours():
+    from arl.shared.control.options import LIMIT_TOLERANCE, RecoveryConfig, StallRecovery, detour_parameter
+
+    cfg = RecoveryConfig(sides=("left",), window=3, reconfigure=True)
+    # at the upper limit of joint 2, an obstacle passing: the reconfiguration does not wait for it
+    pinned = _stuck_env(joints=(0.0, 1.0, 2.0 - LIMIT_TOLERANCE / 2), obstacle_velocity=(0.0, 0.5, 0.0))
+    recovery = StallRecovery(cfg, max_duration=8)
+    for _ in range(4):
+        recovery.observe(pinned)
+    np.testing.assert_allclose(recovery.decision(pinned, "duration"), [MOVE_TO_CONFIGURATION, 0.0, 0.0, 0.0, 8.0])
+    assert recovery.reconfigured == 1 and recovery.detours == 0
+    assert recovery.decision(pinned, "configuration") is None    # the window starts anew: the policy decides
+    pinned.world.obstacles.velocities[:] = 0.0                   # still there, nothing moving: the detour now
+    for _ in range(4):
+        recovery.observe(pinned)
+    np.testing.assert_allclose(recovery.decision(pinned, "duration")[1:4],
+                               detour_parameter(pinned.world.ee_position, pinned.goal, "left"))
+    assert recovery.reconfigured == 1 and recovery.detours == 1
+    # joints clear of their limits: no reconfiguration, the detour at once
+    free = StallRecovery(cfg, max_duration=8)
+    loose = _stuck_env(joints=(0.0, 1.0, 2.0 - 2 * LIMIT_TOLERANCE))
+    for _ in range(4):
+        free.observe(loose)
+    assert free.decision(loose, "duration")[0] == MOVE_TO_WAYPOINT and free.reconfigured == 0
+    # without ``reconfigure`` the pinned arm gets no reconfiguration (and without sides, nothing)
+    plain = StallRecovery(RecoveryConfig(window=3), max_duration=8)
+    for _ in range(10):
+        plain.observe(pinned)
+        assert plain.decision(pinned, "duration") is None
+
+
+def test_the_evaluated_high_level_reconfigures_an_arm_stalled_at_a_joint_limit():
+    from arl.shared.control.options import RecoveryConfig, at_joint_limit
+
+    # the elbow 0.01 rad short of its limit (2.8 rad), a goal the folded arm reaches by pressing it further
+    # (the joints (0.3, 2.8, 0.3)); progress 10 m: the first window counts as a stall
+    pinned = Scenario(name="pinned-test", stage="2d", goal=(-0.212, 0.088), start_joints=(0.0, 2.79, 0.0))
+    cfg = OptionsConfig(max_duration=8, recovery=RecoveryConfig(window=2, progress=10.0, reconfigure=True))
+    env = ArmReachEnv("2d", EnvConfig())
+    obs, info = env.reset(options={"scenario": pinned})
+    ctrl = SMDPController(FixedDecisionAgent(), cfg, 2)
+    ctrl.reset_diagnostics()
+    ctrl.reset(env)
+    for _ in range(3):                                  # the agent's first decision: 3 steps
+        obs, _, _, _, info = env.step(ctrl.act(obs, info))
+    assert at_joint_limit(env), f"the elbow left its limit in 3 steps: {env.world.joint_positions}"
+    ctrl.act(obs, info)
+    assert ctrl.executor.option == MOVE_TO_CONFIGURATION and ctrl.decisions == 2
+    assert ctrl.diagnostics()["recovery_reconfigurations"] == 1 and "recovery_detours" not in ctrl.diagnostics()
+
+
 def test_a_bad_recovery_is_refused_naming_the_field():
     from arl.shared.errors import ToolkitError
     from arl.shared.runs.config import TrainConfig
 
     for recovery, field in (({"sides": ["behind"]}, "sides"), ({"sides": ["left", "left"]}, "sides"),
                             ({"window": 0}, "window"), ({"decisions": 0}, "decisions"),
-                            ({"progress": -0.1}, "progress")):
+                            ({"progress": -0.1}, "progress"), ({"reconfigure": "yes"}, "reconfigure"),
+                            ({"while_moving": 1}, "while_moving")):
         with pytest.raises(ToolkitError, match=f"recovery.{field}"):
             TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "options": {"recovery": recovery}})
     with pytest.raises(ToolkitError, match="options.recovery.sides the planar arm has no detour over"):
         TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "2d", "options": {"recovery": {"sides": ["over"]}}})
     TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "stage": "3d", "options": {"recovery": {"sides": ["over"]}}})
+    with pytest.raises(ToolkitError, match="recovery.reconfigure needs Move to Configuration"):
+        TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "options": {"configuration_option": False,
+                                                                   "recovery": {"reconfigure": True}}})
 
 
 def test_stall_recovery_waits_while_an_obstacle_moves_unless_told():

@@ -61,15 +61,26 @@ for more than one step), unless the step was the MPC's (the hybrid), which
 keeps its own margin to every link. The transition records the duration actually run.
 
 Stall recovery (ours; evaluation and use only, off unless ``OptionsConfig.recovery.sides``
-names detours): when the learned high level's decisions have not brought the end
-effector ``recovery.progress`` closer to the goal over ``recovery.window`` steps, the
-next decisions are scripted instead, where no obstacle moves: Move to Waypoint beside
-the goal on the first side not yet tried (:func:`detour_parameter`), decided again until it reaches its
-waypoint or for ``recovery.decisions`` decisions, then the learned high level again
-(:class:`StallRecovery`). A bowl of static obstacles in front of the goal (the 3D
-shield) holds the whole-arm MPC at its bottom whatever waypoint near the goal it is
-given; the learned policy rarely picks a point past the rim from there. Training
-never sees these decisions: every transition PPO learns from is the policy's own.
+names detours or ``recovery.reconfigure`` is set): when the learned high level's decisions
+have not brought the end effector ``recovery.progress`` closer to the goal over
+``recovery.window`` steps, the next decisions are scripted instead (:class:`StallRecovery`):
+
+* with ``reconfigure``, once an episode, if a joint is within ``LIMIT_TOLERANCE`` of
+  its limit: Move to Configuration with parameter 0 (the goal's IK solution on the
+  current elbow side, the base turned toward the goal; :func:`configuration_target`).
+  An arm that has swung its base to the end of its range, or folded its elbow shut,
+  cannot reach a goal beyond that limit by small motions, and the MPC tracking the
+  goal stops there. Obstacles moving or not: Move to Configuration's MPC keeps every
+  link clear;
+* else, where no obstacle moves, a detour: Move to Waypoint beside the goal on the first
+  side of ``sides`` not yet tried (:func:`detour_parameter`), decided again until it
+  reaches its waypoint or for ``recovery.decisions`` decisions. A bowl of static
+  obstacles in front of the goal (the 3D shield) holds the whole-arm MPC at its bottom
+  whatever waypoint near the goal it is given; the learned policy rarely picks a point
+  past the rim from there;
+
+then the learned high level again. Training never sees these decisions: every
+transition PPO learns from is the policy's own.
 
 The low level is pluggable: ``OptionsConfig.low_level(env_unwrapped,
 option_index, waypoint, gain) -> action`` or ``-> (action, layer_name)``; the default
@@ -103,11 +114,14 @@ DETOUR_DECISIONS = 6
 #: estimate (the hybrid's margin uses as many), counts as standing still for the stall recovery
 MOVING_SPEED = 0.02
 MOVING_SIGMAS = 2.0
+#: a joint this close (rad, or m for a prismatic one) to a limit counts as at it for the stall recovery
+LIMIT_TOLERANCE = 0.02
 
 
 @dataclass
 class RecoveryConfig(Section):
-    """The stall recovery of the evaluated high level (:class:`StallRecovery`); no sides: off."""
+    """The stall recovery of the evaluated high level (:class:`StallRecovery`); no sides and no
+    ``reconfigure``: off."""
 
     sides: tuple[str, ...] = ()
     """Detours tried in this order, each at most once an episode, when the end effector stalls: names from
@@ -121,6 +135,10 @@ class RecoveryConfig(Section):
     while_moving: bool = False
     """Also start a detour while an obstacle moves (sensed speed above ``MOVING_SPEED``); False: a stall
     among moving obstacles is the arm waiting for one to pass, and the policy keeps deciding."""
+    reconfigure: bool = False
+    """Before any detour, once an episode, a stall with a joint within ``LIMIT_TOLERANCE`` of its limit is
+    met by Move to Configuration with parameter 0 (the goal's IK solution on the current elbow side),
+    whether obstacles move or not."""
 
     def __post_init__(self):
         require(not isinstance(self.sides, str) and all(s in DETOUR_SIDES for s in self.sides)
@@ -133,6 +151,13 @@ class RecoveryConfig(Section):
                     f"must be a whole number >= 1, got {value!r}")
         require(isinstance(self.progress, (int, float)) and np.isfinite(self.progress) and self.progress >= 0,
                 "progress", f"must be a number >= 0 (m), got {self.progress!r}")
+        for name in ("while_moving", "reconfigure"):
+            require(isinstance(getattr(self, name), bool), name, f"must be true or false, got {getattr(self, name)!r}")
+
+    @property
+    def active(self) -> bool:
+        """Whether the recovery ever decides."""
+        return bool(self.sides) or self.reconfigure
 
 
 @dataclass
@@ -213,6 +238,8 @@ class OptionsConfig(Section):
             require(np.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
         if isinstance(self.recovery, dict):
             self.recovery = RecoveryConfig(**self.recovery)
+        require(self.configuration_option or not self.recovery.reconfigure, "recovery.reconfigure",
+                "needs Move to Configuration (configuration_option = true)")
 
     @property
     def num_options(self) -> int:
@@ -586,6 +613,14 @@ def obstacles_moving(env) -> bool:
     return bool(np.any(np.linalg.norm(velocities, axis=-1) > MOVING_SPEED + error))
 
 
+def at_joint_limit(env) -> bool:
+    """True when a sensed joint is within ``LIMIT_TOLERANCE`` of its lower or upper limit."""
+    world = env.world
+    joints = np.asarray(world.joint_positions, dtype=float)
+    low, high = (np.asarray(x, dtype=float) for x in world.joint_limits)
+    return bool(np.any((joints - low < LIMIT_TOLERANCE) | (high - joints < LIMIT_TOLERANCE)))
+
+
 class StallRecovery:
     """The stall recovery under an evaluated high level (module docstring; ``OptionsConfig.recovery``).
 
@@ -607,6 +642,7 @@ class StallRecovery:
         self.running = 0      # decisions of the detour now running; 0: the policy decides
         self.side = ""
         self.detours = 0      # detours started this episode (diagnostics)
+        self.reconfigured = 0 # reconfigurations started this episode (diagnostics; at most one)
 
     def observe(self, env) -> None:
         """Take this step's sensed goal distance."""
@@ -621,13 +657,18 @@ class StallRecovery:
         return self.distances[-window - 1] - min(self.distances[-window:]) < self.config.progress
 
     def decision(self, env, ended_by: str) -> np.ndarray | None:
-        """The scripted decision ``[Move to Waypoint, detour parameter, longest d]`` for the next option, or
-        None when the policy decides (the running option ended by ``ended_by``)."""
+        """The scripted decision for the next option, ``[Move to Configuration, 0, longest d]`` or
+        ``[Move to Waypoint, detour parameter, longest d]``, or None when the policy decides (the running
+        option ended by ``ended_by``)."""
         cfg = self.config
         if self.running and (ended_by == "waypoint" or self.running >= cfg.decisions):
             self.running = 0                       # the detour is done: the policy decides, the window anew
             self.distances = self.distances[-1:]
             return None
+        if not self.running and cfg.reconfigure and not self.reconfigured and self.stalled() and at_joint_limit(env):
+            self.reconfigured = 1                  # its own termination ends it; then the policy, the window anew
+            self.distances = self.distances[-1:]
+            return np.array([MOVE_TO_CONFIGURATION, *np.zeros(env.dim), float(self.max_duration)], dtype=np.float32)
         if not self.running:
             waiting = not cfg.while_moving and obstacles_moving(env)   # among moving obstacles: waiting
             if self.tried >= len(cfg.sides) or waiting or not self.stalled():

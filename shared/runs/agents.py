@@ -67,6 +67,7 @@ class SMDPController:
         self.executor = OptionExecutor(options_config, dim)
         self.recovery = StallRecovery(options_config.recovery, options_config.max_duration)
         self.recovery_detours = 0
+        self.recovery_reconfigurations = 0
         self.env = None
         self.active = False
         self.decisions = 0
@@ -77,6 +78,7 @@ class SMDPController:
         self.active = False
         self.decisions = 0
         self.recovery_detours += self.recovery.detours   # the episode before's, kept for diagnostics()
+        self.recovery_reconfigurations += self.recovery.reconfigured
         self.recovery.reset()
 
     def act(self, obs, info):
@@ -99,17 +101,20 @@ class SMDPController:
 
     def reset_diagnostics(self) -> None:
         self.recovery_detours = 0
+        self.recovery_reconfigurations = 0
         self.recovery.reset()
         if hasattr(self.executor.config.low_level, "reset_diagnostics"):
             self.executor.config.low_level.reset_diagnostics()
 
     def diagnostics(self) -> dict[str, Any]:
         """The MPC layer's counters for ppo-smdp-mpc (``mpc_steps``, ...) and, with a stall recovery, the
-        detours it started (``recovery_detours``)."""
+        detours and reconfigurations it started (``recovery_detours``, ``recovery_reconfigurations``)."""
         low = self.executor.config.low_level
         out = low.diagnostics() if hasattr(low, "diagnostics") else {}
         if self.recovery.config.sides:
             out["recovery_detours"] = self.recovery_detours + self.recovery.detours
+        if self.recovery.config.reconfigure:
+            out["recovery_reconfigurations"] = self.recovery_reconfigurations + self.recovery.reconfigured
         return out
 
 

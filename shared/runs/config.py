@@ -145,7 +145,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # PPO steps on the options' P-control at a tenth of the paper's step size, Move to Configuration started
     # only where it can arrive before the episode ends; 3D: cloned from 300 scenes demonstrated with the goal
     # and the four detours, then 300k steps at the same step size, the MPC in the training loop, and in use the
-    # four detours tried in turn where the arm stalls (each chosen on suites/tune_wide_*.json, tune_walls_3d.json
+    # four detours tried in turn where the arm stalls, after Move to Configuration where it stalls at a joint
+    # limit (each chosen on suites/tune_wide_*.json, tune_walls_3d.json
     # and tune_*.json, checkpoints/README.md). Every learner of a stage gets the
     # same budget, as `arl compare` assumes
     "standard": {
@@ -175,7 +176,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
                                      "imitation": {"scenes": 300, "sequences": [
                                          "goal", "detour-left", "detour-right", "detour-over", "detour-under"]}},
                              "hybrid": {"train_low_level": "mpc"},
-                             "options": {"recovery": {"sides": ["left", "right", "over", "under"]}}},
+                             "options": {"recovery": {"sides": ["left", "right", "over", "under"],
+                                                      "reconfigure": True}}},
         },
     },
 }
