@@ -268,9 +268,11 @@ options_env.close()
 # lift the end effector over its rim, but a detour does. The 3D `standard` hybrid is cloned from
 # demonstrations of the goal and the four detours before PPO (`ppo.imitation.sequences`), and in use
 # it hands a stall to a hand-written fallback (`options.recovery`): where the end effector has not
-# come 2 cm closer to the goal in 25 steps and no obstacle moves, the next decisions are a detour
-# on a side not yet tried. The row `hybrid, no recovery` is the same checkpoint without it: what the learned choice
-# does on its own.
+# come 2 cm closer to the goal in 25 steps, the next decisions are, once, Move to Configuration to the
+# goal's inverse-kinematics solution if a joint is at its limit (a base swung to the end of its range
+# cannot reach a goal beyond it by small motions), else, where no obstacle moves, a detour on a side
+# not yet tried. The row `hybrid, no recovery` is the same checkpoint without it: what the learned
+# choice does on its own.
 
 # %%
 agent_3d, config_3d = load(args.checkpoint_3d, "3d")
@@ -296,6 +298,7 @@ n_3d = len(scenes_3d)
 scripts_3d = [name for name in sequences_3d if name != "mpc"]
 best_3d = max(scripts_3d, key=lambda name: sum(rows_3d[name]))
 detours_3d = hybrid_3d.diagnostics().get("recovery_detours", 0)
+reconfigurations_3d = hybrid_3d.diagnostics().get("recovery_reconfigurations", 0)
 label_3d = {**label, "no recovery": "hybrid, no recovery", **{name: f"script {name}" for name in scripts_3d}}
 print(f"checkpoint {args.checkpoint_3d}: {config_3d.total_timesteps:,} 3D steps; {n_3d} held-out 3D scene(s) "
       f"({', '.join(kinds_3d)})")
@@ -337,8 +340,9 @@ see.number(f"3D: MPC alone {sum(rows_3d['mpc'])}/{n_3d}, best script ({best_3d})
            f"trained hybrid {sum(rows_3d['hybrid'])}/{n_3d}, planner {sum(rows_3d['planner'])}/{n_3d}")
 see.number(compare_counts("3D hybrid", sum(rows_3d["hybrid"]), "the same without its recovery",
                           sum(rows_3d["no recovery"]), n_3d),
-           f"the hand-written fallback started {detours_3d} detour(s) on these scenes "
-           f"(recovery sides: {', '.join(config_3d.options.recovery.sides) or 'none'}): what it adds is not learned")
+           f"the hand-written fallback started {detours_3d} detour(s) and {reconfigurations_3d} reconfiguration(s) "
+           f"on these scenes (recovery sides: {', '.join(config_3d.options.recovery.sides) or 'none'}; reconfiguration "
+           f"at a joint limit: {'on' if config_3d.options.recovery.reconfigure else 'off'}): what it adds is not learned")
 see.noise(f"{n} 2D scenes: one scene = {100 / n:.3g} %; one checkpoint (seed {config.seed}); the best script was "
           "picked on the same scenes it is scored on, which flatters it")
 see.exercise("the scenes: every held-out kind, 10 scenes each (no --quick).",
