@@ -461,18 +461,24 @@ def test_without_sides_the_recovery_never_decides():
         assert recovery.decision(env, "duration") is None
 
 
+def _after_the_first_decision(cfg: OptionsConfig, scenario: Scenario):
+    """``(env, controller, obs, info)`` once the fixed agent's first decision (3 steps) has run on ``scenario``."""
+    env = ArmReachEnv("2d", EnvConfig())
+    obs, info = env.reset(options={"scenario": scenario})
+    ctrl = SMDPController(FixedDecisionAgent(), cfg, 2)
+    ctrl.reset_diagnostics()
+    ctrl.reset(env)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(ctrl.act(obs, info))
+    return env, ctrl, obs, info
+
+
 def test_the_evaluated_high_level_hands_a_stall_to_the_recovery():
     from arl.shared.control.options import RecoveryConfig, detour_parameter
 
     # progress 10 m: every window counts as stalled, so the first decision after a window is the detour
     cfg = OptionsConfig(max_duration=8, recovery=RecoveryConfig(sides=("right",), window=2, progress=10.0))
-    env = ArmReachEnv("2d", EnvConfig())
-    obs, info = env.reset(options={"scenario": OPEN})
-    ctrl = SMDPController(FixedDecisionAgent(), cfg, 2)
-    ctrl.reset_diagnostics()
-    ctrl.reset(env)
-    for _ in range(3):                                  # the agent's first decision: 3 steps
-        obs, _, _, _, info = env.step(ctrl.act(obs, info))
+    env, ctrl, obs, info = _after_the_first_decision(cfg, OPEN)
     ee = env.world.ee_position.copy()
     ctrl.act(obs, info)
     assert ctrl.executor.option == MOVE_TO_WAYPOINT and ctrl.executor.duration == 8
@@ -520,13 +526,7 @@ def test_the_evaluated_high_level_reconfigures_an_arm_stalled_at_a_joint_limit()
     # (the joints (0.3, 2.8, 0.3)); progress 10 m: the first window counts as a stall
     pinned = Scenario(name="pinned-test", stage="2d", goal=(-0.212, 0.088), start_joints=(0.0, 2.79, 0.0))
     cfg = OptionsConfig(max_duration=8, recovery=RecoveryConfig(window=2, progress=10.0, reconfigure=True))
-    env = ArmReachEnv("2d", EnvConfig())
-    obs, info = env.reset(options={"scenario": pinned})
-    ctrl = SMDPController(FixedDecisionAgent(), cfg, 2)
-    ctrl.reset_diagnostics()
-    ctrl.reset(env)
-    for _ in range(3):                                  # the agent's first decision: 3 steps
-        obs, _, _, _, info = env.step(ctrl.act(obs, info))
+    env, ctrl, obs, info = _after_the_first_decision(cfg, pinned)
     assert at_joint_limit(env), f"the elbow left its limit in 3 steps: {env.world.joint_positions}"
     ctrl.act(obs, info)
     assert ctrl.executor.option == MOVE_TO_CONFIGURATION and ctrl.decisions == 2
