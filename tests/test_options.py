@@ -489,7 +489,12 @@ def test_the_evaluated_high_level_hands_a_stall_to_the_recovery():
 
 
 def test_a_stall_at_a_joint_limit_is_met_once_by_move_to_configuration_then_by_the_detours():
-    from arl.shared.control.options import LIMIT_TOLERANCE, RecoveryConfig, StallRecovery, detour_parameter
+    from arl.shared.control.options import (
+        LIMIT_TOLERANCE,
+        RecoveryConfig,
+        StallRecovery,
+        detour_parameter,
+    )
 
     cfg = RecoveryConfig(sides=("left",), window=3, reconfigure=True)
     # at the upper limit of joint 2, an obstacle passing: the reconfiguration does not wait for it
