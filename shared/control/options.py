@@ -154,11 +154,6 @@ class RecoveryConfig(Section):
         for name in ("while_moving", "reconfigure"):
             require(isinstance(getattr(self, name), bool), name, f"must be true or false, got {getattr(self, name)!r}")
 
-    @property
-    def active(self) -> bool:
-        """Whether the recovery ever decides."""
-        return bool(self.sides) or self.reconfigure
-
 
 @dataclass
 class OptionsConfig(Section):
