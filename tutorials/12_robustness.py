@@ -477,7 +477,7 @@ see.exercise(f"the weave of Step 3: harsh's turn rate, {PERTURBATION_LEVELS['har
              f"--out {out / 'ex12_turn'}",
              "Step 3's errors and the number of predictions the growth covers with this run's.")
 see.exercise("the hybrid with domain randomisation: the standard preset with a level drawn per episode.",
-             "guess first: above the shipped hybrid at harsh? docs/results/robustness_dr_2d.md measured two "
+             "guess first: above the shipped hybrid at harsh? docs/results/robustness_dr_2d.md measured three "
              "seeds of each: no gain at harsh, where the failures happen under the MPC (time run out, or collisions), "
              "which the 2D high level never trains with (it trains over the options' P-control).",
              "arl train --algo ppo-smdp-mpc --preset standard --set "
