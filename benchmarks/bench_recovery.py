@@ -35,14 +35,12 @@ def variants(config, sides: list[str] | None, windows: list[int], while_moving: 
     own = config.options.recovery
     sides = tuple(sides or own.sides or (PLANAR_SIDES if get_stage(config.stage).dim == 2 else DETOUR_SIDES))
     rows = {"off": RecoveryConfig()}
+    kinds = [("", False, False)] + [(", moving too", True, False)] * while_moving \
+        + [(", reconfigure", False, True)] * reconfigure          # (name suffix, while_moving, reconfigure)
     for w in windows:
-        rows[f"window {w}"] = replace(own, sides=sides, window=w, while_moving=False, reconfigure=False)
-        if while_moving:
-            rows[f"window {w}, moving too"] = replace(own, sides=sides, window=w, while_moving=True,
-                                                      reconfigure=False)
-        if reconfigure:
-            rows[f"window {w}, reconfigure"] = replace(own, sides=sides, window=w, while_moving=False,
-                                                       reconfigure=True)
+        for suffix, moving, reconfiguring in kinds:
+            rows[f"window {w}{suffix}"] = replace(own, sides=sides, window=w, while_moving=moving,
+                                                  reconfigure=reconfiguring)
     return rows
 
 

@@ -660,11 +660,12 @@ class StallRecovery:
             self.running = 0                       # the detour is done: the policy decides, the window anew
             self.distances = self.distances[-1:]
             return None
-        if not self.running and cfg.reconfigure and not self.reconfigured and self.stalled() and at_joint_limit(env):
-            self.reconfigured = 1                  # its own termination ends it; then the policy, the window anew
-            self.distances = self.distances[-1:]
-            return np.array([MOVE_TO_CONFIGURATION, *np.zeros(env.dim), float(self.max_duration)], dtype=np.float32)
         if not self.running:
+            if cfg.reconfigure and not self.reconfigured and self.stalled() and at_joint_limit(env):
+                self.reconfigured = 1              # its own termination ends it; then the policy, the window anew
+                self.distances = self.distances[-1:]
+                return np.array([MOVE_TO_CONFIGURATION, *np.zeros(env.dim), float(self.max_duration)],
+                                dtype=np.float32)
             waiting = not cfg.while_moving and obstacles_moving(env)   # among moving obstacles: waiting
             if self.tried >= len(cfg.sides) or waiting or not self.stalled():
                 return None
