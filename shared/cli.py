@@ -199,7 +199,7 @@ def _add_suite_parser(sub) -> None:
 
 def _add_bench_parser(sub) -> None:
     """``arl bench``: a benchmark by name; its own options pass through."""
-    be = sub.add_parser("bench", help="benchmarks: env, mpc, pendulum, throughput, hybrid, promote, options, recovery, sb3, cores, all")
+    be = sub.add_parser("bench", help="benchmarks: env, mpc, pendulum, throughput, hybrid, promote, options, recovery, slack, sb3, cores, all")
     be.add_argument("what")
     be.set_defaults(func=cmd_bench, passthrough=True)
 

@@ -320,10 +320,12 @@ def cmd_bench(args, rest: list[str]) -> int:
              "pendulum": "arl.bench.bench_pendulum", "throughput": "arl.bench.bench_throughput",
              "hybrid": "arl.bench.bench_hybrid", "promote": "arl.bench.bench_promote",
              "options": "arl.bench.bench_options", "sb3": "arl.bench.bench_sb3_defaults",
-             "cores": "arl.bench.bench_cores", "recovery": "arl.bench.bench_recovery"}
-    # "all" is what `make bench` runs: the speed figures (sb3, options and recovery measure learning and reach,
-    # minutes each; cores trains every algorithm in both stages twice over, minutes too)
-    targets = [n for n in names if n not in ("options", "sb3", "cores", "recovery")] if args.what == "all" else [args.what]
+             "cores": "arl.bench.bench_cores", "recovery": "arl.bench.bench_recovery",
+             "slack": "arl.bench.bench_slack"}
+    # "all" is what `make bench` runs: the speed figures (sb3, options, recovery and slack measure learning and
+    # reach, minutes each; cores trains every algorithm in both stages twice over, minutes too)
+    targets = [n for n in names if n not in ("options", "sb3", "cores", "recovery", "slack")] \
+        if args.what == "all" else [args.what]
     for what in targets:
         if what not in names:
             raise ToolkitError(f"unknown benchmark {what!r}; known: {', '.join(names)}, all")

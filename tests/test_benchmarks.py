@@ -1,4 +1,4 @@
-"""Tests of benchmarks/bench_throughput.py and bench_hybrid.py: they measure what they say."""
+"""Tests of benchmarks/bench_throughput.py, bench_hybrid.py and bench_slack.py: they measure what they say."""
 
 import arl.shared  # noqa: F401 - registers the env ids
 import gymnasium as gym
@@ -100,3 +100,45 @@ def test_a_benchmark_whose_optional_package_is_missing_ends_in_one_line(monkeypa
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1
     assert "stable_baselines3" in err[0] and ".[bench]" in err[0]
+
+
+def test_the_slack_benchmark_runs_each_controller_at_each_penalty(tmp_path, monkeypatch):
+    from arl.bench import bench_slack
+    from arl.shared.runs.agents import build_agent
+    from arl.shared.runs.checkpoints import save_checkpoint
+    from arl.shared.runs.config import make_preset
+    from arl.shared.runs.vector_env import make_env
+
+    config = make_preset("quick", "ppo-smdp-mpc", "2d")
+    env = make_env(config)
+    agent = build_agent(config, env.observation_space, env.action_space)
+    env.close()
+    checkpoint = tmp_path / "latest.pt"
+    save_checkpoint(checkpoint, agent, config, {"timesteps": 0, "episodes": 0, "updates": 0})
+    seen = []
+
+    def row(controller, scenarios, stage):   # what each row would evaluate, not the evaluation itself
+        if controller.name == "mpc":
+            mpc = controller.env_mpc.base_config
+        else:   # the hybrid's low level builds its MPC from its config at the first step
+            mpc = controller.executor.config.low_level.config.mpc
+        seen.append((controller.name, mpc.slack_penalty, len(scenarios), stage))
+        return {"success": 0, "collision": 0, "n": len(scenarios), "by_kind": {}, "failed": []}
+
+    monkeypatch.setattr(bench_slack, "row", row)
+    out = bench_slack.run([str(checkpoint)], ["suites/tune_walls_2d.json"], [1e3, 1e5], mpc=True)
+    assert seen == [("ppo-smdp-mpc", 1e3, 30, "2d"), ("ppo-smdp-mpc", 1e5, 30, "2d"),
+                    ("mpc", 1e3, 30, "2d"), ("mpc", 1e5, 30, "2d")]
+    assert list(out["suites"]["suites/tune_walls_2d.json"]) == [
+        f"{checkpoint}, penalty 1000", f"{checkpoint}, penalty 100000", "MPC alone, penalty 1000",
+        "MPC alone, penalty 100000"]
+
+
+@pytest.mark.parametrize("penalty", ["0", "-5", "inf", "nan"])
+def test_a_slack_penalty_not_above_zero_is_a_usage_error(penalty, capsys):
+    from arl.bench import bench_slack
+
+    with pytest.raises(SystemExit) as exit_:
+        bench_slack.main(["--checkpoint", "x.pt", "--suite", "suites/tune_2d.json", "--penalties", penalty])
+    assert exit_.value.code == 2
+    assert "--penalties" in capsys.readouterr().err
