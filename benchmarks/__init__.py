@@ -12,6 +12,15 @@ from pathlib import Path
 from typing import Any
 
 
+def outcome_counts(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """Successes, collisions and episodes of an evaluation, and ``[successes, episodes]`` per scene kind."""
+    kinds: dict[str, list[bool]] = {}
+    for e in episodes:
+        kinds.setdefault(e["group"], []).append(e["success"])
+    return {"success": sum(e["success"] for e in episodes), "collision": sum(e["collided"] for e in episodes),
+            "n": len(episodes), "by_kind": {k: [sum(v), len(v)] for k, v in kinds.items()}}
+
+
 def at_least_one(text: str) -> int:
     """argparse type of a count (steps, repeats, rounds, episodes): a whole number >= 1, else a usage error."""
     try:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from arl.bench import write_json
+from arl.bench import outcome_counts, write_json
 from arl.shared.control.options import DETOUR_SIDES, PLANAR_SIDES, RecoveryConfig
 from arl.shared.runs.agents import controller_for_agent, load_agent
 from arl.shared.runs.evaluation import evaluate
@@ -56,17 +56,13 @@ def run(checkpoint: str, suites: list[str], sides: list[str] | None = None,
             controller = controller_for_agent(agent, replace(config, options=replace(config.options,
                                                                                     recovery=recovery)))
             result = evaluate(controller, scenarios, EnvConfig(), config.stage)
-            episodes = result["episodes"]
-            kinds: dict[str, list[bool]] = {}
-            for e in episodes:
-                kinds.setdefault(e["group"], []).append(e["success"])
+            counts = outcome_counts(result["episodes"])
             table[name] = {"sides": list(recovery.sides), "window": recovery.window,
                            "while_moving": recovery.while_moving, "reconfigure": recovery.reconfigure,
-                           "success": sum(e["success"] for e in episodes),
-                           "collision": sum(e["collided"] for e in episodes), "n": len(episodes),
+                           "success": counts["success"], "collision": counts["collision"], "n": counts["n"],
                            "detours": result["summary"].get("recovery_detours", 0),
                            "reconfigurations": result["summary"].get("recovery_reconfigurations", 0),
-                           "by_kind": {k: [sum(v), len(v)] for k, v in kinds.items()}}
+                           "by_kind": counts["by_kind"]}
     return out
 
 

@@ -16,10 +16,10 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from arl.bench import write_json
-from arl.shared.errors import ToolkitError
+from arl.bench import outcome_counts, write_json
 from arl.shared.control.config import ArmMPCConfig
 from arl.shared.control.hybrid import MPCBaselineController
+from arl.shared.errors import ToolkitError
 from arl.shared.runs.agents import controller_for_agent, load_agent
 from arl.shared.runs.evaluation import evaluate
 from arl.shared.task.env import EnvConfig
@@ -30,11 +30,7 @@ from arl.shared.world.stages import get_stage
 def row(controller, scenarios, stage: str) -> dict:
     """Successes, collisions and successes per scene kind of one controller on one suite."""
     episodes = evaluate(controller, scenarios, EnvConfig(), stage)["episodes"]
-    kinds: dict[str, list[bool]] = {}
-    for e in episodes:
-        kinds.setdefault(e["group"], []).append(e["success"])
-    return {"success": sum(e["success"] for e in episodes), "collision": sum(e["collided"] for e in episodes),
-            "n": len(episodes), "by_kind": {k: [sum(v), len(v)] for k, v in kinds.items()},
+    return {**outcome_counts(episodes),
             "failed": [e["scenario"] + ("*" if e["collided"] else "") for e in episodes if not e["success"]]}
 
 

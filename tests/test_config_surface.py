@@ -98,7 +98,7 @@ EXPLORED_ONLY = {
                      "ppo.orthogonal_init", "ppo.vf_coef"),
                     "CleanRL's PPO details, at CleanRL's values, as switches for ablations"),
     **dict.fromkeys(("hybrid.mpc.q_track", "hybrid.mpc.joint_effort", "hybrid.mpc.joint_smooth",
-                     "hybrid.mpc.slack_penalty", "hybrid.mpc.terminal_scale", "hybrid.mpc.speed_constraint",
+                     "hybrid.mpc.terminal_scale", "hybrid.mpc.speed_constraint",
                      "PointMPCConfig.q_track", "PointMPCConfig.r_effort", "PointMPCConfig.r_smooth",
                      "PointMPCConfig.slack_penalty", "PointMPCConfig.terminal_scale",
                      "PointMPCConfig.speed_constraint", "PointMPCConfig.accel_limit"),
