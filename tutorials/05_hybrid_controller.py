@@ -149,6 +149,9 @@ print(f"The whole-arm MPC executes every step of them (mpc_role {config.hybrid.m
 print(f"Avoid Obstacle give it an end-effector reference (layer mpc-filter; the goal itself within "
       f"{config.hybrid.goal_radius} m, layer mpc-goal), Move to Configuration a joint target (layer mpc-configuration).")
 print(f"It trained with {config.hybrid.train_low_level!r} under its options (hybrid.train_low_level).")
+print(f"Its MPC pays {config.hybrid.mpc.slack_penalty:g} per metre a plan cuts into an obstacle's margin "
+      f"(hybrid.mpc.slack_penalty; the default is {type(config.hybrid.mpc)().slack_penalty:g}): the larger, the "
+      "harder the constraint. `arl bench slack` measures what it does (checkpoints/README.md).")
 if config.ppo.imitation.scenes:
     print(f"Before PPO its high level was cloned from {config.ppo.imitation.scenes} demonstrated training scenes "
           "(ppo.imitation): each scene run under the fixed scripts of Step 2, the fastest one that reached the goal "
