@@ -8,7 +8,7 @@ The obstacle constraints of the whole-arm MPC are soft: a plan may violate them 
 multiplier the plan keeps the constraint wherever it can). Each checkpoint's high level runs with its own
 config but its MPC's penalty set to each value given; with ``--mpc`` the MPC alone (its default config, the
 penalty set the same way) runs too. Unperturbed env, the suites' own scenes. Each row: successes and
-collisions per scene kind. Run it on tuning suites, never on a held-out one.
+collisions per scene kind, and the scenes it failed (``*``: by a collision). Run it on tuning suites, never on a held-out one.
 """
 
 from __future__ import annotations
