@@ -28,6 +28,10 @@ covered to the end) and shown solvable: the planner row solves it, or else the
 MPC alone or one of the fixed option sequences of ``arl bench options`` does.
 What was dropped and why is printed and written beside the suite (``.log``).
 Nothing of the reported figures was tuned on these scenes.
+
+The same code with another seed draws the tuning suites of this family,
+``tune_indep_2d.json`` and ``tune_indep_3d.json`` (``--seed 1``): new scenes of the
+task as defined to tune on, none of them in the held-out suites.
 """
 
 from __future__ import annotations

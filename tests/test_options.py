@@ -225,6 +225,29 @@ def test_configuration_target_with_parameter_zero_keeps_the_side_and_takes_the_s
     assert abs(q[0] - env.world.joint_positions[0]) <= np.pi
 
 
+def test_a_kuka_leaning_back_at_its_base_limit_gets_the_goals_solution_from_the_further_seeds():
+    # leaning back over the base 0.3 rad from its limit, the goal ahead and low: from the current shoulder
+    # angle damped least squares finds no solution within the limits; the further seeds find one
+    from arl.shared.control.options import configuration_target
+    from arl.shared.task.scenario import Scenario
+    from arl.shared.world.kinematics import inverse_kinematics
+
+    start = (-2.667, -2.081, 0.877, -1.839, 0.005, -0.197, -1.102)
+    env = ArmReachEnv("3d")
+    try:
+        env.reset(options={"scenario": Scenario("open-01", "3d", (0.314, -0.532, 0.122), start_joints=start)})
+        low, high = (np.asarray(x) for x in env.world.joint_limits)
+        current = np.asarray(env.world.joint_positions, dtype=float)
+        seed = current.copy()
+        seed[0], seed[3], seed[4:] = np.arctan2(-0.532, 0.314), np.sign(current[3]) * 1.5, 0.0
+        assert inverse_kinematics(env.stage.link_points, env.goal, np.clip(seed, low, high), low, high) is None
+        q = configuration_target(env, np.zeros(3))
+        np.testing.assert_allclose(env.stage.link_points(q)[-1], env.goal, atol=0.006)
+        assert np.all(q >= low) and np.all(q <= high)
+    finally:
+        env.close()
+
+
 def test_move_to_configuration_ends_at_its_target_and_runs_longer_than_other_options():
     from arl.shared.control.options import MOVE_TO_CONFIGURATION
     from arl.shared.task.scenario import Scenario

@@ -203,7 +203,7 @@ def test_validation_tuning_and_heldout_suites_share_no_scenario(stage):
 
 @pytest.mark.parametrize("stage", STAGES)
 def test_the_committed_suites_are_valid(stage):
-    for name in ("heldout", "tune", "tune_walls", "tune_moving"):
+    for name in ("heldout", "tune", "tune_walls", "tune_moving", "tune_indep"):
         if not (SUITES / f"{name}_{stage}.json").is_file():
             continue
         suite = load_suite(SUITES / f"{name}_{stage}.json")
@@ -315,4 +315,18 @@ def test_the_wide_heldout_suites_are_fair_apart_from_every_draw_and_shown_solvab
     assert not scenes & others
     log = (SUITES / f"heldout_wide_{stage}.log").read_text()
     for scenario in wide:
+        assert f"{scenario.name}: solved by " in log, scenario.name
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_the_task_defined_tuning_suites_are_the_wide_heldout_family_and_shown_solvable(stage):
+    """tune_indep_*: drawn by the wide held-out suites' code with another seed: the same families and counts,
+    each scene solved by a controller in its log, none in the held-out suites."""
+    tune, wide = (load_suite(SUITES / f"{name}_{stage}.json") for name in ("tune_indep", "heldout_wide"))
+    assert [s.name for s in tune] == [s.name for s in wide]
+    assert all(rejection_reason(s) is None for s in tune)
+    heldout = {_contents(s) for s in wide} | {_contents(s) for s in load_suite(SUITES / f"heldout_{stage}.json")}
+    assert not {_contents(s) for s in tune} & heldout
+    log = (SUITES / f"tune_indep_{stage}.log").read_text()
+    for scenario in tune:
         assert f"{scenario.name}: solved by " in log, scenario.name

@@ -336,6 +336,34 @@ STALL_PROGRESS = 0.05
 SHORT_TURN = 0.3
 
 
+#: the further seeds' shoulder (joint index 1) angles, rad, pitched toward the goal; negated where the base is
+#: turned half a turn from it (:func:`nearest_solution`)
+FALLBACK_SHOULDER = (0.5, -0.5, 0.0, 1.0, -1.0)
+
+
+def nearest_solution(link_points, goal: np.ndarray, current: np.ndarray, low: np.ndarray, high: np.ndarray,
+                     bearing: float, elbow: int) -> np.ndarray | None:
+    """The IK solution of ``goal`` nearest ``current`` (L2 in joint space) among further seeds, or None.
+
+    The seeds: the base at ``bearing`` or half a turn either way from it, the shoulder at each of
+    ``FALLBACK_SHOULDER`` (negated for the turned base: leaning back over it), the elbow bent 1.5 rad
+    either way, the other joints 0. Where the base's range is limited, an arm that starts leaning back
+    over its base near a base limit has its goal's solution on the other side of the shoulder, which
+    damped least squares from the current shoulder angle does not find."""
+    best, best_distance = None, np.inf
+    for turn in (0.0, -np.pi, np.pi):
+        for shoulder in FALLBACK_SHOULDER:
+            for side in (1.0, -1.0):
+                seed = np.zeros_like(current)
+                seed[0] = bearing + turn
+                seed[1] = -shoulder if turn else shoulder
+                seed[elbow] = side * 1.5
+                q = inverse_kinematics(link_points, goal, np.clip(seed, low, high), low, high)
+                if q is not None and np.linalg.norm(q - current) < best_distance:
+                    best, best_distance = q, float(np.linalg.norm(q - current))
+    return best
+
+
 def configuration_target(env, param: np.ndarray) -> np.ndarray:
     """Move to Configuration's joint target: an IK solution of the goal on the side ``param`` picks.
 
@@ -345,9 +373,10 @@ def configuration_target(env, param: np.ndarray) -> np.ndarray:
     of ``param[1]`` (0: the current side), the joints past it straight.
     Where joint 1 turns freely (2D) the sign of ``param[0]`` picks which way
     it turns to the solution (0: the short way); where it is limited (3D),
-    ``param[0]`` turns the seed's bearing by up to 45 degrees. ``param[2]``
-    (3D) is not used. If no solution is found, the current joints (the
-    option then ends at once).
+    ``param[0]`` turns the seed's bearing by up to 45 degrees, and where
+    that seed finds no solution, the solution nearest the current joints from
+    further seeds (:func:`nearest_solution`). ``param[2]`` (3D) is not used.
+    If no solution is found, the current joints (the option then ends at once).
     """
     world, stage = env.world, env.stage
     param = np.asarray(param, dtype=float)
@@ -357,12 +386,15 @@ def configuration_target(env, param: np.ndarray) -> np.ndarray:
     goal = np.asarray(env.goal, dtype=float)
     free_base = not (np.isfinite(low[0]) or np.isfinite(high[0]))
     seed = current.copy()
-    seed[0] = np.arctan2(goal[1] - base[1], goal[0] - base[0]) + (0.0 if free_base else param[0] * np.pi / 4)
+    bearing = float(np.arctan2(goal[1] - base[1], goal[0] - base[0]))
+    seed[0] = bearing + (0.0 if free_base else param[0] * np.pi / 4)
     elbow = stage.elbow_joint
     side = np.sign(param[1]) if param[1] != 0 else (np.sign(current[elbow]) or 1.0)
     seed[elbow] = side * 1.5
     seed[elbow + 1:] = 0.0
     q = inverse_kinematics(stage.link_points, goal, np.clip(seed, low, high), low, high)
+    if q is None and not free_base:
+        q = nearest_solution(stage.link_points, goal, current, low, high, bearing, elbow)
     if q is None:
         return current
     q = q.copy()

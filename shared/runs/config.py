@@ -144,7 +144,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # open level to every kind mixed. 2D: the hybrid's high level cloned from 600 demonstrated scenes, then 3M
     # PPO steps on the options' P-control at a tenth of the paper's step size, Move to Configuration started
     # only where it can arrive before the episode ends, the MPC executing it keeping its obstacle constraints
-    # nearly hard (slack penalty 1e5); 3D: cloned from 300 scenes demonstrated with the goal
+    # nearly hard (slack penalty 1e5), and in use Move to Configuration where the arm stalls at a joint
+    # limit (also chosen on suites/tune_indep_2d.json); 3D: cloned from 300 scenes demonstrated with the goal
     # and the four detours, then 300k steps at the same step size, the MPC in the training loop, and in use the
     # four detours tried in turn where the arm stalls, after Move to Configuration where it stalls at a joint
     # limit (each chosen on suites/tune_wide_*.json, tune_walls_3d.json
@@ -162,7 +163,7 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
             "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64, "learning_rate": 3e-5, "imitation": {"scenes": 600}},
                              "hybrid": {"train_low_level": "option", "mpc": {"slack_penalty": 1.0e5}},
                              "options": {"configuration_initiation": True, "configuration_time_share": 1.0,
-                                         "configuration_sweep": 3.0}},
+                                         "configuration_sweep": 3.0, "recovery": {"reconfigure": True}}},
         },
         "3d": {
             "all": {"total_timesteps": 300_000, "num_envs": 2, "n_steps": 1024, "eval_every": 100_000,
