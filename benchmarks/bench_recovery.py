@@ -8,7 +8,8 @@ without the recovery and once per window with it (``OptionsConfig.recovery``: th
 checkpoint's own, else every detour the stage has, tried in turn where the end effector has not come
 ``progress`` closer to the goal over the window and no obstacle moves; ``--while-moving`` adds each window
 with detours started among moving obstacles too; ``--reconfigure`` adds each window with a stall at a joint
-limit met first by Move to Configuration, ``RecoveryConfig.reconfigure``), on the unperturbed env. Each row:
+limit met first by Move to Configuration, ``RecoveryConfig.reconfigure``; with ``--no-detours`` as well,
+Move to Configuration alone), on the unperturbed env. Each row:
 success and collisions per scene kind, and the detours and reconfigurations the recovery started. Run it on
 tuning suites, never on a held-out one.
 """
@@ -28,14 +29,16 @@ from arl.shared.world.stages import get_stage
 
 
 def variants(config, sides: list[str] | None, windows: list[int], while_moving: bool = False,
-             reconfigure: bool = False) -> dict[str, RecoveryConfig]:
+             reconfigure: bool = False, detours: bool = True) -> dict[str, RecoveryConfig]:
     """``off`` and one recovery per window (detours only), named by it; with ``while_moving`` each window
     also with ``RecoveryConfig.while_moving`` set (``"window N, moving too"``), with ``reconfigure`` also
-    with ``RecoveryConfig.reconfigure`` set (``"window N, reconfigure"``)."""
+    with ``RecoveryConfig.reconfigure`` set (``"window N, reconfigure"``). Without ``detours`` no row tries
+    a detour, and only the reconfiguring rows are run beside ``off``."""
     own = config.options.recovery
     sides = tuple(sides or own.sides or (PLANAR_SIDES if get_stage(config.stage).dim == 2 else DETOUR_SIDES))
+    sides = sides if detours else ()
     rows = {"off": RecoveryConfig()}
-    kinds = [("", False, False)] + [(", moving too", True, False)] * while_moving \
+    kinds = [("", False, False)] * detours + [(", moving too", True, False)] * (while_moving and detours) \
         + [(", reconfigure", False, True)] * reconfigure          # (name suffix, while_moving, reconfigure)
     for w in windows:
         for suffix, moving, reconfiguring in kinds:
@@ -45,9 +48,11 @@ def variants(config, sides: list[str] | None, windows: list[int], while_moving: 
 
 
 def run(checkpoint: str, suites: list[str], sides: list[str] | None = None,
-        windows: list[int] | None = None, while_moving: bool = False, reconfigure: bool = False) -> dict:
+        windows: list[int] | None = None, while_moving: bool = False, reconfigure: bool = False,
+        detours: bool = True) -> dict:
     agent, config = load_agent(checkpoint)
-    rows = variants(config, sides, windows or [config.options.recovery.window], while_moving, reconfigure)
+    rows = variants(config, sides, windows or [config.options.recovery.window], while_moving, reconfigure,
+                    detours)
     out = {"checkpoint": checkpoint, "stage": config.stage, "suites": {}}
     for path in suites:
         scenarios = load_suite_for_stage(path, config.stage)
@@ -77,9 +82,14 @@ def main(argv=None) -> dict:
                         help="also run each window with detours started while obstacles move")
     parser.add_argument("--reconfigure", action="store_true",
                         help="also run each window with a stall at a joint limit met first by Move to Configuration")
+    parser.add_argument("--no-detours", action="store_true",
+                        help="no detours in any row: with --reconfigure, Move to Configuration alone")
     parser.add_argument("--json", help="also write the figures to this JSON file")
     args = parser.parse_args(argv)
-    out = run(args.checkpoint, args.suite, args.sides, args.windows, args.while_moving, args.reconfigure)
+    if args.no_detours and not args.reconfigure:
+        parser.error("--no-detours needs --reconfigure (without either there is no recovery to measure)")
+    out = run(args.checkpoint, args.suite, args.sides, args.windows, args.while_moving, args.reconfigure,
+              not args.no_detours)
     for path, table in out["suites"].items():
         print(f"{path}: successes / scenes (collisions), per kind; detours and reconfigurations started")
         for name, row in table.items():

@@ -142,3 +142,25 @@ def test_a_slack_penalty_not_above_zero_is_a_usage_error(penalty, capsys):
         bench_slack.main(["--checkpoint", "x.pt", "--suite", "suites/tune_2d.json", "--penalties", penalty])
     assert exit_.value.code == 2
     assert "--penalties" in capsys.readouterr().err
+
+
+def test_the_recovery_benchmark_without_detours_runs_move_to_configuration_alone_beside_off():
+    from arl.bench.bench_recovery import variants
+    from arl.shared.runs.config import make_preset
+
+    config = make_preset("standard", "ppo-smdp-mpc", "2d")
+    rows = variants(config, None, [15, 25], reconfigure=True, detours=False)
+    assert list(rows) == ["off", "window 15, reconfigure", "window 25, reconfigure"]
+    assert all(r.sides == () for r in rows.values())
+    assert [r.reconfigure for r in rows.values()] == [False, True, True]
+    with_detours = variants(config, None, [25], reconfigure=True)
+    assert list(with_detours) == ["off", "window 25", "window 25, reconfigure"]
+    assert with_detours["window 25"].sides == ("left", "right")
+
+
+def test_the_recovery_benchmark_refuses_no_detours_without_reconfigure(capsys):
+    from arl.bench.bench_recovery import main
+
+    with pytest.raises(SystemExit) as exit_:
+        main(["--checkpoint", "x.pt", "--suite", "s.json", "--no-detours"])
+    assert exit_.value.code == 2 and "--no-detours needs --reconfigure" in capsys.readouterr().err

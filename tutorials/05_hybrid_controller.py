@@ -152,6 +152,10 @@ print(f"It trained with {config.hybrid.train_low_level!r} under its options (hyb
 print(f"Its MPC pays {config.hybrid.mpc.slack_penalty:g} per metre a plan cuts into an obstacle's margin "
       f"(hybrid.mpc.slack_penalty; the default is {type(config.hybrid.mpc)().slack_penalty:g}): the larger, the "
       "harder the constraint. `arl bench slack` measures what it does (checkpoints/README.md).")
+recovery = config.options.recovery
+print(f"Hand-written too, in use only: where the arm stalls with a joint at its limit, Move to Configuration "
+      f"once ({'on' if recovery.reconfigure else 'off'}, options.recovery.reconfigure), and detours where it "
+      f"stalls elsewhere ({', '.join(recovery.sides) or 'none'}, options.recovery.sides).")
 if config.ppo.imitation.scenes:
     print(f"Before PPO its high level was cloned from {config.ppo.imitation.scenes} demonstrated training scenes "
           "(ppo.imitation): each scene run under the fixed scripts of Step 2, the fastest one that reached the goal "
