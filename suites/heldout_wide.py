@@ -31,7 +31,9 @@ Nothing of the reported figures was tuned on these scenes.
 
 The same code with another seed draws the tuning suites of this family,
 ``tune_indep_2d.json`` and ``tune_indep_3d.json`` (``--seed 1``): new scenes of the
-task as defined to tune on, none of them in the held-out suites.
+task as defined to tune on, none of them in the held-out suites; and, with ``--kinds``,
+``tune_shield_course_3d.json``, more of the two 3D families a handful of scenes decides
+(``--stage 3d --seed 2 --kinds collision-course=40 shield=30``).
 """
 
 from __future__ import annotations
@@ -196,10 +198,11 @@ def keep_solvable(draw_one, names, what: str) -> tuple[list[Scenario], list[str]
     return suite, log
 
 
-def build(stage: str, seed: int) -> tuple[list[Scenario], list[str]]:
+def build(stage: str, seed: int, counts: dict[str, int] | None = None) -> tuple[list[Scenario], list[str]]:
+    """The suite of ``counts`` scenes per family (default :data:`COUNTS`, the held-out suites') and its log."""
     rng = np.random.default_rng([seed, 7, 2024])
     suite, log = [], []
-    for kind, count in COUNTS[stage].items():
+    for kind, count in (counts or COUNTS[stage]).items():
         kept, said = keep_solvable(lambda name, kind=kind: draw(stage, kind, rng, name),
                                    [f"{kind}-{k + 1:02d}" for k in range(count)], kind)
         suite += kept
@@ -211,9 +214,20 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--stage", default="2d", choices=tuple(COUNTS))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--kinds", nargs="+", metavar="KIND=N",
+                        help="only these families, N scenes each, in this order (default: the held-out counts)")
     parser.add_argument("--out", required=True)
     args = parser.parse_args(argv)
-    suite, log = build(args.stage, args.seed)
+    counts = None
+    if args.kinds:
+        counts = {}
+        for item in args.kinds:
+            kind, _, n = item.partition("=")
+            if kind not in COUNTS[args.stage] or not n.isdigit() or int(n) < 1:
+                parser.error(f"--kinds {item}: expected KIND=N with KIND one of {', '.join(COUNTS[args.stage])} "
+                             "and N a whole number >= 1")
+            counts[kind] = int(n)
+    suite, log = build(args.stage, args.seed, counts)
     save_suite(suite, args.out)
     Path(args.out).with_suffix(".log").write_text("\n".join(log) + "\n")
     dropped = sum(line.startswith("dropped") for line in log)

@@ -156,6 +156,12 @@ def test_the_recovery_benchmark_without_detours_runs_move_to_configuration_alone
     with_detours = variants(config, None, [25], reconfigure=True)
     assert list(with_detours) == ["off", "window 25", "window 25, reconfigure"]
     assert with_detours["window 25"].sides == ("left", "right")
+    # the preset's own clear configuration is a row setting: off unless asked for, then in every row but off
+    assert config.options.recovery.clear_configuration
+    assert not any(r.clear_configuration for r in with_detours.values())
+    clearing = variants(config, None, [25], reconfigure=True, clear=True)
+    assert [r.clear_configuration for r in clearing.values()] == [False, True, True]
+    assert clearing["window 25, reconfigure"].reconfigure and not clearing["off"].sides
 
 
 def test_the_recovery_benchmark_refuses_no_detours_without_reconfigure(capsys):

@@ -568,7 +568,7 @@ def test_a_bad_recovery_is_refused_naming_the_field():
     for recovery, field in (({"sides": ["behind"]}, "sides"), ({"sides": ["left", "left"]}, "sides"),
                             ({"window": 0}, "window"), ({"decisions": 0}, "decisions"),
                             ({"progress": -0.1}, "progress"), ({"reconfigure": "yes"}, "reconfigure"),
-                            ({"while_moving": 1}, "while_moving")):
+                            ({"while_moving": 1}, "while_moving"), ({"clear_configuration": "yes"}, "clear_configuration")):
         with pytest.raises(ToolkitError, match=f"recovery.{field}"):
             TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "options": {"recovery": recovery}})
     with pytest.raises(ToolkitError, match="options.recovery.sides the planar arm has no detour over"):
@@ -577,6 +577,9 @@ def test_a_bad_recovery_is_refused_naming_the_field():
     with pytest.raises(ToolkitError, match="recovery.reconfigure needs Move to Configuration"):
         TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "options": {"configuration_option": False,
                                                                    "recovery": {"reconfigure": True}}})
+    with pytest.raises(ToolkitError, match="recovery.clear_configuration needs Move to Configuration"):
+        TrainConfig.from_dict({"algo": "ppo-smdp-mpc", "options": {"configuration_option": False,
+                                                                   "recovery": {"clear_configuration": True}}})
 
 
 def test_stall_recovery_waits_while_an_obstacle_moves_unless_told():
@@ -615,3 +618,95 @@ def test_a_still_obstacle_seen_through_a_noisy_estimate_does_not_hold_the_recove
     for _ in range(10):
         recovery.observe(noisy)
     assert recovery.decision(noisy, "duration") is None
+
+
+# -- the stall recovery's clear configuration ----------------------------------------------------
+def _behind_the_elbow(velocity=(0.0, 0.0)):
+    """A 2D arm whose nearest goal configuration (damped least squares from where it is) puts its forearm
+    through an obstacle: ``(env, that configuration, the obstacles' centres, radii)``."""
+    from arl.shared.world.kinematics import inverse_kinematics
+
+    start, goal = (0.3, 1.0, 0.8), (-0.3, 0.7)
+    env = ArmReachEnv("2d")
+    env.reset(options={"scenario": Scenario("open-01", "2d", goal, start_joints=start)})
+    low, high = (np.asarray(x) for x in env.world.joint_limits)
+    nearest = inverse_kinematics(env.stage.link_points, np.array(goal), np.array(start), low, high)
+    points = env.stage.link_points(nearest)
+    forearm = tuple(float(x) for x in (points[1] + points[2]) / 2)
+    env.reset(options={"scenario": Scenario("blocker-01", "2d", goal, start_joints=start,
+                                            obstacles=(ObstacleSpec(forearm, 0.06, velocity),))})
+    obstacles = env.world.obstacles
+    return env, nearest, obstacles.positions.tolist(), obstacles.radii.tolist()
+
+
+def test_the_clear_configuration_reaches_the_goal_with_every_link_clear_of_the_obstacles():
+    from arl.shared.control.config import MPCConfig
+    from arl.shared.control.options import clear_configuration
+    from arl.shared.control.planner import arm_geometry
+
+    env, nearest, centres, radii = _behind_the_elbow()
+    geometry = arm_geometry(env.stage)
+    assert geometry.clearance(nearest, centres, radii) < 0             # the nearest solution hits the obstacle
+    q = clear_configuration(env)
+    np.testing.assert_allclose(env.stage.link_points(q)[-1], env.goal, atol=0.006)
+    assert geometry.clearance(q, centres, radii) >= MPCConfig.obstacle_margin
+    low, high = (np.asarray(x) for x in env.world.joint_limits)
+    assert np.all(q >= low) and np.all(q <= high)
+    np.testing.assert_array_equal(clear_configuration(env), q)           # the scene's own draw: the same target
+    # a margin no configuration can keep: none
+    assert clear_configuration(env, margin=10.0) is None
+
+
+def test_a_stall_among_still_obstacles_is_met_once_by_the_clear_configuration_then_by_the_detours():
+    from arl.shared.control.options import RecoveryConfig, StallRecovery, clear_configuration
+
+    env, _, _, _ = _behind_the_elbow()
+    recovery = StallRecovery(RecoveryConfig(sides=("left",), window=3, clear_configuration=True), max_duration=8)
+    for _ in range(4):
+        recovery.observe(env)
+    np.testing.assert_allclose(recovery.decision(env, "duration"), [MOVE_TO_CONFIGURATION, 0.0, 0.0, 8.0])
+    np.testing.assert_array_equal(recovery.take_joints(), clear_configuration(env))
+    assert recovery.take_joints() is None and recovery.cleared == 1      # handed over once
+    assert recovery.decision(env, "configuration") is None               # the window starts anew: the policy
+    for _ in range(4):
+        recovery.observe(env)
+    assert recovery.decision(env, "duration")[0] == MOVE_TO_WAYPOINT     # stalled again: the detour
+    assert recovery.take_joints() is None and recovery.detours == 1
+    # without the setting: never
+    plain = StallRecovery(RecoveryConfig(window=3), max_duration=8)
+    for _ in range(10):
+        plain.observe(env)
+        assert plain.decision(env, "duration") is None
+    # the obstacle moving: the arm waits for it, no clear configuration
+    passing, _, _, _ = _behind_the_elbow(velocity=(0.0, 0.3))
+    moving = StallRecovery(RecoveryConfig(window=3, clear_configuration=True), max_duration=8)
+    for _ in range(10):
+        moving.observe(passing)
+        assert moving.decision(passing, "duration") is None
+
+
+def test_a_stall_at_a_joint_limit_is_reconfigured_before_the_clear_configuration():
+    from arl.shared.control.options import LIMIT_TOLERANCE, RecoveryConfig, StallRecovery
+
+    pinned = _stuck_env(joints=(0.0, 1.0, 2.0 - LIMIT_TOLERANCE / 2))
+    recovery = StallRecovery(RecoveryConfig(window=3, reconfigure=True, clear_configuration=True), max_duration=8)
+    for _ in range(4):
+        recovery.observe(pinned)
+    assert recovery.decision(pinned, "duration")[0] == MOVE_TO_CONFIGURATION
+    assert recovery.reconfigured == 1 and recovery.cleared == 0 and recovery.take_joints() is None
+
+
+def test_the_evaluated_high_level_moves_a_stalled_arm_to_the_clear_configuration():
+    from arl.shared.control.options import RecoveryConfig, clear_configuration
+
+    env, _, _, _ = _behind_the_elbow()
+    scenario = env.scenario
+    # progress 10 m: the first window counts as a stall
+    cfg = OptionsConfig(max_duration=8, recovery=RecoveryConfig(window=2, progress=10.0, clear_configuration=True))
+    env, ctrl, obs, info = _after_the_first_decision(cfg, scenario)
+    target = clear_configuration(env)
+    ctrl.act(obs, info)
+    assert ctrl.executor.option == MOVE_TO_CONFIGURATION and ctrl.decisions == 2
+    np.testing.assert_array_equal(ctrl.executor.joint_target.joints, target)
+    assert ctrl.diagnostics()["recovery_clear_configurations"] == 1
+    assert "recovery_clear_configurations" not in SMDPController(FixedDecisionAgent(), OptionsConfig(), 2).diagnostics()

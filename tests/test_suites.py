@@ -330,3 +330,21 @@ def test_the_task_defined_tuning_suites_are_the_wide_heldout_family_and_shown_so
     log = (SUITES / f"tune_indep_{stage}.log").read_text()
     for scenario in tune:
         assert f"{scenario.name}: solved by " in log, scenario.name
+
+
+def test_the_3d_shield_and_course_tuning_suite_is_the_wide_heldout_code_and_none_of_its_scenes():
+    """tune_shield_course_3d: the wide held-out code's two families drawn with its own seed, 40 and 30, each
+    scene fair and solved by a controller in its log, none in a held-out suite or another tuning suite."""
+    from arl.suites.heldout_wide import COUNTS
+
+    tune = load_suite(SUITES / "tune_shield_course_3d.json")
+    assert [s.name for s in tune] == ([f"collision-course-{k + 1:02d}" for k in range(40)]
+                                      + [f"shield-{k + 1:02d}" for k in range(30)])
+    assert {s.group for s in tune} <= set(COUNTS["3d"]) and all(rejection_reason(s) is None for s in tune)
+    assert all(s.max_steps == 100 for s in tune if s.name.startswith("collision-course"))
+    others = {_contents(s) for name in ("heldout_wide", "heldout", "tune_indep")
+              for s in load_suite(SUITES / f"{name}_3d.json")}
+    assert not {_contents(s) for s in tune} & others
+    log = (SUITES / "tune_shield_course_3d.log").read_text()
+    for scenario in tune:
+        assert f"{scenario.name}: solved by " in log, scenario.name

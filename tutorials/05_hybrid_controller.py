@@ -154,8 +154,10 @@ print(f"Its MPC pays {config.hybrid.mpc.slack_penalty:g} per metre a plan cuts i
       "harder the constraint. `arl bench slack` measures what it does (checkpoints/README.md).")
 recovery = config.options.recovery
 print(f"Hand-written too, in use only: where the arm stalls with a joint at its limit, Move to Configuration "
-      f"once ({'on' if recovery.reconfigure else 'off'}, options.recovery.reconfigure), and detours where it "
-      f"stalls elsewhere ({', '.join(recovery.sides) or 'none'}, options.recovery.sides).")
+      f"once ({'on' if recovery.reconfigure else 'off'}, options.recovery.reconfigure); where it stalls among "
+      f"still obstacles, Move to Configuration once to a goal configuration clear of them "
+      f"({'on' if recovery.clear_configuration else 'off'}, options.recovery.clear_configuration), then detours "
+      f"({', '.join(recovery.sides) or 'none'}, options.recovery.sides).")
 if config.ppo.imitation.scenes:
     print(f"Before PPO its high level was cloned from {config.ppo.imitation.scenes} demonstrated training scenes "
           "(ppo.imitation): each scene run under the fixed scripts of Step 2, the fastest one that reached the goal "
@@ -277,9 +279,11 @@ options_env.close()
 # it hands a stall to a hand-written fallback (`options.recovery`): where the end effector has not
 # come 2 cm closer to the goal in 25 steps, the next decisions are, once, Move to Configuration to the
 # goal's inverse-kinematics solution if a joint is at its limit (a base swung to the end of its range
-# cannot reach a goal beyond it by small motions), else, where no obstacle moves, a detour on a side
-# not yet tried. The row `hybrid, no recovery` is the same checkpoint without it: what the learned
-# choice does on its own.
+# cannot reach a goal beyond it by small motions), else, where no obstacle moves, once Move to
+# Configuration to the goal solution nearest the joints that keeps every link clear of the obstacles
+# (an arm a few centimetres short of the goal is held by a link on the shield's rim, not by its end
+# effector), then a detour on a side not yet tried. The row `hybrid, no recovery` is the same
+# checkpoint without it: what the learned choice does on its own.
 
 # %%
 agent_3d, config_3d = load(args.checkpoint_3d, "3d")
@@ -306,6 +310,7 @@ scripts_3d = [name for name in sequences_3d if name != "mpc"]
 best_3d = max(scripts_3d, key=lambda name: sum(rows_3d[name]))
 detours_3d = hybrid_3d.diagnostics().get("recovery_detours", 0)
 reconfigurations_3d = hybrid_3d.diagnostics().get("recovery_reconfigurations", 0)
+clear_3d = hybrid_3d.diagnostics().get("recovery_clear_configurations", 0)
 label_3d = {**label, "no recovery": "hybrid, no recovery", **{name: f"script {name}" for name in scripts_3d}}
 print(f"checkpoint {args.checkpoint_3d}: {config_3d.total_timesteps:,} 3D steps; {n_3d} held-out 3D scene(s) "
       f"({', '.join(kinds_3d)})")
@@ -347,9 +352,11 @@ see.number(f"3D: MPC alone {sum(rows_3d['mpc'])}/{n_3d}, best script ({best_3d})
            f"trained hybrid {sum(rows_3d['hybrid'])}/{n_3d}, planner {sum(rows_3d['planner'])}/{n_3d}")
 see.number(compare_counts("3D hybrid", sum(rows_3d["hybrid"]), "the same without its recovery",
                           sum(rows_3d["no recovery"]), n_3d),
-           f"the hand-written fallback started {detours_3d} detour(s) and {reconfigurations_3d} reconfiguration(s) "
-           f"on these scenes (recovery sides: {', '.join(config_3d.options.recovery.sides) or 'none'}; reconfiguration "
-           f"at a joint limit: {'on' if config_3d.options.recovery.reconfigure else 'off'}): what it adds is not learned")
+           f"the hand-written fallback started {detours_3d} detour(s), {reconfigurations_3d} reconfiguration(s) and "
+           f"{clear_3d} move(s) to a clear configuration on these scenes (recovery sides: "
+           f"{', '.join(config_3d.options.recovery.sides) or 'none'}; reconfiguration at a joint limit: "
+           f"{'on' if config_3d.options.recovery.reconfigure else 'off'}; clear configuration: "
+           f"{'on' if config_3d.options.recovery.clear_configuration else 'off'}): what it adds is not learned")
 see.noise(f"{n} 2D scenes: one scene = {100 / n:.3g} %; one checkpoint (seed {config.seed}); the best script was "
           "picked on the same scenes it is scored on, which flatters it")
 see.exercise("the scenes: every held-out kind, 10 scenes each (no --quick).",

@@ -72,6 +72,11 @@ have not brought the end effector ``recovery.progress`` closer to the goal over
   cannot reach a goal beyond that limit by small motions, and the MPC tracking the
   goal stops there. Obstacles moving or not: Move to Configuration's MPC keeps every
   link clear;
+* else, with ``clear_configuration``, once an episode, where no obstacle moves: Move to Configuration
+  to the goal's IK solution nearest the current joints whose every link keeps the MPC's margin from every
+  obstacle (:func:`clear_configuration`). An arm stalled a few centimetres short of a goal behind a bowl of
+  obstacles is held there by one of its links, not by its end effector, and no waypoint near the goal
+  changes which way the links wrap round the bowl;
 * else, where no obstacle moves, a detour: Move to Waypoint beside the goal on the first
   side of ``sides`` not yet tried (:func:`detour_parameter`), decided again until it
   reaches its waypoint or for ``recovery.decisions`` decisions. A bowl of static
@@ -139,6 +144,10 @@ class RecoveryConfig(Section):
     """Before any detour, once an episode, a stall with a joint within ``LIMIT_TOLERANCE`` of its limit is
     met by Move to Configuration with parameter 0 (the goal's IK solution on the current elbow side),
     whether obstacles move or not."""
+    clear_configuration: bool = False
+    """After that and before any detour, once an episode, a stall where no obstacle moves is met by Move to
+    Configuration to the goal's IK solution nearest the current joints that keeps every link the MPC's
+    obstacle margin clear of every obstacle (:func:`clear_configuration`); where there is none, the detours."""
 
     def __post_init__(self):
         require(not isinstance(self.sides, str) and all(s in DETOUR_SIDES for s in self.sides)
@@ -151,7 +160,7 @@ class RecoveryConfig(Section):
                     f"must be a whole number >= 1, got {value!r}")
         require(isinstance(self.progress, (int, float)) and np.isfinite(self.progress) and self.progress >= 0,
                 "progress", f"must be a number >= 0 (m), got {self.progress!r}")
-        for name in ("while_moving", "reconfigure"):
+        for name in ("while_moving", "reconfigure", "clear_configuration"):
             require(isinstance(getattr(self, name), bool), name, f"must be true or false, got {getattr(self, name)!r}")
 
 
@@ -233,8 +242,9 @@ class OptionsConfig(Section):
             require(np.isfinite(value) and value > 0, name, f"must be a number > 0, got {value}")
         if isinstance(self.recovery, dict):
             self.recovery = RecoveryConfig(**self.recovery)
-        require(self.configuration_option or not self.recovery.reconfigure, "recovery.reconfigure",
-                "needs Move to Configuration (configuration_option = true)")
+        for name in ("reconfigure", "clear_configuration"):
+            require(self.configuration_option or not getattr(self.recovery, name), f"recovery.{name}",
+                    "needs Move to Configuration (configuration_option = true)")
 
     @property
     def num_options(self) -> int:
@@ -524,8 +534,9 @@ class OptionExecutor:
             param = np.zeros(self.dim)
         return option, param, duration
 
-    def begin(self, env, decision) -> None:
-        """Start the macro-action ``decision`` in the (unwrapped) env."""
+    def begin(self, env, decision, joints: np.ndarray | None = None) -> None:
+        """Start the macro-action ``decision`` in the (unwrapped) env; ``joints``: Move to Configuration's
+        target instead of :func:`configuration_target` (the stall recovery's clear configuration)."""
         self.option, self.param, self.duration = self.decode(decision)
         self.duration *= self.config.duration_unit
         self.env = env
@@ -539,7 +550,7 @@ class OptionExecutor:
         cfg = self.config
         steps_left = max(env.max_steps - env.steps, 1)
         if self.option == MOVE_TO_CONFIGURATION:
-            joints = configuration_target(env, self.param)
+            joints = configuration_target(env, self.param) if joints is None else np.asarray(joints, dtype=float)
             budget = cfg.configuration_time_share * steps_left * env.stage.control_period
             late = cfg.configuration_initiation and configuration_seconds(env, joints, cfg.configuration_rate) > budget
             if late or (cfg.configuration_sweep is not None and not configuration_path_clear(
@@ -648,6 +659,45 @@ def at_joint_limit(env) -> bool:
     return bool(np.any((joints - low < LIMIT_TOLERANCE) | (high - joints < LIMIT_TOLERANCE)))
 
 
+#: IK starts of :func:`clear_configuration`: the current joints, the home pose, the rest drawn within the limits
+CLEAR_SEEDS = 16
+
+
+def clear_configuration(env, seeds: int = CLEAR_SEEDS, margin: float = MPCConfig.obstacle_margin) -> np.ndarray | None:
+    """The goal's IK solution nearest the current joints (L2) whose every link keeps ``margin`` from every
+    sensed obstacle, or None if no start finds one.
+
+    Damped least squares (:func:`arl.shared.world.kinematics.inverse_kinematics`) from ``seeds`` starts: the
+    current joints, the stage's home pose, the rest uniform within the limits (a joint without limits within
+    half a turn of where it is), drawn from the scene's own seed, so an episode's target does not depend on
+    what ran before it. A solution's clearance is the planner's capsule geometry at that configuration
+    (:class:`arl.shared.control.planner.ArmGeometry`, a little more conservative than the worlds' own).
+    """
+    from arl.shared.control.planner import arm_geometry   # the planner imports the hybrid, which imports this
+
+    world, stage = env.world, env.stage
+    current = np.asarray(world.joint_positions, dtype=float)
+    low, high = (np.asarray(x, dtype=float) for x in world.joint_limits)
+    draw_low = np.where(np.isfinite(low), low, current - np.pi)
+    draw_high = np.where(np.isfinite(high), high, current + np.pi)
+    rng = np.random.default_rng([int(getattr(env.scenario, "seed", 0) or 0), 11])
+    starts = [current, np.asarray(stage.default_start_joints, dtype=float)]
+    starts += [rng.uniform(draw_low, draw_high) for _ in range(max(seeds - 2, 0))]
+    obstacles = world.obstacles
+    centres = np.asarray(obstacles.positions, dtype=float).reshape(-1, env.dim).tolist()
+    radii = np.asarray(obstacles.radii, dtype=float).reshape(-1).tolist()
+    geometry, goal = arm_geometry(stage), np.asarray(env.goal, dtype=float)
+    best, best_distance = None, np.inf
+    for start in starts[:seeds]:
+        q = inverse_kinematics(stage.link_points, goal, start, low, high)
+        if q is None or geometry.clearance(q, centres, radii) < margin:
+            continue
+        distance = float(np.linalg.norm(q - current))
+        if distance < best_distance:
+            best, best_distance = q, distance
+    return best
+
+
 class StallRecovery:
     """The stall recovery under an evaluated high level (module docstring; ``OptionsConfig.recovery``).
 
@@ -656,6 +706,7 @@ class StallRecovery:
         recovery.observe(env_unwrapped)              # the sensed goal distance of this step
         ... when the running option has ended (executor.ended_by says why):
         decision = recovery.decision(env_unwrapped, executor.ended_by) or policy(obs)
+        executor.begin(env_unwrapped, decision, joints=recovery.take_joints())
     """
 
     def __init__(self, config: RecoveryConfig, max_duration: int):
@@ -670,6 +721,9 @@ class StallRecovery:
         self.side = ""
         self.detours = 0      # detours started this episode (diagnostics)
         self.reconfigured = 0 # reconfigurations started this episode (diagnostics; at most one)
+        self.clear_tried = False
+        self.cleared = 0      # moves to a clear configuration started this episode (diagnostics; at most one)
+        self.joints: np.ndarray | None = None   # the joint target of the Move to Configuration just decided
 
     def observe(self, env) -> None:
         """Take this step's sensed goal distance."""
@@ -686,8 +740,10 @@ class StallRecovery:
     def decision(self, env, ended_by: str) -> np.ndarray | None:
         """The scripted decision for the next option, ``[Move to Configuration, 0, longest d]`` or
         ``[Move to Waypoint, detour parameter, longest d]``, or None when the policy decides (the running
-        option ended by ``ended_by``)."""
+        option ended by ``ended_by``). A move to a clear configuration leaves its joint target in
+        ``joints`` (:meth:`take_joints`) for :meth:`OptionExecutor.begin`."""
         cfg = self.config
+        self.joints = None
         if self.running and (ended_by == "waypoint" or self.running >= cfg.decisions):
             self.running = 0                       # the detour is done: the policy decides, the window anew
             self.distances = self.distances[-1:]
@@ -698,6 +754,16 @@ class StallRecovery:
                 self.distances = self.distances[-1:]
                 return np.array([MOVE_TO_CONFIGURATION, *np.zeros(env.dim), float(self.max_duration)],
                                 dtype=np.float32)
+            limit_first = cfg.reconfigure and not self.reconfigured and at_joint_limit(env)
+            if (cfg.clear_configuration and not self.clear_tried and not limit_first and self.stalled()
+                    and not obstacles_moving(env)):
+                self.clear_tried = True
+                self.joints = clear_configuration(env)
+                if self.joints is not None:        # its own termination ends it; then the policy, the window anew
+                    self.cleared = 1
+                    self.distances = self.distances[-1:]
+                    return np.array([MOVE_TO_CONFIGURATION, *np.zeros(env.dim), float(self.max_duration)],
+                                    dtype=np.float32)
             waiting = not cfg.while_moving and obstacles_moving(env)   # among moving obstacles: waiting
             if self.tried >= len(cfg.sides) or waiting or not self.stalled():
                 return None
@@ -705,6 +771,11 @@ class StallRecovery:
         self.running += 1
         param = detour_parameter(env.world.ee_position, env.goal, self.side)
         return np.array([MOVE_TO_WAYPOINT, *param, float(self.max_duration)], dtype=np.float32)
+
+    def take_joints(self) -> np.ndarray | None:
+        """The joint target of the decision just made (a clear configuration), once; None otherwise."""
+        joints, self.joints = self.joints, None
+        return joints
 
 
 class OptionsWrapper(gym.Wrapper):

@@ -68,6 +68,7 @@ class SMDPController:
         self.recovery = StallRecovery(options_config.recovery, options_config.max_duration)
         self.recovery_detours = 0
         self.recovery_reconfigurations = 0
+        self.recovery_clear_configurations = 0
         self.env = None
         self.active = False
         self.decisions = 0
@@ -79,6 +80,7 @@ class SMDPController:
         self.decisions = 0
         self.recovery_detours += self.recovery.detours   # the episode before's, kept for diagnostics()
         self.recovery_reconfigurations += self.recovery.reconfigured
+        self.recovery_clear_configurations += self.recovery.cleared
         self.recovery.reset()
 
     def act(self, obs, info):
@@ -92,7 +94,7 @@ class SMDPController:
             decision = self.recovery.decision(self.env, self.executor.ended_by)   # None: the policy decides
             if decision is None:
                 decision = self.agent.act(self.agent.obs_rms.normalize(obs[None]), deterministic=True)[0][0]
-            self.executor.begin(self.env, decision)
+            self.executor.begin(self.env, decision, joints=self.recovery.take_joints())
             self.active = True
             self.decisions += 1
         action = self.executor.action(self.env)
@@ -102,19 +104,23 @@ class SMDPController:
     def reset_diagnostics(self) -> None:
         self.recovery_detours = 0
         self.recovery_reconfigurations = 0
+        self.recovery_clear_configurations = 0
         self.recovery.reset()
         if hasattr(self.executor.config.low_level, "reset_diagnostics"):
             self.executor.config.low_level.reset_diagnostics()
 
     def diagnostics(self) -> dict[str, Any]:
         """The MPC layer's counters for ppo-smdp-mpc (``mpc_steps``, ...) and, with a stall recovery, the
-        detours and reconfigurations it started (``recovery_detours``, ``recovery_reconfigurations``)."""
+        detours, reconfigurations and clear configurations it started (``recovery_detours``,
+        ``recovery_reconfigurations``, ``recovery_clear_configurations``)."""
         low = self.executor.config.low_level
         out = low.diagnostics() if hasattr(low, "diagnostics") else {}
         if self.recovery.config.sides:
             out["recovery_detours"] = self.recovery_detours + self.recovery.detours
         if self.recovery.config.reconfigure:
             out["recovery_reconfigurations"] = self.recovery_reconfigurations + self.recovery.reconfigured
+        if self.recovery.config.clear_configuration:
+            out["recovery_clear_configurations"] = self.recovery_clear_configurations + self.recovery.cleared
         return out
 
 

@@ -149,7 +149,9 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
     # and the four detours, then 300k steps at the same step size, the MPC in the training loop, and in use the
     # four detours tried in turn where the arm stalls, after Move to Configuration where it stalls at a joint
     # limit (each chosen on suites/tune_wide_*.json, tune_walls_3d.json
-    # and tune_*.json, checkpoints/README.md). Every learner of a stage gets the
+    # and tune_*.json, checkpoints/README.md). Both stages in use: where the arm stalls among static obstacles,
+    # first Move to Configuration to a goal configuration clear of them (chosen on every tuning suite of the
+    # stage and suites/tune_shield_course_3d.json). Every learner of a stage gets the
     # same budget, as `arl compare` assumes
     "standard": {
         "2d": {
@@ -163,7 +165,8 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
             "ppo-smdp-mpc": {"n_steps": 64, "ppo": {"batch_size": 64, "learning_rate": 3e-5, "imitation": {"scenes": 600}},
                              "hybrid": {"train_low_level": "option", "mpc": {"slack_penalty": 1.0e5}},
                              "options": {"configuration_initiation": True, "configuration_time_share": 1.0,
-                                         "configuration_sweep": 3.0, "recovery": {"reconfigure": True}}},
+                                         "configuration_sweep": 3.0,
+                                         "recovery": {"reconfigure": True, "clear_configuration": True}}},
         },
         "3d": {
             "all": {"total_timesteps": 300_000, "num_envs": 2, "n_steps": 1024, "eval_every": 100_000,
@@ -179,7 +182,7 @@ PRESETS: dict[str, dict[str, dict[str, dict]]] = {
                                          "goal", "detour-left", "detour-right", "detour-over", "detour-under"]}},
                              "hybrid": {"train_low_level": "mpc"},
                              "options": {"recovery": {"sides": ["left", "right", "over", "under"],
-                                                      "reconfigure": True}}},
+                                                      "reconfigure": True, "clear_configuration": True}}},
         },
     },
 }
