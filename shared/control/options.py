@@ -673,7 +673,8 @@ def clear_configuration(env, seeds: int = CLEAR_SEEDS, margin: float = MPCConfig
     what ran before it. A solution's clearance is the planner's capsule geometry at that configuration
     (:class:`arl.shared.control.planner.ArmGeometry`, a little more conservative than the worlds' own).
     """
-    from arl.shared.control.planner import arm_geometry   # the planner imports the hybrid, which imports this
+    # imported here: the planner imports the hybrid, which imports this module
+    from arl.shared.control.planner import arm_geometry
 
     world, stage = env.world, env.stage
     current = np.asarray(world.joint_positions, dtype=float)
