@@ -100,8 +100,8 @@ def test_option_counters_from_the_trajectory_match_the_executor_record():
     ran = []
     original = controller.executor.begin
 
-    def begin(env, decision):
-        original(env, decision)
+    def begin(env, decision, joints=None):
+        original(env, decision, joints=joints)
         ran.append(OPTION_NAMES[controller.executor.option])
     controller.executor.begin = begin
     scene = generate_suite("2d", 1, 1, seed=3)[0]
