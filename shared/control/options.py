@@ -103,7 +103,12 @@ import numpy as np
 from arl.shared.config import Section, require
 from arl.shared.control.config import MPCConfig
 from arl.shared.task.reward import smdp_return
-from arl.shared.world.kinematics import DEFAULT_GAIN, inverse_kinematics, proportional_command
+from arl.shared.world.kinematics import (
+    DEFAULT_GAIN,
+    ik_starts,
+    inverse_kinematics,
+    proportional_command,
+)
 from gymnasium import spaces
 
 OPTION_NAMES = ("move_to_waypoint", "avoid_obstacle", "move_to_configuration")
@@ -679,17 +684,14 @@ def clear_configuration(env, seeds: int = CLEAR_SEEDS, margin: float = MPCConfig
     world, stage = env.world, env.stage
     current = np.asarray(world.joint_positions, dtype=float)
     low, high = (np.asarray(x, dtype=float) for x in world.joint_limits)
-    draw_low = np.where(np.isfinite(low), low, current - np.pi)
-    draw_high = np.where(np.isfinite(high), high, current + np.pi)
     rng = np.random.default_rng([int(getattr(env.scenario, "seed", 0) or 0), 11])
-    starts = [current, np.asarray(stage.default_start_joints, dtype=float)]
-    starts += [rng.uniform(draw_low, draw_high) for _ in range(max(seeds - 2, 0))]
+    starts = ik_starts(current, stage.default_start_joints, low, high, seeds, rng)
     obstacles = world.obstacles
     centres = np.asarray(obstacles.positions, dtype=float).reshape(-1, env.dim).tolist()
     radii = np.asarray(obstacles.radii, dtype=float).reshape(-1).tolist()
     geometry, goal = arm_geometry(stage), np.asarray(env.goal, dtype=float)
     best, best_distance = None, np.inf
-    for start in starts[:seeds]:
+    for start in starts:
         q = inverse_kinematics(stage.link_points, goal, start, low, high)
         if q is None or geometry.clearance(q, centres, radii) < margin:
             continue
@@ -755,9 +757,8 @@ class StallRecovery:
                 self.distances = self.distances[-1:]
                 return np.array([MOVE_TO_CONFIGURATION, *np.zeros(env.dim), float(self.max_duration)],
                                 dtype=np.float32)
-            limit_first = cfg.reconfigure and not self.reconfigured and at_joint_limit(env)
-            if (cfg.clear_configuration and not self.clear_tried and not limit_first and self.stalled()
-                    and not obstacles_moving(env)):
+            # (a stall at a joint limit to be reconfigured has returned above)
+            if cfg.clear_configuration and not self.clear_tried and self.stalled() and not obstacles_moving(env):
                 self.clear_tried = True
                 self.joints = clear_configuration(env)
                 if self.joints is not None:        # its own termination ends it; then the policy, the window anew

@@ -115,7 +115,7 @@ import numpy as np
 from arl.shared.control.hybrid import MPC_GOAL, EnvMPC
 from arl.shared.errors import ToolkitError
 from arl.shared.world.contract import ObstacleState
-from arl.shared.world.kinematics import ee_jacobian, inverse_kinematics  # noqa: F401  (re-exported)
+from arl.shared.world.kinematics import ee_jacobian, ik_starts, inverse_kinematics  # noqa: F401  (re-exported)
 from arl.shared.world.stages import StageSpec
 
 #: layers this controller reports (``controller.layer``): following the path, holding without one
@@ -364,13 +364,8 @@ class PlannerController:
 
     def _solve_ik(self, current: np.ndarray, seeds: int) -> list[np.ndarray]:
         cfg, stage = self.config, self.env.stage
-        # a joint without limits is sampled over one turn either side of where it is
-        low = np.where(np.isfinite(self.low), self.low, current - math.pi)
-        high = np.where(np.isfinite(self.high), self.high, current + math.pi)
-        starts = [current, np.asarray(stage.default_start_joints, dtype=float)]
-        starts += [self.rng.uniform(low, high) for _ in range(max(seeds - 2, 0))]
         found: list[np.ndarray] = []
-        for start in starts[:seeds]:
+        for start in ik_starts(current, stage.default_start_joints, self.low, self.high, seeds, self.rng):
             q = inverse_kinematics(stage.link_points, self.goal, start, self.low, self.high, cfg.ik_iterations,
                                    cfg.ik_damping, cfg.ik_tolerance)
             if q is not None and all(np.linalg.norm(q - other) > 0.1 for other in found):

@@ -166,6 +166,18 @@ def ee_jacobian(link_points: Callable[[np.ndarray], np.ndarray], q: np.ndarray,
     return ee, np.stack(columns, axis=1)
 
 
+def ik_starts(current: np.ndarray, home: np.ndarray, low: np.ndarray, high: np.ndarray, count: int,
+              rng: np.random.Generator) -> list[np.ndarray]:
+    """``count`` starts for :func:`inverse_kinematics`: the current joints, the home pose, the rest uniform
+    within ``[low, high]`` (a joint without limits within half a turn of where it is), drawn from ``rng``."""
+    current = np.asarray(current, dtype=float)
+    draw_low = np.where(np.isfinite(low), low, current - math.pi)
+    draw_high = np.where(np.isfinite(high), high, current + math.pi)
+    starts = [current, np.asarray(home, dtype=float)]
+    starts += [rng.uniform(draw_low, draw_high) for _ in range(max(count - 2, 0))]
+    return starts[:count]
+
+
 def inverse_kinematics(link_points: Callable[[np.ndarray], np.ndarray], goal: np.ndarray, seed: np.ndarray,
                        low: np.ndarray, high: np.ndarray, iterations: int = 60, damping: float = 0.05,
                        tolerance: float = 0.005, max_step: float = 0.5) -> np.ndarray | None:
