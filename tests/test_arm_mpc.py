@@ -155,6 +155,34 @@ def test_a_failing_solver_is_counted_and_the_braking_fallback_keeps_the_arm_clea
     env.close()
 
 
+@pytest.mark.parametrize("on_infeasible", ["brake", "resolve"])
+def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_from_a_fresh_workspace(env2d, on_infeasible,
+                                                                                    monkeypatch):
+    env2d.reset(options={"scenario": collision_course("2d")})
+    world = env2d.world
+    mpc = arm_mpc_for(env2d, on_infeasible=on_infeasible)
+    real_solve, fresh = mpc.fast.solve, []
+    verdicts = iter(["primal infeasible"])   # OSQP's first verdict, then its real one
+    monkeypatch.setattr(mpc.fast, "solve", lambda: next(verdicts, None) or real_solve())
+    monkeypatch.setattr(mpc.fast, "fresh", lambda: fresh.append(True))
+    result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal, world.obstacles,
+                       world.link_distances)
+    if on_infeasible == "brake":
+        assert result.fallback and result.status == "primal infeasible" and mpc.fallbacks == 1
+        assert not fresh and mpc.resolves == 0 and not result.resolved
+    else:
+        assert not result.fallback and result.status == "solved" and mpc.fallbacks == 0
+        assert fresh == [True] and mpc.resolves == 1 and result.resolved
+
+
+def test_on_infeasible_is_checked_and_counted_by_the_env_mpc_only_where_it_resolves():
+    with pytest.raises(ToolkitError, match="on_infeasible") as error:
+        ArmMPCConfig(on_infeasible="ignore")
+    assert "brake, resolve" in str(error.value) and "\n" not in str(error.value)
+    assert "mpc_resolves" not in EnvMPC(ArmMPCConfig()).diagnostics()
+    assert EnvMPC(ArmMPCConfig(on_infeasible="resolve")).diagnostics()["mpc_resolves"] == 0
+
+
 def test_non_finite_input_falls_back_without_raising(env2d):
     env2d.reset(options={"scenario": collision_course("2d")})
     world = env2d.world

@@ -5,6 +5,7 @@ import gymnasium as gym
 import pytest
 from arl.bench import bench_hybrid, bench_throughput
 from arl.shared.config import config_to_dict
+from arl.shared.control.config import ArmMPCConfig
 from arl.shared.task.env import EnvConfig
 
 
@@ -117,21 +118,51 @@ def test_the_slack_benchmark_runs_each_controller_at_each_penalty(tmp_path, monk
     save_checkpoint(checkpoint, agent, config, {"timesteps": 0, "episodes": 0, "updates": 0})
     seen = []
 
-    def row(controller, scenarios, stage):   # what each row would evaluate, not the evaluation itself
+    def row(controller, scenarios, stage, level, draws):   # what each row would evaluate, not the evaluation
         if controller.name == "mpc":
             mpc = controller.env_mpc.base_config
         else:   # the hybrid's low level builds its MPC from its config at the first step
             mpc = controller.executor.config.low_level.config.mpc
-        seen.append((controller.name, mpc.slack_penalty, len(scenarios), stage))
+        seen.append((controller.name, mpc.slack_penalty, mpc.on_infeasible, len(scenarios), stage, level, draws))
         return {"success": 0, "collision": 0, "n": len(scenarios), "by_kind": {}, "failed": []}
 
     monkeypatch.setattr(bench_slack, "row", row)
     out = bench_slack.run([str(checkpoint)], ["suites/tune_walls_2d.json"], [1e3, 1e5], mpc=True)
-    assert seen == [("ppo-smdp-mpc", 1e3, 30, "2d"), ("ppo-smdp-mpc", 1e5, 30, "2d"),
-                    ("mpc", 1e3, 30, "2d"), ("mpc", 1e5, 30, "2d")]
+    assert seen == [("ppo-smdp-mpc", 1e3, "brake", 30, "2d", "none", 1), ("ppo-smdp-mpc", 1e5, "brake", 30, "2d", "none", 1),
+                    ("mpc", 1e3, "brake", 30, "2d", "none", 1), ("mpc", 1e5, "brake", 30, "2d", "none", 1)]
     assert list(out["suites"]["suites/tune_walls_2d.json"]) == [
         f"{checkpoint}, penalty 1000", f"{checkpoint}, penalty 100000", "MPC alone, penalty 1000",
         "MPC alone, penalty 100000"]
+    seen.clear()
+    out = bench_slack.run([str(checkpoint)], ["suites/tune_walls_2d.json"], [1e5], mpc=True,
+                          on_infeasible=["brake", "resolve"], level="moderate", draws=3)
+    assert [(name, setting, level, draws) for name, _, setting, _, _, level, draws in seen] == [
+        ("ppo-smdp-mpc", "brake", "moderate", 3), ("mpc", "brake", "moderate", 3),
+        ("ppo-smdp-mpc", "resolve", "moderate", 3), ("mpc", "resolve", "moderate", 3)]
+    assert list(out["suites"]["suites/tune_walls_2d.json"]) == [
+        f"{checkpoint}, penalty 100000, brake", "MPC alone, penalty 100000, brake",
+        f"{checkpoint}, penalty 100000, resolve", "MPC alone, penalty 100000, resolve"]
+
+
+def test_the_slack_benchmarks_row_pools_the_draws_of_a_level_and_counts_fallbacks(monkeypatch):
+    from arl.bench import bench_slack
+    from arl.shared.control.hybrid import MPCBaselineController
+    from arl.shared.task.scenario import load_suite_for_stage
+
+    levels = []
+    real = bench_slack.evaluate
+
+    def evaluate(controller, scenarios, env, stage):
+        levels.append((env.perturb.level, env.perturb.draw))
+        return real(controller, scenarios, env, stage)
+
+    monkeypatch.setattr(bench_slack, "evaluate", evaluate)
+    scenarios = load_suite_for_stage("suites/tune_walls_2d.json", "2d")[:2]
+    controller = MPCBaselineController(2, config=ArmMPCConfig(on_infeasible="resolve"))
+    out = bench_slack.row(controller, scenarios, "2d", "mild", 2)
+    assert levels == [("mild", 0), ("mild", 1)] and out["n"] == 4
+    assert out["fallbacks"] >= 0 and out["resolves"] >= 0
+    assert all(name.endswith(("@0", "@1")) for name in out["failed"])
 
 
 @pytest.mark.parametrize("penalty", ["0", "-5", "inf", "nan"])

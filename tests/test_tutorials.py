@@ -39,6 +39,11 @@ def check_command(command: str) -> None:
     flags exist in that tutorial."""
     assert "&&" not in command and ";" not in command, f"one command per exercise: {command}"
     words = shlex.split(command)
+    if words[:3] == ["arl", "bench", "slack"]:   # a benchmark's own flags, parsed by its own parser
+        from arl.bench.bench_slack import build_parser as slack_parser
+
+        slack_parser().parse_args(words[3:])  # SystemExit (a failed test) on an unknown flag or value
+        return
     if words[0] == "arl":
         from arl.shared.cli import _train_config, build_parser
 

@@ -101,6 +101,14 @@ You should know
   "solved", an exception) returns ``braking_joint_rates`` with
   ``fallback=True``; nothing raises except wrong shapes. The next solve starts
   cold (no stale warm start).
+* The QP is never truly infeasible (the slack takes any violation), yet with a
+  large ``slack_penalty`` (the 2D hybrid's 1e5; never at the default 1e3 on the
+  tuning suites) OSQP calls it "primal infeasible" where the plan would need
+  slack: its certificate test trips on the slack's huge weighted values
+  (osqp/osqp#346, #485). The braking there is what keeps the arm clear:
+  solving those QPs again to their slack plans (``on_infeasible="resolve"``)
+  collides several times as often at ``moderate`` (``arl bench slack
+  --on-infeasible brake resolve --level moderate``, checkpoints/README.md).
 * ``reseed`` forgets the warm start and takes the measured joint rates as
   the previous input: the hybrid calls it whenever the MPC re-enters after
   other layers acted, so a plan made steps ago (perhaps on the far side of an
@@ -171,6 +179,8 @@ class ArmMPCResult:
     """planned joints q_0 + dq_k, (H+1, n_joints)"""
     qp_ms: float = 0.0
     """of ``solve_ms``: OSQP's update and solve alone"""
+    resolved: bool = False
+    """True when OSQP first called the QP infeasible and it was solved again (``on_infeasible="resolve"``)"""
 
 
 def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previous_rates,
@@ -216,7 +226,8 @@ class ArmMPC:
 
     ``link_distances(obstacles)`` is the world's query: the current joints
     against the given (predicted) obstacles. Counters kept across ``reset``:
-    ``steps``, ``fallbacks``, ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
+    ``steps``, ``fallbacks``, ``resolves`` (QPs solved again after OSQP called them infeasible, with
+    ``on_infeasible="resolve"``), ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
     """
 
     def __init__(self, config: ArmMPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
@@ -251,6 +262,7 @@ class ArmMPC:
         self._adopt_problem()
         self.steps = 0
         self.fallbacks = 0
+        self.resolves = 0
         self.solve_times_ms: list[float] = []
         self.iteration_log: list[int] = []
         self.last_error: str | None = None
@@ -500,6 +512,12 @@ class ArmMPC:
         except Exception as error:  # noqa: BLE001 - a safety layer: any failure -> brake
             self.last_error = f"{type(error).__name__}: {error}"
             return self._fallback("solver_error", start, joints, ee, jacobian, known, link_distances)
+        resolved = status == "primal infeasible" and self.config.on_infeasible == "resolve"
+        if resolved:
+            fast.fresh()  # no warm start, no adapted step size: OSQP's first verdict may not be its last
+            status = fast.solve()
+            self.iteration_log.append(fast.iterations)
+            self.resolves += 1
         if status != "solved":
             self.last_error = f"OSQP status {status}"
             return self._fallback(status, start, joints, ee, jacobian, obstacles, link_distances)
@@ -521,7 +539,7 @@ class ArmMPC:
             joint_rates=rates, ee_velocity=jacobian @ rates, status=status, solve_ms=0.0, fallback=False,
             active_obstacles=_active_obstacles(gradients, rhs, owner, offsets, sigma), slack=float(sigma.sum()),
             predicted=ee[None] + plan @ jacobian.T, predicted_joints=joints[None] + plan,
-            qp_ms=fast.update_ms + fast.solve_ms,
+            qp_ms=fast.update_ms + fast.solve_ms, resolved=resolved,
         )
         return self._finish(result, start)
 

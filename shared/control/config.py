@@ -24,6 +24,8 @@ SPEED_CONSTRAINTS = ("polytope", "box")
 MPC_ROLES = ("filter", "switch")
 #: what executes the options while a ppo-smdp-mpc high level trains (``HybridConfig.train_low_level``)
 TRAIN_LOW_LEVELS = ("mpc", "option")
+#: what the arm MPC does when OSQP calls its QP primal infeasible (``ArmMPCConfig.on_infeasible``)
+ON_INFEASIBLE = ("brake", "resolve")
 
 
 #: OSQP's settings, one dict as do-mpc passes its solver's (``nlpsol_opts``); osqp >= 1.0 names
@@ -128,6 +130,12 @@ class ArmMPCConfig(MPCConfig):
     arm-obstacle clearance exceeds this (m), the obstacles keep the velocities the plan predicted them
     with and the plan needed no slack; None: ``influence_distance``, and no obstacle within it anywhere
     along the plan (free space only)"""
+    on_infeasible: str = "brake"
+    """when OSQP calls the QP primal infeasible: "brake", the braking fallback; "resolve", solve it once
+    more from a fresh OSQP workspace and follow that plan if it solves. The QP is always feasible (the
+    slack takes any violation), so the verdict is OSQP's: with a large ``slack_penalty`` it comes where
+    the plan would need slack, and braking there is what keeps the arm clear
+    (``arl bench slack --on-infeasible brake resolve``, checkpoints/README.md)"""
 
     def __post_init__(self):
         super().__post_init__()
@@ -144,6 +152,8 @@ class ArmMPCConfig(MPCConfig):
             require(math.isfinite(self.follow_clearance) and self.follow_clearance >= self.obstacle_margin,
                     "follow_clearance", f"must be >= obstacle_margin ({self.obstacle_margin} m) or null, "
                     f"got {self.follow_clearance}")
+        require(self.on_infeasible in ON_INFEASIBLE, "on_infeasible",
+                f"must be one of {', '.join(ON_INFEASIBLE)}, got {self.on_infeasible!r}")
         if self.joint_rate_limit is not None:
             require(math.isfinite(self.joint_rate_limit) and self.joint_rate_limit > 0, "joint_rate_limit",
                     f"must be > 0 rad/s (or null for the world's limits), got {self.joint_rate_limit}")

@@ -169,6 +169,7 @@ class EnvMPC:
         self._key_value: tuple | None = None
         self.steps = 0
         self.fallbacks = 0
+        self.resolves = 0
         self.reseeds = 0
         self.plan_steps = 0
         self.solve_ms: list[float] = []
@@ -305,22 +306,26 @@ class EnvMPC:
         self.last = result
         self.steps += 1
         self.fallbacks += int(result.fallback)
+        self.resolves += int(getattr(result, "resolved", False))
         if getattr(result, "status", None) == "followed_plan":   # free space, no solve (free_replan_every)
             self.plan_steps += 1
         else:
             self.solve_ms.append(result.solve_ms)
 
     def reset_diagnostics(self) -> None:
-        self.steps, self.fallbacks, self.reseeds, self.solve_ms, self.plan_steps = 0, 0, 0, [], 0
+        self.steps, self.fallbacks, self.resolves, self.reseeds, self.solve_ms, self.plan_steps = 0, 0, 0, 0, [], 0
 
     def diagnostics(self) -> dict[str, Any]:
-        """``mpc_steps`` (steps the MPC acted), ``mpc_solve_ms_median``, ``mpc_fallbacks`` so far, and with
-        ``free_replan_every`` > 1 ``mpc_plan_steps``, the steps that followed a free-space plan unsolved."""
+        """``mpc_steps`` (steps the MPC acted), ``mpc_solve_ms_median``, ``mpc_fallbacks`` so far, with
+        ``free_replan_every`` > 1 ``mpc_plan_steps``, the steps that followed a free-space plan unsolved, and
+        with ``on_infeasible="resolve"`` ``mpc_resolves``, the QPs solved again after OSQP called them infeasible."""
         out = {"mpc_steps": self.steps,
                "mpc_solve_ms_median": float(np.median(self.solve_ms)) if self.solve_ms else None,
                "mpc_fallbacks": self.fallbacks}
         if getattr(self.base_config, "free_replan_every", 1) > 1:
             out["mpc_plan_steps"] = self.plan_steps
+        if getattr(self.base_config, "on_infeasible", "brake") == "resolve":
+            out["mpc_resolves"] = self.resolves
         return out
 
 
