@@ -9,7 +9,7 @@ The obstacle constraints of the whole-arm MPC are soft: a plan may violate them 
 multiplier the plan keeps the constraint wherever it can). Each checkpoint's high level runs with its own
 config but its MPC's penalty set to each value given; with ``--mpc`` the MPC alone (its default config, the
 penalty set the same way) runs too. ``--on-infeasible`` runs every row once per setting of
-``ArmMPCConfig.on_infeasible`` (the QPs OSQP calls primal infeasible: braked, or solved again to their
+``solver_options["on_infeasible"]`` of the MPC's config (the QPs OSQP calls primal infeasible: braked, or solved again to their
 slack plan; default: the checkpoint's own, and the MPC alone's default). The suites' own scenes, on the
 unperturbed env or at one perturbation ``--level`` (``EnvConfig.perturb``) pooled over ``--draws`` of its
 noise and obstacle motion. Each row: successes and collisions per scene kind, the MPC's braking
@@ -50,10 +50,10 @@ def row(controller, scenarios, stage: str, level: str = "none", draws: int = 1) 
 
 
 def with_on_infeasible(mpc_config, on_infeasible: str | None):
-    """``mpc_config`` with ``on_infeasible`` set (None, or a point model: unchanged)."""
-    if on_infeasible is None or not hasattr(mpc_config, "on_infeasible"):
+    """``mpc_config`` with ``solver_options["on_infeasible"]`` set (None: unchanged)."""
+    if on_infeasible is None:
         return mpc_config
-    return replace(mpc_config, on_infeasible=on_infeasible)
+    return replace(mpc_config, solver_options={**mpc_config.solver_options, "on_infeasible": on_infeasible})
 
 
 def run(checkpoints: list[str], suites: list[str], penalties: list[float], mpc: bool = False,
@@ -94,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="slack penalties to run (default: 1e3 1e5)")
     parser.add_argument("--mpc", action="store_true", help="also run the MPC alone at each penalty")
     parser.add_argument("--on-infeasible", nargs="+", choices=ON_INFEASIBLE,
-                        help="run every row once per setting of the MPC's on_infeasible (default: as configured)")
+                        help="run every row once per setting of the MPC's solver_options.on_infeasible "
+                        "(default: as configured)")
     parser.add_argument("--level", default="none", choices=LEVEL_NAMES,
                         help="perturbation level of the env (default: none)")
     parser.add_argument("--draws", type=at_least_one, default=1,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import osqp
 import scipy.sparse as sp
+from arl.shared.control.config import osqp_settings
 from arl.shared.control.mpc import (
     PointMPCConfig,
     braking_command,
@@ -133,7 +134,7 @@ class RawOSQPReference:
         self.solver = osqp.OSQP()
         self.solver.setup(
             _csc32(sp.triu(self.P, format="csc")), self.q, _csc32(self.A), self.l, self.u,
-            verbose=False, **cfg.solver_options,
+            verbose=False, **osqp_settings(cfg.solver_options),
         )
         self.plan = None
         self.applied_input = np.zeros(dim)

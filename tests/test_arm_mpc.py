@@ -4,7 +4,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 from arl.shared.control.arm_mpc import ArmMPC, braking_joint_rates
-from arl.shared.control.config import ArmMPCConfig
+from arl.shared.control.config import ArmMPCConfig, osqp_settings
 from arl.shared.control.hybrid import EnvMPC, _pair_count
 from arl.shared.control.osqp_layer import ParametricOSQP
 from arl.shared.errors import ToolkitError
@@ -160,7 +160,7 @@ def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_from_a_fresh_works
                                                                                     monkeypatch):
     env2d.reset(options={"scenario": collision_course("2d")})
     world = env2d.world
-    mpc = arm_mpc_for(env2d, on_infeasible=on_infeasible)
+    mpc = arm_mpc_for(env2d, solver_options={"on_infeasible": on_infeasible})
     real_solve, fresh = mpc.fast.solve, []
     verdicts = iter(["primal infeasible"])   # OSQP's first verdict, then its real one
     monkeypatch.setattr(mpc.fast, "solve", lambda: next(verdicts, None) or real_solve())
@@ -175,12 +175,17 @@ def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_from_a_fresh_works
         assert fresh == [True] and mpc.resolves == 1 and result.resolved
 
 
-def test_on_infeasible_is_checked_and_counted_by_the_env_mpc_only_where_it_resolves():
-    with pytest.raises(ToolkitError, match="on_infeasible") as error:
-        ArmMPCConfig(on_infeasible="ignore")
+def test_on_infeasible_is_checked_never_reaches_osqp_and_is_counted_only_where_it_resolves():
+    with pytest.raises(ToolkitError, match="solver_options.on_infeasible") as error:
+        ArmMPCConfig(solver_options={"on_infeasible": "ignore"})
     assert "brake, resolve" in str(error.value) and "\n" not in str(error.value)
+    config = ArmMPCConfig(solver_options={"on_infeasible": "resolve", "max_iter": 50})
+    assert config.solver_options["eps_abs"] == 1e-3   # the other defaults stay
+    assert "on_infeasible" not in osqp_settings(config.solver_options)
+    assert osqp_settings(config.solver_options)["max_iter"] == 50
+    assert ArmMPCConfig().solver_options["on_infeasible"] == "brake"
     assert "mpc_resolves" not in EnvMPC(ArmMPCConfig()).diagnostics()
-    assert EnvMPC(ArmMPCConfig(on_infeasible="resolve")).diagnostics()["mpc_resolves"] == 0
+    assert EnvMPC(config).diagnostics()["mpc_resolves"] == 0
 
 
 def test_non_finite_input_falls_back_without_raising(env2d):

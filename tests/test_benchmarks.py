@@ -123,7 +123,8 @@ def test_the_slack_benchmark_runs_each_controller_at_each_penalty(tmp_path, monk
             mpc = controller.env_mpc.base_config
         else:   # the hybrid's low level builds its MPC from its config at the first step
             mpc = controller.executor.config.low_level.config.mpc
-        seen.append((controller.name, mpc.slack_penalty, mpc.on_infeasible, len(scenarios), stage, level, draws))
+        seen.append((controller.name, mpc.slack_penalty, mpc.solver_options["on_infeasible"], len(scenarios), stage,
+                     level, draws))
         return {"success": 0, "collision": 0, "n": len(scenarios), "by_kind": {}, "failed": []}
 
     monkeypatch.setattr(bench_slack, "row", row)
@@ -158,7 +159,7 @@ def test_the_slack_benchmarks_row_pools_the_draws_of_a_level_and_counts_fallback
 
     monkeypatch.setattr(bench_slack, "evaluate", evaluate)
     scenarios = load_suite_for_stage("suites/tune_walls_2d.json", "2d")[:2]
-    controller = MPCBaselineController(2, config=ArmMPCConfig(on_infeasible="resolve"))
+    controller = MPCBaselineController(2, config=ArmMPCConfig(solver_options={"on_infeasible": "resolve"}))
     out = bench_slack.row(controller, scenarios, "2d", "mild", 2)
     assert levels == [("mild", 0), ("mild", 1)] and out["n"] == 4
     assert out["fallbacks"] >= 0 and out["resolves"] >= 0

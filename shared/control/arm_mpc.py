@@ -106,7 +106,7 @@ You should know
   tuning suites) OSQP calls it "primal infeasible" where the plan would need
   slack: its certificate test trips on the slack's huge weighted values
   (osqp/osqp#346, #485). The braking there is what keeps the arm clear:
-  solving those QPs again to their slack plans (``on_infeasible="resolve"``)
+  solving those QPs again to their slack plans (``solver_options["on_infeasible"] = "resolve"``)
   collides several times as often at ``moderate`` (``arl bench slack
   --on-infeasible brake resolve --level moderate``, checkpoints/README.md).
 * ``reseed`` forgets the warm start and takes the measured joint rates as
@@ -129,7 +129,7 @@ from dataclasses import dataclass, fields
 
 import cvxpy as cp
 import numpy as np
-from arl.shared.control.config import ArmMPCConfig
+from arl.shared.control.config import ArmMPCConfig, osqp_settings
 from arl.shared.control.link_constraints import DistanceRows, braking_joint_rates
 from arl.shared.control.mpc_model import point_model, riccati_terminal_weight, speed_polytope
 from arl.shared.control.osqp_layer import ParametricOSQP
@@ -180,7 +180,7 @@ class ArmMPCResult:
     qp_ms: float = 0.0
     """of ``solve_ms``: OSQP's update and solve alone"""
     resolved: bool = False
-    """True when OSQP first called the QP infeasible and it was solved again (``on_infeasible="resolve"``)"""
+    """True when OSQP first called the QP infeasible and it was solved again (``on_infeasible`` "resolve")"""
 
 
 def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previous_rates,
@@ -227,7 +227,7 @@ class ArmMPC:
     ``link_distances(obstacles)`` is the world's query: the current joints
     against the given (predicted) obstacles. Counters kept across ``reset``:
     ``steps``, ``fallbacks``, ``resolves`` (QPs solved again after OSQP called them infeasible, with
-    ``on_infeasible="resolve"``), ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
+    ``solver_options["on_infeasible"] = "resolve"``), ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
     """
 
     def __init__(self, config: ArmMPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
@@ -297,7 +297,7 @@ class ArmMPC:
             problem = self._build_problem()
             if not (problem.is_dpp() and problem.is_dpp("dcp", quad_form_dpp="qp")):
                 raise RuntimeError("the arm MPC problem is not DPP; every solve would re-canonicalise it")
-            fast = ParametricOSQP(problem, **cfg.solver_options)
+            fast = ParametricOSQP(problem, **osqp_settings(cfg.solver_options))
             handles = {name: getattr(self, name) for name in _PROBLEM_HANDLES}
             if len(_PROBLEMS) >= _PROBLEM_CACHE_SIZE:
                 _PROBLEMS.pop(next(iter(_PROBLEMS)))
@@ -512,7 +512,7 @@ class ArmMPC:
         except Exception as error:  # noqa: BLE001 - a safety layer: any failure -> brake
             self.last_error = f"{type(error).__name__}: {error}"
             return self._fallback("solver_error", start, joints, ee, jacobian, known, link_distances)
-        resolved = status == "primal infeasible" and self.config.on_infeasible == "resolve"
+        resolved = status == "primal infeasible" and self.config.solver_options["on_infeasible"] == "resolve"
         if resolved:
             fast.fresh()  # no warm start, no adapted step size: OSQP's first verdict may not be its last
             status = fast.solve()

@@ -24,7 +24,7 @@ SPEED_CONSTRAINTS = ("polytope", "box")
 MPC_ROLES = ("filter", "switch")
 #: what executes the options while a ppo-smdp-mpc high level trains (``HybridConfig.train_low_level``)
 TRAIN_LOW_LEVELS = ("mpc", "option")
-#: what the arm MPC does when OSQP calls its QP primal infeasible (``ArmMPCConfig.on_infeasible``)
+#: what the arm MPC does when OSQP calls its QP primal infeasible (``solver_options["on_infeasible"]``)
 ON_INFEASIBLE = ("brake", "resolve")
 
 
@@ -38,6 +38,18 @@ OSQP_OPTIONS = {
     "check_dualgap": False,     # also waiting for a small duality gap needs far more iterations
     "adaptive_rho_interval": 25,  # fixed, not timing-based, so runs are reproducible
 }
+#: the toolkit's own entries of ``solver_options``, beside OSQP's (never passed to OSQP: :func:`osqp_settings`).
+#: ``on_infeasible``: what the arm MPC does where OSQP calls its QP primal infeasible. "brake": the braking
+#: fallback; "resolve": solve it once more from a fresh OSQP workspace and follow that plan if it solves.
+#: The QP is always feasible (the slack takes any violation), so the verdict is OSQP's: with a large
+#: ``slack_penalty`` it comes where the plan would need slack, and braking there is what keeps the arm
+#: clear (``arl bench slack --on-infeasible brake resolve``, checkpoints/README.md). The point model ignores it.
+SOLVER_EXTRAS = {"on_infeasible": "brake"}
+
+
+def osqp_settings(solver_options: dict) -> dict:
+    """``solver_options`` without the toolkit's own entries (:data:`SOLVER_EXTRAS`): what OSQP is given."""
+    return {k: v for k, v in solver_options.items() if k not in SOLVER_EXTRAS}
 
 
 @dataclass
@@ -69,8 +81,9 @@ class MPCConfig:
     """L1 penalty per metre of obstacle-constraint violation (large = nearly hard, an exact penalty)"""
     max_obstacles: int = 3
     """obstacles the MPC considers; beyond it the nearest are kept"""
-    solver_options: dict = field(default_factory=lambda: dict(OSQP_OPTIONS))
-    """OSQP's settings (``OSQP_OPTIONS``, osqp's own names); keys given replace the defaults"""
+    solver_options: dict = field(default_factory=lambda: {**OSQP_OPTIONS, **SOLVER_EXTRAS})
+    """OSQP's settings (``OSQP_OPTIONS``, osqp's own names) and what the arm MPC does with OSQP's "primal
+    infeasible" (``on_infeasible``, :data:`SOLVER_EXTRAS`); keys given replace the defaults"""
 
     def __post_init__(self):
         require(self.model in MODELS, "model", f"must be one of {', '.join(MODELS)}, got {self.model!r}")
@@ -84,9 +97,12 @@ class MPCConfig:
         for name in ("q_track", "terminal_scale", "obstacle_margin"):
             value = getattr(self, name)
             require(math.isfinite(value) and value >= 0, name, f"must be a number >= 0, got {value}")
-        unknown = sorted(set(self.solver_options) - set(OSQP_OPTIONS))
-        require(not unknown, "solver_options", f"has unknown OSQP settings {unknown}; known: {', '.join(OSQP_OPTIONS)}")
-        self.solver_options = {**OSQP_OPTIONS, **self.solver_options}
+        unknown = sorted(set(self.solver_options) - set(OSQP_OPTIONS) - set(SOLVER_EXTRAS))
+        require(not unknown, "solver_options", f"has unknown settings {unknown}; known: "
+                f"{', '.join([*OSQP_OPTIONS, *SOLVER_EXTRAS])}")
+        self.solver_options = {**OSQP_OPTIONS, **SOLVER_EXTRAS, **self.solver_options}
+        require(self.solver_options["on_infeasible"] in ON_INFEASIBLE, "solver_options.on_infeasible",
+                f"must be one of {', '.join(ON_INFEASIBLE)}, got {self.solver_options['on_infeasible']!r}")
         for name in ("eps_abs", "eps_rel"):
             value = self.solver_options[name]
             require(isinstance(value, (int, float)) and math.isfinite(value) and value > 0, f"solver_options.{name}",
@@ -130,12 +146,6 @@ class ArmMPCConfig(MPCConfig):
     arm-obstacle clearance exceeds this (m), the obstacles keep the velocities the plan predicted them
     with and the plan needed no slack; None: ``influence_distance``, and no obstacle within it anywhere
     along the plan (free space only)"""
-    on_infeasible: str = "brake"
-    """when OSQP calls the QP primal infeasible: "brake", the braking fallback; "resolve", solve it once
-    more from a fresh OSQP workspace and follow that plan if it solves. The QP is always feasible (the
-    slack takes any violation), so the verdict is OSQP's: with a large ``slack_penalty`` it comes where
-    the plan would need slack, and braking there is what keeps the arm clear
-    (``arl bench slack --on-infeasible brake resolve``, checkpoints/README.md)"""
 
     def __post_init__(self):
         super().__post_init__()
@@ -152,8 +162,6 @@ class ArmMPCConfig(MPCConfig):
             require(math.isfinite(self.follow_clearance) and self.follow_clearance >= self.obstacle_margin,
                     "follow_clearance", f"must be >= obstacle_margin ({self.obstacle_margin} m) or null, "
                     f"got {self.follow_clearance}")
-        require(self.on_infeasible in ON_INFEASIBLE, "on_infeasible",
-                f"must be one of {', '.join(ON_INFEASIBLE)}, got {self.on_infeasible!r}")
         if self.joint_rate_limit is not None:
             require(math.isfinite(self.joint_rate_limit) and self.joint_rate_limit > 0, "joint_rate_limit",
                     f"must be > 0 rad/s (or null for the world's limits), got {self.joint_rate_limit}")

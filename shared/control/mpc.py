@@ -88,7 +88,7 @@ from dataclasses import dataclass
 
 import cvxpy as cp
 import numpy as np
-from arl.shared.control.config import SOLVERS, PointMPCConfig
+from arl.shared.control.config import SOLVERS, PointMPCConfig, osqp_settings
 from arl.shared.control.mpc_model import point_model, riccati_terminal_weight, speed_polytope
 from arl.shared.world.kinematics import clip_speed
 
@@ -339,7 +339,7 @@ class MPCController:
             raise RuntimeError("MPC problem is not DPP; every solve would re-canonicalise it")
         self._solver = cp.OSQP if cfg.solver.upper() == "OSQP" else cp.CLARABEL
         if self._solver == cp.OSQP:
-            self._solver_opts = dict(cfg.solver_options)
+            self._solver_opts = osqp_settings(cfg.solver_options)
         else:
             self._solver_opts = {}
 
