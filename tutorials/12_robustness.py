@@ -246,7 +246,8 @@ for level in ("none", "harsh"):
 #
 # Below, one obstacle crosses an empty workspace. At each of many start times the prediction
 # is set beside the true path, once straight and once weaving. The velocities are first handed
-# over exactly, then estimated from noisy centres at moderate's noise.
+# over exactly, then estimated from noisy centres at moderate's noise. `--turn-rate 90` (harsh's
+# rate) weaves harder: guess first what happens to the error and to the growth.
 
 # %%
 turn_rate = PERTURBATION_LEVELS["moderate"]["turn_rate_deg"] if args.turn_rate is None else args.turn_rate
@@ -470,12 +471,16 @@ see.exercise("the scenes: every controller without learning on the whole held-ou
              f"--draws 3 --workers 1 --out {out / 'ex12_rob_2d'}",
              f"{out / 'ex12_rob_2d'}/table.md and robustness.png with Step 2's single scene, and the per-draw files "
              f"{out / 'ex12_rob_2d'}/evals/mpc_moderate*.json against the pooled cell.")
-see.exercise(f"the weave of Step 3: harsh's turn rate, {PERTURBATION_LEVELS['harsh']['turn_rate_deg']:g} deg/s.",
-             "the weave's prediction error about doubles (v omega t^2 / 2 is linear in omega), while the growth "
-             "stays where it was: it comes from the filter's filter_accel, not from the turn rate.",
-             f"python tutorials/12_robustness.py --quick --turn-rate {PERTURBATION_LEVELS['harsh']['turn_rate_deg']:g} "
-             f"--out {out / 'ex12_turn'}",
-             "Step 3's errors and the number of predictions the growth covers with this run's.")
+see.exercise("what keeps the 2D hybrid's MPC clear under noise: its QP is always feasible (a slack takes any "
+             "violation), yet at its slack penalty of 1e5 OSQP calls it infeasible wherever a plan would need "
+             "slack, and the arm brakes there (mpc_fallbacks). Solve those QPs again and follow their slack plans.",
+             "guess first: fewer collisions (the plan keeps the goal in view) or more (the brake was doing the "
+             "avoiding)? checkpoints/README.md measured three seeds on two tuning suites: several times the "
+             "collisions at moderate. At the MPC alone's penalty of 1e3 OSQP never calls it so, and the setting "
+             "changes nothing.",
+             f"arl bench slack --checkpoint {shipped} --mpc --penalties 1e3 1e5 --suite suites/tune_wide_2d.json "
+             f"--on-infeasible brake resolve --level moderate --draws 3 --json {out / 'ex12_infeasible.json'}",
+             "each row's collisions and its fallbacks and re-solves, brake against resolve at each penalty.")
 see.exercise("the hybrid with domain randomisation: the standard preset with a level drawn per episode.",
              "guess first: above the shipped hybrid at harsh? docs/results/robustness_dr_2d.md measured three "
              "seeds of each: no gain at harsh, where the failures happen under the MPC (time run out, or collisions), "
