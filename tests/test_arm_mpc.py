@@ -156,23 +156,25 @@ def test_a_failing_solver_is_counted_and_the_braking_fallback_keeps_the_arm_clea
 
 
 @pytest.mark.parametrize("on_infeasible", ["brake", "resolve"])
-def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_from_a_fresh_workspace(env2d, on_infeasible,
-                                                                                    monkeypatch):
+def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_on_this_steps_data(env2d, on_infeasible, monkeypatch):
     env2d.reset(options={"scenario": collision_course("2d")})
     world = env2d.world
+    step = (world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal, world.obstacles,
+            world.link_distances)
+    plain = arm_mpc_for(env2d).solve(*step)      # what OSQP makes of this step's QP from a new workspace
     mpc = arm_mpc_for(env2d, solver_options={"on_infeasible": on_infeasible})
-    real_solve, fresh = mpc.fast.solve, []
-    verdicts = iter(["primal infeasible"])   # OSQP's first verdict, then its real one
+    real_solve = mpc.fast.solve
+    verdicts = iter(["primal infeasible"])   # OSQP's first verdict; then the workspace's own
     monkeypatch.setattr(mpc.fast, "solve", lambda: next(verdicts, None) or real_solve())
-    monkeypatch.setattr(mpc.fast, "fresh", lambda: fresh.append(True))
-    result = mpc.solve(world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal, world.obstacles,
-                       world.link_distances)
+    result = mpc.solve(*step)
     if on_infeasible == "brake":
         assert result.fallback and result.status == "primal infeasible" and mpc.fallbacks == 1
-        assert not fresh and mpc.resolves == 0 and not result.resolved
-    else:
+        assert mpc.resolves == 0 and not result.resolved
+    else:   # solved again: this step's QP, not the one the workspace was built with
         assert not result.fallback and result.status == "solved" and mpc.fallbacks == 0
-        assert fresh == [True] and mpc.resolves == 1 and result.resolved
+        assert mpc.resolves == 1 and result.resolved
+        assert np.allclose(result.joint_rates, plain.joint_rates, atol=1e-6), (result.joint_rates, plain.joint_rates)
+        assert np.abs(result.joint_rates).max() > 1e-3   # the arm moves (the step's goal is 0.1 m away)
 
 
 def test_on_infeasible_is_checked_never_reaches_osqp_and_is_counted_only_where_it_resolves():

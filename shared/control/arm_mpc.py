@@ -514,7 +514,7 @@ class ArmMPC:
             return self._fallback("solver_error", start, joints, ee, jacobian, known, link_distances)
         resolved = status == "primal infeasible" and self.config.solver_options["on_infeasible"] == "resolve"
         if resolved:
-            fast.fresh()  # no warm start, no adapted step size: OSQP's first verdict may not be its last
+            fast.fresh(keep_parameters=True)  # this step's data, no warm start, no adapted step size
             status = fast.solve()
             self.iteration_log.append(fast.iterations)
             self.resolves += 1

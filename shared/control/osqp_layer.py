@@ -258,10 +258,15 @@ class ParametricOSQP:
         """Start the next solve from zero (OSQP otherwise starts from its last solution)."""
         self.solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
 
-    def fresh(self) -> None:
+    def fresh(self, keep_parameters: bool = False) -> None:
         """A new OSQP workspace, as built: no solution and no step size (rho) adapted by earlier solves, so
-        what comes next does not depend on what was solved before."""
+        what comes next does not depend on what was solved before. The parameters go back to their values
+        at construction too, unless ``keep_parameters`` (then the next :meth:`solve` solves the same data
+        from the new workspace)."""
+        theta = self.theta
         self._setup_solver()
+        if keep_parameters:
+            self.theta = theta
 
     def solve(self) -> str:
         """Update OSQP's data from theta, solve, and return its status ("solved" on success).
