@@ -2,18 +2,18 @@
 
     arl bench slack --checkpoint checkpoints/standard_2d_ppo-smdp-mpc_s0.pt \
         --suite suites/tune_2d.json --suite suites/tune_moving_2d.json [--penalties 1e3 1e5] [--mpc] \
-        [--on-infeasible brake resolve] [--level moderate --draws 3]
+        [--on-infeasible brake clarabel] [--level moderate --draws 3]
 
 The obstacle constraints of the whole-arm MPC are soft: a plan may violate them by a slack that costs
 ``slack_penalty`` per metre (``ArmMPCConfig.slack_penalty``, an exact L1 penalty: above the constraint's
 multiplier the plan keeps the constraint wherever it can). Each checkpoint's high level runs with its own
 config but its MPC's penalty set to each value given; with ``--mpc`` the MPC alone (its default config, the
 penalty set the same way) runs too. ``--on-infeasible`` runs every row once per setting of
-``solver_options["on_infeasible"]`` of the MPC's config (the QPs OSQP calls primal infeasible: braked, or solved again to their
-slack plan; default: the checkpoint's own, and the MPC alone's default). The suites' own scenes, on the
+``solver_options["on_infeasible"]`` of the MPC's config (the QPs OSQP calls primal infeasible: braked, or
+handed to CLARABEL and its slack plan followed; default: the checkpoint's own, and the MPC alone's default). The suites' own scenes, on the
 unperturbed env or at one perturbation ``--level`` (``EnvConfig.perturb``) pooled over ``--draws`` of its
 noise and obstacle motion. Each row: successes and collisions per scene kind, the MPC's braking
-fallbacks and re-solves, and the scenes it failed (``*``: by a collision; with draws, ``@d`` names the
+fallbacks and the QPs CLARABEL solved instead (re-solves), and the scenes it failed (``*``: by a collision; with draws, ``@d`` names the
 draw). Run it on tuning suites, never on a held-out one.
 """
 

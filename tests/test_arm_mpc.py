@@ -155,8 +155,8 @@ def test_a_failing_solver_is_counted_and_the_braking_fallback_keeps_the_arm_clea
     env.close()
 
 
-@pytest.mark.parametrize("on_infeasible", ["brake", "resolve"])
-def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_on_this_steps_data(env2d, on_infeasible, monkeypatch):
+@pytest.mark.parametrize("on_infeasible", ["brake", "clarabel"])
+def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_by_clarabel_on_this_steps_data(env2d, on_infeasible, monkeypatch):
     env2d.reset(options={"scenario": collision_course("2d")})
     world = env2d.world
     step = (world.joint_positions, world.ee_position, world.ee_jacobian(), env2d.goal, world.obstacles,
@@ -170,18 +170,18 @@ def test_a_qp_osqp_calls_infeasible_brakes_or_is_solved_again_on_this_steps_data
     if on_infeasible == "brake":
         assert result.fallback and result.status == "primal infeasible" and mpc.fallbacks == 1
         assert mpc.resolves == 0 and not result.resolved
-    else:   # solved again: this step's QP, not the one the workspace was built with
+    else:   # solved by CLARABEL: this step's QP, not the one the workspace was built with
         assert not result.fallback and result.status == "solved" and mpc.fallbacks == 0
         assert mpc.resolves == 1 and result.resolved
-        assert np.allclose(result.joint_rates, plain.joint_rates, atol=1e-6), (result.joint_rates, plain.joint_rates)
+        assert np.allclose(result.joint_rates, plain.joint_rates, atol=1e-2), (result.joint_rates, plain.joint_rates)
         assert np.abs(result.joint_rates).max() > 1e-3   # the arm moves (the step's goal is 0.1 m away)
 
 
 def test_on_infeasible_is_checked_never_reaches_osqp_and_is_counted_only_where_it_resolves():
     with pytest.raises(ToolkitError, match="solver_options.on_infeasible") as error:
         ArmMPCConfig(solver_options={"on_infeasible": "ignore"})
-    assert "brake, resolve" in str(error.value) and "\n" not in str(error.value)
-    config = ArmMPCConfig(solver_options={"on_infeasible": "resolve", "max_iter": 50})
+    assert "brake, clarabel" in str(error.value) and "\n" not in str(error.value)
+    config = ArmMPCConfig(solver_options={"on_infeasible": "clarabel", "max_iter": 50})
     assert config.solver_options["eps_abs"] == 1e-3   # the other defaults stay
     assert "on_infeasible" not in osqp_settings(config.solver_options)
     assert osqp_settings(config.solver_options)["max_iter"] == 50

@@ -136,13 +136,13 @@ def test_the_slack_benchmark_runs_each_controller_at_each_penalty(tmp_path, monk
         "MPC alone, penalty 100000"]
     seen.clear()
     out = bench_slack.run([str(checkpoint)], ["suites/tune_walls_2d.json"], [1e5], mpc=True,
-                          on_infeasible=["brake", "resolve"], level="moderate", draws=3)
+                          on_infeasible=["brake", "clarabel"], level="moderate", draws=3)
     assert [(name, setting, level, draws) for name, _, setting, _, _, level, draws in seen] == [
         ("ppo-smdp-mpc", "brake", "moderate", 3), ("mpc", "brake", "moderate", 3),
-        ("ppo-smdp-mpc", "resolve", "moderate", 3), ("mpc", "resolve", "moderate", 3)]
+        ("ppo-smdp-mpc", "clarabel", "moderate", 3), ("mpc", "clarabel", "moderate", 3)]
     assert list(out["suites"]["suites/tune_walls_2d.json"]) == [
         f"{checkpoint}, penalty 100000, brake", "MPC alone, penalty 100000, brake",
-        f"{checkpoint}, penalty 100000, resolve", "MPC alone, penalty 100000, resolve"]
+        f"{checkpoint}, penalty 100000, clarabel", "MPC alone, penalty 100000, clarabel"]
 
 
 def test_the_slack_benchmarks_row_pools_the_draws_of_a_level_and_counts_fallbacks(monkeypatch):
@@ -159,7 +159,7 @@ def test_the_slack_benchmarks_row_pools_the_draws_of_a_level_and_counts_fallback
 
     monkeypatch.setattr(bench_slack, "evaluate", evaluate)
     scenarios = load_suite_for_stage("suites/tune_walls_2d.json", "2d")[:2]
-    controller = MPCBaselineController(2, config=ArmMPCConfig(solver_options={"on_infeasible": "resolve"}))
+    controller = MPCBaselineController(2, config=ArmMPCConfig(solver_options={"on_infeasible": "clarabel"}))
     out = bench_slack.row(controller, scenarios, "2d", "mild", 2)
     assert levels == [("mild", 0), ("mild", 1)] and out["n"] == 4
     assert out["fallbacks"] >= 0 and out["resolves"] >= 0

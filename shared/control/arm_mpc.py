@@ -104,11 +104,10 @@ You should know
 * The QP is never truly infeasible (the slack takes any violation), yet with a
   large ``slack_penalty`` (the 2D hybrid's 1e5; never at the default 1e3 on the
   tuning suites) OSQP calls it "primal infeasible" where the plan would need
-  slack: its certificate test trips on the slack's huge weighted values
-  (osqp/osqp#346, #485). The braking there is what keeps the arm clear:
-  solving those QPs again to their slack plans (``solver_options["on_infeasible"] = "resolve"``)
-  collides several times as often at ``moderate`` (``arl bench slack
-  --on-infeasible brake resolve --level moderate``, checkpoints/README.md).
+  slack, from a new workspace too (osqp/osqp#346 and #485 describe such false
+  verdicts). Each such step brakes. ``solver_options["on_infeasible"] =
+  "clarabel"`` hands the same data to CLARABEL instead and follows its slack
+  plan (``arl bench slack --on-infeasible brake clarabel``, checkpoints/README.md).
 * ``reseed`` forgets the warm start and takes the measured joint rates as
   the previous input: the hybrid calls it whenever the MPC re-enters after
   other layers acted, so a plan made steps ago (perhaps on the far side of an
@@ -180,7 +179,7 @@ class ArmMPCResult:
     qp_ms: float = 0.0
     """of ``solve_ms``: OSQP's update and solve alone"""
     resolved: bool = False
-    """True when OSQP first called the QP infeasible and it was solved again (``on_infeasible`` "resolve")"""
+    """True when OSQP called the QP infeasible and CLARABEL solved it (``on_infeasible`` "clarabel")"""
 
 
 def arm_mpc_objective(rates, offsets, slack, jacobian, reference_offset, previous_rates,
@@ -226,8 +225,8 @@ class ArmMPC:
 
     ``link_distances(obstacles)`` is the world's query: the current joints
     against the given (predicted) obstacles. Counters kept across ``reset``:
-    ``steps``, ``fallbacks``, ``resolves`` (QPs solved again after OSQP called them infeasible, with
-    ``solver_options["on_infeasible"] = "resolve"``), ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
+    ``steps``, ``fallbacks``, ``resolves`` (QPs handed to CLARABEL after OSQP called them infeasible, with
+    ``solver_options["on_infeasible"] = "clarabel"``), ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
     """
 
     def __init__(self, config: ArmMPCConfig | None, n_joints: int, dim: int, joint_low, joint_high, rate_limits,
@@ -512,11 +511,10 @@ class ArmMPC:
         except Exception as error:  # noqa: BLE001 - a safety layer: any failure -> brake
             self.last_error = f"{type(error).__name__}: {error}"
             return self._fallback("solver_error", start, joints, ee, jacobian, known, link_distances)
-        resolved = status == "primal infeasible" and self.config.solver_options["on_infeasible"] == "resolve"
-        if resolved:
-            fast.fresh(keep_parameters=True)  # this step's data, no warm start, no adapted step size
-            status = fast.solve()
-            self.iteration_log.append(fast.iterations)
+        resolved = status == "primal infeasible" and self.config.solver_options["on_infeasible"] == "clarabel"
+        if resolved:   # the same data to an interior-point solver, which has no such false verdicts
+            status = fast.solve_with("CLARABEL")
+            fast.reset_warm_start()
             self.resolves += 1
         if status != "solved":
             self.last_error = f"OSQP status {status}"

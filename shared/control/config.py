@@ -25,7 +25,7 @@ MPC_ROLES = ("filter", "switch")
 #: what executes the options while a ppo-smdp-mpc high level trains (``HybridConfig.train_low_level``)
 TRAIN_LOW_LEVELS = ("mpc", "option")
 #: what the arm MPC does when OSQP calls its QP primal infeasible (``solver_options["on_infeasible"]``)
-ON_INFEASIBLE = ("brake", "resolve")
+ON_INFEASIBLE = ("brake", "clarabel")
 
 
 #: OSQP's settings, one dict as do-mpc passes its solver's (``nlpsol_opts``); osqp >= 1.0 names
@@ -40,10 +40,10 @@ OSQP_OPTIONS = {
 }
 #: the toolkit's own entries of ``solver_options``, beside OSQP's (never passed to OSQP: :func:`osqp_settings`).
 #: ``on_infeasible``: what the arm MPC does where OSQP calls its QP primal infeasible. "brake": the braking
-#: fallback; "resolve": solve it once more from a fresh OSQP workspace and follow that plan if it solves.
+#: fallback; "clarabel": hand the same data to CLARABEL (interior point) and follow its plan if it solves.
 #: The QP is always feasible (the slack takes any violation), so the verdict is OSQP's: with a large
-#: ``slack_penalty`` it comes where the plan would need slack, and braking there is what keeps the arm
-#: clear (``arl bench slack --on-infeasible brake resolve``, checkpoints/README.md). The point model ignores it.
+#: ``slack_penalty`` it comes where the plan would need slack (``arl bench slack --on-infeasible brake
+#: clarabel``, checkpoints/README.md). The point model ignores it.
 SOLVER_EXTRAS = {"on_infeasible": "brake"}
 
 

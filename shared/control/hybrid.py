@@ -318,14 +318,14 @@ class EnvMPC:
     def diagnostics(self) -> dict[str, Any]:
         """``mpc_steps`` (steps the MPC acted), ``mpc_solve_ms_median``, ``mpc_fallbacks`` so far, with
         ``free_replan_every`` > 1 ``mpc_plan_steps``, the steps that followed a free-space plan unsolved, and
-        with ``solver_options["on_infeasible"]`` "resolve" ``mpc_resolves``, the QPs solved again after OSQP
-        called them infeasible."""
+        with ``solver_options["on_infeasible"]`` "clarabel" ``mpc_resolves``, the QPs CLARABEL solved after
+        OSQP called them infeasible."""
         out = {"mpc_steps": self.steps,
                "mpc_solve_ms_median": float(np.median(self.solve_ms)) if self.solve_ms else None,
                "mpc_fallbacks": self.fallbacks}
         if getattr(self.base_config, "free_replan_every", 1) > 1:
             out["mpc_plan_steps"] = self.plan_steps
-        if self.base_config.solver_options.get("on_infeasible") == "resolve":
+        if self.base_config.solver_options.get("on_infeasible") == "clarabel":
             out["mpc_resolves"] = self.resolves
         return out
 

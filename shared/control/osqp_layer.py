@@ -258,15 +258,10 @@ class ParametricOSQP:
         """Start the next solve from zero (OSQP otherwise starts from its last solution)."""
         self.solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
 
-    def fresh(self, keep_parameters: bool = False) -> None:
+    def fresh(self) -> None:
         """A new OSQP workspace, as built: no solution and no step size (rho) adapted by earlier solves, so
-        what comes next does not depend on what was solved before. The parameters go back to their values
-        at construction too, unless ``keep_parameters`` (then the next :meth:`solve` solves the same data
-        from the new workspace)."""
-        theta = self.theta
+        what comes next does not depend on what was solved before."""
         self._setup_solver()
-        if keep_parameters:
-            self.theta = theta
 
     def solve(self) -> str:
         """Update OSQP's data from theta, solve, and return its status ("solved" on success).
@@ -291,6 +286,24 @@ class ParametricOSQP:
         if self.status == "solved":
             self.x, self.y = raw.solution.x, raw.solution.y
         return self.status
+
+    def solve_with(self, solver: str) -> str:
+        """Solve the same data (this theta) with another CVXPY solver (e.g. ``"CLARABEL"``) through the
+        problem itself, and take its solution as the last one (:meth:`value` reads it). Returns "solved",
+        or the other solver's status or error (the last solution is then unchanged)."""
+        self.sync()
+        try:
+            self.problem.solve(solver=solver)
+        except cp.error.SolverError as error:
+            return f"{solver} failed: {error}"
+        if self.problem.status != cp.OPTIMAL:
+            return f"{solver} {self.problem.status}"
+        x = np.zeros(self.n_var)
+        for variable in self.problem.variables():
+            col, size, _ = self._variables[variable.id]
+            x[col:col + size] = np.asarray(variable.value, dtype=float).reshape(-1, order="F")
+        self.x, self.y = x, np.zeros(self.n_con)
+        return "solved"
 
     def value(self, variable: cp.Variable) -> np.ndarray:
         """A variable's value in the last solution, shaped like the variable."""
