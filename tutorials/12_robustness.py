@@ -471,16 +471,17 @@ see.exercise("the scenes: every controller without learning on the whole held-ou
              f"--draws 3 --workers 1 --out {out / 'ex12_rob_2d'}",
              f"{out / 'ex12_rob_2d'}/table.md and robustness.png with Step 2's single scene, and the per-draw files "
              f"{out / 'ex12_rob_2d'}/evals/mpc_moderate*.json against the pooled cell.")
-see.exercise("what keeps the 2D hybrid's MPC clear under noise: its QP is always feasible (a slack takes any "
+see.exercise("the 2D hybrid's MPC where its QP needs slack: the QP is always feasible (a slack takes any "
              "violation), yet at its slack penalty of 1e5 OSQP calls it infeasible wherever a plan would need "
-             "slack, and the arm brakes there (mpc_fallbacks). Solve those QPs again and follow their slack plans.",
+             "slack, and the arm brakes there (mpc_fallbacks). Hand those QPs to CLARABEL and follow their "
+             "slack plans instead.",
              "guess first: fewer collisions (the plan keeps the goal in view) or more (the brake was doing the "
-             "avoiding)? checkpoints/README.md measured three seeds on two tuning suites: several times the "
-             "collisions at moderate. At the MPC alone's penalty of 1e3 OSQP never calls it so, and the setting "
-             "changes nothing.",
+             "avoiding)? checkpoints/README.md measured three seeds on two tuning suites. At the MPC alone's "
+             "penalty of 1e3 OSQP solves every step, and the setting changes nothing.",
              f"arl bench slack --checkpoint {shipped} --mpc --penalties 1e3 1e5 --suite suites/tune_wide_2d.json "
-             f"--on-infeasible brake resolve --level moderate --draws 3 --json {out / 'ex12_infeasible.json'}",
-             "each row's collisions and its fallbacks and re-solves, brake against resolve at each penalty.")
+             f"--on-infeasible brake clarabel --level moderate --draws 3 --json {out / 'ex12_infeasible.json'}",
+             "each row's successes and collisions, and its fallbacks and re-solves, brake against clarabel at "
+             "each penalty.")
 see.exercise("the hybrid with domain randomisation: the standard preset with a level drawn per episode.",
              "guess first: above the shipped hybrid at harsh? docs/results/robustness_dr_2d.md measured three "
              "seeds of each: no gain at harsh, where the failures happen under the MPC (time run out, or collisions), "
