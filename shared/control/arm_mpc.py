@@ -225,7 +225,7 @@ class ArmMPC:
 
     ``link_distances(obstacles)`` is the world's query: the current joints
     against the given (predicted) obstacles. Counters kept across ``reset``:
-    ``steps``, ``fallbacks``, ``resolves`` (QPs handed to CLARABEL after OSQP called them infeasible, with
+    ``steps``, ``fallbacks``, ``resolves`` (QPs CLARABEL solved after OSQP called them infeasible, with
     ``solver_options["on_infeasible"] = "clarabel"``), ``solve_times_ms``, ``iteration_log`` (OSQP iterations per solve).
     """
 
@@ -511,11 +511,12 @@ class ArmMPC:
         except Exception as error:  # noqa: BLE001 - a safety layer: any failure -> brake
             self.last_error = f"{type(error).__name__}: {error}"
             return self._fallback("solver_error", start, joints, ee, jacobian, known, link_distances)
-        resolved = status == "primal infeasible" and self.config.solver_options["on_infeasible"] == "clarabel"
-        if resolved:   # the same data to an interior-point solver, which has no such false verdicts
+        handed = status == "primal infeasible" and self.config.solver_options["on_infeasible"] == "clarabel"
+        if handed:   # the same data to an interior-point solver, which has no such false verdicts
             status = fast.solve_with("CLARABEL")
             fast.reset_warm_start()
-            self.resolves += 1
+        resolved = handed and status == "solved"
+        self.resolves += resolved
         if status != "solved":
             self.last_error = f"OSQP status {status}"
             return self._fallback(status, start, joints, ee, jacobian, obstacles, link_distances)

@@ -260,7 +260,8 @@ class ParametricOSQP:
 
     def fresh(self) -> None:
         """A new OSQP workspace, as built: no solution and no step size (rho) adapted by earlier solves, so
-        what comes next does not depend on what was solved before."""
+        what comes next does not depend on what was solved before. The parameters go back to their values
+        at construction too: put this step's before the next :meth:`solve`."""
         self._setup_solver()
 
     def solve(self) -> str:
