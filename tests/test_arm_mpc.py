@@ -218,6 +218,42 @@ def test_braking_backs_near_links_away_within_the_rate_limits():
     assert np.allclose(braking_joint_rates(None, None, 0.03, np.ones(3)), 0.0)
 
 
+def test_braking_holds_a_joint_at_its_limit_and_backs_away_with_the_others():
+    # the link point backs away along +x through joint 0 (gain 1) or, twice as fast, joint 1 (gain 2);
+    # joint 1 sits at its upper limit, so it can only stay or fold back
+    distances = LinkDistances(distance=np.array([0.01]), normal=np.array([[1.0, 0.0]]),
+                              point=np.array([[0.5, 0.0]]), jacobian=np.array([[[1.0, 2.0, 0.0], [0.0, 0.0, 0.0]]]),
+                              link=np.array([1]), obstacle=np.array([-1]))
+    limits = np.full(3, 2.0)
+    free = braking_joint_rates(distances, None, margin=0.03, rate_limits=limits)
+    assert free[1] > free[0] > 0.0                         # without room: mostly the blocked joint
+    room = (np.full(3, -2.0), np.array([2.0, 0.0, 2.0]))
+    held = braking_joint_rates(distances, None, margin=0.03, rate_limits=limits, room=room)
+    assert held[1] == 0.0 and held[0] > 0.0
+    speed = lambda rates: float(distances.distance_jacobian()[0] @ rates)  # noqa: E731
+    clipped = np.clip(free, *room)                          # what the world would make of the free rates
+    assert speed(held) > 2.0 * speed(clipped) and np.all(np.abs(held) <= limits)
+
+
+def test_a_fallback_at_a_joint_limit_backs_away_with_the_joints_that_can_move(env2d, monkeypatch):
+    env2d.reset(options={"scenario": collision_course("2d")})
+    world = env2d.world
+    mpc = arm_mpc_for(env2d)
+    low, high = world.joint_limits
+    joints = np.array([0.3, high[1], -0.5])          # the elbow folded against its upper limit
+    # the obstacle 1 cm from the forearm's middle, on the side the elbow would have to fold further toward
+    distances = LinkDistances(distance=np.array([0.01]), normal=np.array([[0.0, 1.0]]),
+                              point=np.array([[0.5, 0.2]]), jacobian=np.array([[[0.3, 0.6, 0.1], [0.5, 1.0, 0.2]]]),
+                              link=np.array([1]), obstacle=np.array([0]))
+    obstacles = ObstacleState(np.array([[0.5, 0.1]]), np.zeros((1, 2)), np.array([0.09]))
+    monkeypatch.setattr(mpc.fast, "solve", lambda: "primal infeasible")
+    result = mpc.solve(joints, world.ee_position, world.ee_jacobian(), env2d.goal, obstacles, lambda o: distances)
+    room_low, room_high = mpc.rate_room(joints)
+    assert result.fallback and room_high[1] == 0.0
+    assert np.all(result.joint_rates >= room_low - 1e-12) and np.all(result.joint_rates <= room_high + 1e-12)
+    assert float(distances.distance_jacobian()[0] @ result.joint_rates) > 0.1   # still backs away (m/s)
+
+
 def test_rates_respect_joint_rate_and_ee_speed_limits(env2d):
     env2d.reset(options={"scenario": collision_course("2d")})
     world = env2d.world

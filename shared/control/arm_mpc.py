@@ -67,7 +67,8 @@ Pseudocode of one control step (``ArmMPC.solve``)
        its middle step) -> the nearest pairs -> rows (n^T J_c, margin - d)
     3. parameters -> OSQP data by fixed sparse maps; update in place; solve
     4. command = qdot_0 (clipped to the rate limits); on any failure the arm
-       brakes and backs its nearest links away (``braking_joint_rates``)
+       brakes and backs its nearest links away with the joints that are not at a
+       limit (``braking_joint_rates``)
 
 With ``free_replan_every`` = k > 1 (an event-triggered MPC, used while a
 hybrid's high level trains: ``HybridConfig.train_free_replan_every``), a
@@ -392,6 +393,17 @@ class ArmMPC:
         self.obstacle_near = self._rows.obstacle_near
         return rows
 
+    def rate_room(self, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The joint rates (rad/s) that keep every joint within its limits over one step, within the rate
+        limits: ``(low, high)``, what :func:`~arl.shared.world.contract.limit_joint_rates` lets through."""
+        dt = self.config.dt
+        return (np.clip((self.joint_low - joints) / dt, -self.rate_limits, self.rate_limits),
+                np.clip((self.joint_high - joints) / dt, -self.rate_limits, self.rate_limits))
+
+    def _known_joints(self, joints) -> bool:
+        joints = np.asarray(joints, dtype=float)
+        return joints.shape == (self.n,) and bool(np.all(np.isfinite(joints)))
+
     def _fallback(self, status: str, start: float, joints, ee, jacobian, obstacles, link_distances) -> ArmMPCResult:
         distances = None
         if obstacles is not None:
@@ -399,7 +411,8 @@ class ArmMPC:
                 distances = link_distances(obstacles)
             except Exception:  # noqa: BLE001 - the fallback must not fail: without distances it only stops
                 distances = None
-        rates = braking_joint_rates(distances, obstacles, self.config.obstacle_margin, self.rate_limits)
+        rates = braking_joint_rates(distances, obstacles, self.config.obstacle_margin, self.rate_limits,
+                                    room=self.rate_room(joints) if self._known_joints(joints) else None)
         self._applied = rates.copy()
         self._free_plan = None
         self.fast.reset_warm_start()

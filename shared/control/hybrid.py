@@ -61,7 +61,8 @@ standard deviations of how far the sensed arm-obstacle distance may be off.
 The simulator itself reports no uncertainty, and its obstacles pass unchanged.
 
 When the QP fails, the arm brakes in joint space and backs its nearest links
-away from the obstacles (:func:`~arl.shared.control.arm_mpc.braking_joint_rates`);
+away from the obstacles with the joints not held at a limit
+(:func:`~arl.shared.control.arm_mpc.braking_joint_rates`);
 the event is counted in ``mpc_fallbacks``, which evaluation results report.
 """
 

@@ -13,7 +13,8 @@ the obstacles predicted at constant velocity once per block of
 the predicted motion to first order within a block, and the ``pairs`` pairs
 nearest somewhere along the horizon hold the constraint slots, keeping them
 from step to step. :func:`braking_joint_rates` is what the arm does when the
-QP fails: stop, and back the near pairs away along their normals.
+QP fails: stop, and back the near pairs away along their normals with the
+joints that are not against a limit.
 
 References: Haviland & Corke, "NEO" (2021); Faverjon & Tournassoud (1987).
 """
@@ -41,7 +42,7 @@ def predicted_obstacles(obstacles: ObstacleState, seconds: float) -> ObstacleSta
 
 
 def braking_joint_rates(distances: LinkDistances | None, obstacles: ObstacleState | None, margin: float,
-                        rate_limits: np.ndarray) -> np.ndarray:
+                        rate_limits: np.ndarray, room: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The safe fallback in joint space: stop, and back the links nearer than ``margin + 5 cm`` away.
 
     Each near pair asks for a speed along its normal n (away from the obstacle)
@@ -49,6 +50,13 @@ def braking_joint_rates(distances: LinkDistances | None, obstacles: ObstacleStat
     approach speed, at most 0.3 m/s; the joint rates are the damped least-squares
     solution of those rows ``n^T J_c qdot = v`` (zero without near pairs), scaled
     into the rate limits. Never raises: non-finite data gives zero rates.
+
+    ``room = (low, high)`` bounds the rate each joint can take this step (rad/s:
+    what is left to its position limits over one period, within the rate limits).
+    A joint the solution would drive past its room is held at the bound and the
+    other joints solve for the rest (saturation in the null space, Flacco et al.
+    2012): an elbow folded against its limit cannot back a link away, and the rate
+    it was asked for would be clipped to nothing by the world.
     """
     n = len(rate_limits)
     if distances is None or distances.count == 0:
@@ -69,10 +77,22 @@ def braking_joint_rates(distances: LinkDistances | None, obstacles: ObstacleStat
     speed = np.minimum(speed, _ESCAPE_SPEED)
     if not (np.all(np.isfinite(rows)) and np.all(np.isfinite(speed))):
         return np.zeros(n)
-    gram = rows @ rows.T + 0.05**2 * np.eye(len(rows))
-    rates = rows.T @ np.linalg.solve(gram, speed)
-    ratio = float(np.max(np.abs(rates) / rate_limits))
-    return rates / ratio if ratio > 1.0 else rates
+    low, high = (np.full(n, -np.inf), np.full(n, np.inf)) if room is None else room
+    rates, held = np.zeros(n), np.zeros(n, dtype=bool)
+    for _ in range(n):
+        free = ~held
+        cols = rows[:, free]
+        gram = cols @ cols.T + 0.05**2 * np.eye(len(rows))
+        rates[free] = cols.T @ np.linalg.solve(gram, speed - rows[:, held] @ rates[held])
+        ratio = float(np.max(np.abs(rates) / rate_limits))
+        if ratio > 1.0:
+            rates[free] /= ratio
+        beyond = free & ((rates < low - 1e-9) | (rates > high + 1e-9))
+        if not beyond.any():
+            break
+        rates[beyond] = np.clip(rates[beyond], low[beyond], high[beyond])
+        held |= beyond
+    return rates
 
 
 def _drop_shared_points(candidates: np.ndarray, distances: LinkDistances, closest: np.ndarray,
