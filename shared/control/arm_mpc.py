@@ -133,7 +133,7 @@ from arl.shared.control.config import ArmMPCConfig, osqp_settings
 from arl.shared.control.link_constraints import DistanceRows, braking_joint_rates
 from arl.shared.control.mpc_model import point_model, riccati_terminal_weight, speed_polytope
 from arl.shared.control.osqp_layer import ParametricOSQP
-from arl.shared.world.contract import LinkDistances, ObstacleState
+from arl.shared.world.contract import LinkDistances, ObstacleState, joint_rate_room
 
 #: an obstacle constraint counts as active when within this many metres of tight
 ACTIVE_TOLERANCE = 1.0e-3
@@ -396,9 +396,7 @@ class ArmMPC:
     def rate_room(self, joints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The joint rates (rad/s) that keep every joint within its limits over one step, within the rate
         limits: ``(low, high)``, what :func:`~arl.shared.world.contract.limit_joint_rates` lets through."""
-        dt = self.config.dt
-        return (np.clip((self.joint_low - joints) / dt, -self.rate_limits, self.rate_limits),
-                np.clip((self.joint_high - joints) / dt, -self.rate_limits, self.rate_limits))
+        return joint_rate_room(joints, self.joint_low, self.joint_high, self.rate_limits, self.config.dt)
 
     def _known_joints(self, joints) -> bool:
         joints = np.asarray(joints, dtype=float)

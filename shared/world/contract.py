@@ -93,9 +93,15 @@ def limit_joint_rates(joint_rates: np.ndarray, q: np.ndarray, low: np.ndarray, h
     rates = np.asarray(joint_rates, dtype=float)
     if rates.shape != q.shape:
         raise ValueError(f"joint_rates must have shape {q.shape} (rad/s, one per joint), got {rates.shape}")
-    lo = np.clip((low - q) / period, -rate_limits, rate_limits)
-    hi = np.clip((high - q) / period, -rate_limits, rate_limits)
-    return np.clip(rates, lo, hi)
+    return np.clip(rates, *joint_rate_room(q, low, high, rate_limits, period))
+
+
+def joint_rate_room(q: np.ndarray, low: np.ndarray, high: np.ndarray, rate_limits: np.ndarray,
+                    period: float) -> tuple[np.ndarray, np.ndarray]:
+    """The joint rates (rad/s) that keep every joint within ``[low, high]`` over one control ``period``,
+    within the rate limits: ``(lowest, highest)`` per joint, what :func:`limit_joint_rates` lets through."""
+    return (np.clip((low - q) / period, -rate_limits, rate_limits),
+            np.clip((high - q) / period, -rate_limits, rate_limits))
 
 
 class ObstacleStart(Protocol):
